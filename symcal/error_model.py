@@ -1,0 +1,180 @@
+"""Unit error twists (Eq. 2), redundancy elimination (§2.2), minimal model (Eq. 5).
+
+The complete parameter set of an n-joint chain has ``5n + 7`` parameters
+(:func:`~symcal.parameters.all_parameters`).  §2.2 removes the redundant ones
+while keeping **every** encoder offset, prismatic ones included:
+
+* β rule: ``β_k`` (between ``z_k`` and ``z_{k+1}``) is redundant unless the two
+  axes are parallel (basic D-H convention, Cases 1 and 2 step 1).
+* Parallel axes: translations ``d_k`` along parallel axes are the same free
+  vector; along a run of parallel axes one is kept — the encoder offset of the
+  prismatic joint in the run if there is one (Case 2 step 1), otherwise the
+  last (forward algorithm) or first (backward algorithm) of the run (Case 1).
+* Case 2 step 2: for a prismatic joint ``j``, ``a_{j-1}`` and ``a_j`` are redundant.
+
+What remains is the minimal model of Eq. (5): encoder offsets ``T_a`` (one per
+joint) and ``N = 4 n_r + 2 n_p + 6 − n`` structural errors ``T_s``.
+
+>>> from symcal.limbs import catalog_limb
+>>> m = minimal_model(catalog_limb("UP"))
+>>> [p.name for p in m.structural]
+['dtheta0', 'dd0', 'da0', 'dalpha0', 'dd1', 'da1', 'dalpha1', 'dd2', 'dalpha2', 'dtheta3', 'dalpha3', 'dtheta4', 'dd4']
+>>> m.N, [p.name for p in m.encoder_offsets]
+(13, ['dtheta1', 'dtheta2', 'dd3'])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import sympy as sp
+
+from .errors import GeometryError, SpecError
+from .frames import local_frames
+from .limbs import Limb
+from .parameters import Parameter, all_parameters
+
+ALGORITHMS = ("forward", "backward")
+
+
+@dataclass(frozen=True)
+class MinimalModel:
+    """The minimal error model of Eq. (5) of one serial chain.
+
+    Attributes
+    ----------
+    limb : Limb
+    algorithm : str
+        ``"forward"`` (Fig. 3) or ``"backward"``.
+    encoder_offsets : tuple of Parameter
+        One per joint ``1..n`` (``δθ_j`` or ``δd_j``), the columns of ``T_a``.
+    structural : tuple of Parameter
+        The ``N`` structural errors, base to end, the columns of ``T_s``.
+    redundant : tuple of (Parameter, str)
+        Each removed parameter with the rule that removed it.
+    """
+
+    limb: Limb
+    algorithm: str
+    encoder_offsets: tuple
+    structural: tuple
+    redundant: tuple
+
+    @property
+    def N(self) -> int:
+        """Number of structural errors, ``4 n_r + 2 n_p + 6 − n``."""
+        return len(self.structural)
+
+    @property
+    def serial_count(self) -> int:
+        """``N_serial = 4 n_r + 2 n_p + 6`` (offsets plus structural errors)."""
+        return len(self.structural) + len(self.encoder_offsets)
+
+    @property
+    def parameters(self) -> tuple:
+        """All minimal-model parameters, base to end (offsets interleaved)."""
+        return tuple(sorted(self.encoder_offsets + self.structural, key=lambda p: p.sort_key))
+
+    @property
+    def actuated_offset(self) -> Parameter | None:
+        """The encoder offset of the actuated joint (None for a passive limb)."""
+        a = self.limb.actuated
+        return self.limb.joint_variable(a) if a else None
+
+    def twist_columns(self, params=None) -> list[list]:
+        """Exact unit twists (ring elements) about the origin of the reference
+        frame ``K_m`` of :func:`~symcal.frames.local_frames`."""
+        L = local_frames(self.limb)
+        return [L.error_twist(p) for p in (params or self.parameters)]
+
+    def twists(self, params=None, about_tcp: bool = True) -> sp.Matrix:
+        """Unit error twists of Eq. (2) as a sympy ``6 × len(params)`` matrix,
+        ``(linear; angular)``, in the coordinates of the reference frame ``K_m``
+        (``self.reference_frame``) and about the TCP ``A_{n+2}`` (or about the
+        origin of ``K_m`` with ``about_tcp=False``)."""
+        L = local_frames(self.limb)
+        R = L.ring
+        tcp = L.origin(self.limb.n + 2)
+        cols = []
+        for col in self.twist_columns(params):
+            v, w = col[:3], col[3:]
+            if about_tcp:
+                v = [R.reduce(a + b) for a, b in zip(v, R.cross(w, tcp))]
+            cols.append([R.to_expr(e) for e in v + w])
+        return sp.Matrix(cols).T if cols else sp.zeros(6, 0)
+
+    @property
+    def reference_frame(self) -> str:
+        return f"K{local_frames(self.limb).m}"
+
+
+def _runs(limb: Limb) -> list[tuple[int, int]]:
+    """Maximal runs ``(i, j)``, ``j > i``, of consecutive parallel axes among ``z_0..z_{n+1}``."""
+    runs, start = [], None
+    for k in range(limb.n + 1):
+        if limb.parallel(k):
+            start = k if start is None else start
+        elif start is not None:
+            runs.append((start, k))
+            start = None
+    if start is not None:
+        runs.append((start, limb.n + 1))
+    return runs
+
+
+@lru_cache(maxsize=256)
+def minimal_model(limb: Limb, algorithm: str = "forward") -> MinimalModel:
+    """Remove the redundant parameters of §2.2 from the ``5n + 7`` of Eq. (1).
+
+    Parameters
+    ----------
+    limb : Limb
+    algorithm : {"forward", "backward"}
+        Direction of the pass (Fig. 3); they differ only in which ``d`` of a run
+        of parallel revolute axes is kept.
+
+    Raises
+    ------
+    GeometryError
+        If two prismatic joints are parallel (their encoder offsets are the same
+        translation and cannot both be kept).
+    """
+    if algorithm not in ALGORITHMS:
+        raise SpecError(f"unknown algorithm {algorithm!r}; use 'forward' or 'backward'")
+    n = limb.n
+    dropped: dict[Parameter, str] = {}
+
+    def drop(p: Parameter, why: str):
+        dropped.setdefault(p, why)
+
+    for k in range(n + 1):
+        if not limb.parallel(k):
+            drop(Parameter("beta", k), f"z{k} not parallel to z{k + 1} (basic D-H)")
+    for i, j in _runs(limb):
+        prismatic = [k for k in range(i, j + 1) if 1 <= k <= n and limb.kinds[k - 1] == "P"]
+        if len(prismatic) > 1:
+            raise GeometryError(
+                f"{limb.name}: prismatic joints {' and '.join(map(str, prismatic))} are parallel; "
+                f"their encoder offsets are the same translation"
+            )
+        keep = prismatic[0] if prismatic else (j if algorithm == "forward" else i)
+        for k in range(i, j + 1):
+            if k != keep:
+                rule = "Case 2 step 1" if prismatic else "Case 1"
+                drop(Parameter("d", k), f"z{i}..z{j} parallel: merged into d{keep} ({rule})")
+    for j in range(1, n + 1):
+        if limb.kinds[j - 1] == "P":
+            for k in (j - 1, j):
+                drop(Parameter("a", k), f"P joint {j}: constant unit twists (Case 2 step 2)")
+
+    offsets = tuple(limb.joint_variable(j) for j in range(1, n + 1))
+    structural = tuple(p for p in all_parameters(n) if p not in dropped and p not in offsets)
+    redundant = tuple(sorted(dropped.items(), key=lambda kv: kv[0].sort_key))
+    expected = 4 * limb.n_r + 2 * limb.n_p + 6 - n
+    if len(structural) != expected:
+        raise GeometryError(
+            f"{limb.name}: the rules of §2.2 leave {len(structural)} structural errors, not "
+            f"4n_r + 2n_p + 6 - n = {expected}; this joint arrangement is outside the paper's method"
+        )
+    return MinimalModel(limb, algorithm, offsets, structural, redundant)

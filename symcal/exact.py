@@ -1,0 +1,211 @@
+"""Exact arithmetic for identities in joint variables and nominal dimensions.
+
+Every quantity symcal decides exactly (a reciprocal product, a wrench entry, a
+condition between two axes) is a polynomial in the cosines and sines of the
+angles involved and in the lengths.  :class:`TrigRing` works in
+``Q[s_x, c_x, ..., lengths]`` modulo the relations ``s_x² + c_x² − 1``.
+
+Decision procedure.  With lexicographic order and ``s_x > c_x`` the relations
+have pairwise coprime leading monomials ``s_x²``, so they form a Gröbner basis
+and the remainder (:meth:`TrigRing.reduce`) is a *canonical normal form*.  The
+ideal is prime and the real points of the torus are Zariski-dense in it, so a
+polynomial vanishes at **every** real configuration and every value of the
+dimensions if and only if its normal form is the zero polynomial.  No float and
+no sample point is involved.
+
+>>> R = TrigRing(angles=["q1"], lengths=["a"])
+>>> c, s = R.cos("q1"), R.sin("q1")
+>>> R.is_zero(R.gen("a") * (c**2 + s**2) - R.gen("a"))
+True
+>>> R.is_zero(c * s)
+False
+"""
+
+from __future__ import annotations
+
+from functools import reduce as _fold
+from typing import Iterable, Sequence
+
+import sympy as sp
+from sympy import QQ
+from sympy.polys.orderings import lex
+from sympy.polys.rings import ring
+
+
+class TrigRing:
+    """``Q[s_x, c_x, lengths] / (s_x² + c_x² − 1)`` with canonical normal forms.
+
+    Parameters
+    ----------
+    angles
+        Names of angle variables (joint angles ``q1``, symbolic nominal angles
+        ``alpha2`` ...).  Each gets a sine and a cosine generator.
+    lengths
+        Names of length variables (prismatic joint variables, symbolic lengths).
+    """
+
+    def __init__(self, angles: Sequence[str], lengths: Sequence[str]):
+        self.angles = tuple(angles)
+        self.lengths = tuple(lengths)
+        names = [f"{p}_{x}" for x in self.angles for p in ("s", "c")] + list(self.lengths)
+        if not names:
+            names = ["_unused"]
+        self.ring, *gens = ring(",".join(names), QQ, lex)
+        self._gens = dict(zip(names, gens))
+        self.relations = [self._gens[f"s_{x}"] ** 2 + self._gens[f"c_{x}"] ** 2 - 1 for x in self.angles]
+        self.zero = self.ring.zero
+        self.one = self.ring.one
+
+    # -- generators -----------------------------------------------------------------
+    def cos(self, name: str):
+        return self._gens[f"c_{name}"]
+
+    def sin(self, name: str):
+        return self._gens[f"s_{name}"]
+
+    def gen(self, name: str):
+        return self._gens[name]
+
+    def const(self, value):
+        """An exact constant (sympy Rational/Integer, int)."""
+        v = sp.nsimplify(value)
+        if not v.is_Rational:
+            raise ValueError(f"not a rational constant: {value!r}")
+        return self.ring(QQ(int(v.p), int(v.q)))
+
+    # -- normal forms -------------------------------------------------------------------
+    def reduce(self, p):
+        """Canonical normal form of ``p`` (no sine squared remains)."""
+        if not self.relations or p == 0:
+            return p
+        return p.rem(self.relations)
+
+    def is_zero(self, p) -> bool:
+        """Exact test: is ``p`` zero at every real configuration and dimension?"""
+        return self.reduce(p) == 0
+
+    def dot(self, u: Sequence, v: Sequence):
+        return self.reduce(sum((a * b for a, b in zip(u, v)), self.zero))
+
+    def cross(self, u: Sequence, v: Sequence) -> list:
+        return [
+            self.reduce(u[1] * v[2] - u[2] * v[1]),
+            self.reduce(u[2] * v[0] - u[0] * v[2]),
+            self.reduce(u[0] * v[1] - u[1] * v[0]),
+        ]
+
+    def matmul(self, A, B):
+        n, m, k = len(A), len(B), len(B[0])
+        return [[self.reduce(sum((A[i][t] * B[t][j] for t in range(m)), self.zero)) for j in range(k)] for i in range(n)]
+
+    # -- vectors ------------------------------------------------------------------------
+    def primitive(self, vec: Sequence) -> list:
+        """Divide a vector by the gcd of its entries and fix its sign (first
+        non-zero entry has a positive leading coefficient).  Exact: the gcd is a
+        polynomial factor common to all entries."""
+        nz = [e for e in vec if e != 0]
+        if not nz:
+            return list(vec)
+        g = _fold(lambda x, y: x.gcd(y), nz)
+        out = [e.exquo(g) if e != 0 else e for e in vec]
+        if nz and out[[i for i, e in enumerate(vec) if e != 0][0]].LC < 0:
+            out = [-e for e in out]
+        return out
+
+    # -- conversion -------------------------------------------------------------------------
+    def symbols(self) -> list:
+        """sympy expressions standing for each generator (``sin(q1)``, ``a0`` ...)."""
+        out = []
+        for x in self.angles:
+            sym = _angle_symbol(x)
+            out += [sp.sin(sym), sp.cos(sym)]
+        out += [_length_symbol(x) for x in self.lengths]
+        return out or [sp.Symbol("_unused")]
+
+    def to_expr(self, p) -> sp.Expr:
+        return p.as_expr(*self.symbols())
+
+    def evaluate(self, p, values: dict) -> "sp.Rational | float":
+        """Evaluate at a point: ``values`` maps angle names to angles and length
+        names to lengths (numbers or mpmath values)."""
+        import mpmath
+
+        point = []
+        for x in self.angles:
+            point += [mpmath.sin(values[x]), mpmath.cos(values[x])]
+        point += [values[x] for x in self.lengths]
+        total = mpmath.mpf(0)
+        for monom, coeff in p.terms():
+            term = mpmath.mpf(coeff.numerator) / coeff.denominator
+            for v, e in zip(point, monom):
+                if e:
+                    term *= v ** e
+            total += term
+        return total
+
+
+def _angle_symbol(name: str) -> sp.Symbol:
+    return sp.Symbol(_pretty(name), real=True)
+
+
+def _length_symbol(name: str) -> sp.Symbol:
+    return sp.Symbol(_pretty(name), real=True)
+
+
+def _pretty(name: str) -> str:
+    # q1 -> q1, alpha2 -> alpha2 (sympy prints greek names nicely in LaTeX)
+    return name
+
+
+def nullspace(R: TrigRing, rows: list[list]) -> tuple[list[list], int]:
+    """Exact right null space of a polynomial matrix over the fraction field of
+    the (integral) quotient ring, by fraction-free Gauss–Jordan elimination.
+
+    Returns ``(basis, rank)``; each basis vector has polynomial entries (common
+    factors removed).  Pivots are tested for zero with the canonical normal form,
+    so the rank is the rank at a generic configuration, decided exactly.
+    """
+    M = [[R.reduce(e) for e in row] for row in rows]
+    ncols = len(M[0]) if M else 0
+    pivots: list[tuple[int, int]] = []
+    r = 0
+    for col in range(ncols):
+        cand = [i for i in range(r, len(M)) if M[i][col] != 0]
+        if not cand:
+            continue
+        p = min(cand, key=lambda i: (len(M[i][col].terms()), M[i][col].degree()))
+        M[r], M[p] = M[p], M[r]
+        piv = M[r][col]
+        for i in range(len(M)):
+            if i == r or M[i][col] == 0:
+                continue
+            e = M[i][col]
+            M[i] = R.primitive([R.reduce(piv * M[i][j] - e * M[r][j]) for j in range(ncols)])
+        M[r] = R.primitive(M[r])
+        pivots.append((r, col))
+        r += 1
+        if r == len(M):
+            break
+    pivot_cols = {c for _, c in pivots}
+    free = [c for c in range(ncols) if c not in pivot_cols]
+    basis = []
+    if pivots:
+        L = _fold(lambda x, y: x.lcm(y), [M[i][c] for i, c in pivots])
+    else:
+        L = R.one
+    for f in free:
+        v = [R.zero] * ncols
+        v[f] = L
+        for i, c in pivots:
+            v[c] = R.reduce(-M[i][f] * L.exquo(M[i][c]))
+        basis.append(R.primitive(v))
+    return basis, len(pivots)
+
+
+def in_span(R: TrigRing, basis: list[list], vec: list) -> bool:
+    """Exact test: does ``vec`` lie in the span of ``basis`` (generically)?"""
+    if not basis:
+        return all(R.is_zero(e) for e in vec)
+    _, r0 = nullspace(R, [list(b) for b in basis])
+    _, r1 = nullspace(R, [list(b) for b in basis] + [list(vec)])
+    return r0 == r1

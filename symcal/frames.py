@@ -1,0 +1,232 @@
+"""Modified D-H frames with Hayati's β (Eq. 1), symbolic and exact.
+
+Two views of the same transforms:
+
+* :func:`link_transforms` — sympy 4×4 matrices ``K_j -> K_{j+1}`` for display and
+  for users who want the homogeneous transforms;
+* :class:`LocalFrames` — the poses of every frame ``K_0 .. K_{n+2}`` expressed in
+  one *reference frame* ``K_m`` of the limb, with entries in a
+  :class:`~symcal.exact.TrigRing`.  All exact decisions are made there:
+  reciprocal products do not depend on the frame or reference point, and a
+  frame in the middle of the chain keeps the polynomials small (no full forward
+  kinematics from the base is ever formed).
+
+>>> from symcal.limbs import catalog_limb
+>>> T = link_transforms(catalog_limb("UP"))
+>>> len(T)          # K0->K1, ..., K3->K4, K4->K5 (tool)
+5
+>>> T[-1][:3, 3].T
+Matrix([[0, 0, d4]])
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import sympy as sp
+
+from .exact import TrigRing
+from .limbs import Limb
+from .parameters import Parameter
+
+
+def rot_z(t):
+    c, s = sp.cos(t), sp.sin(t)
+    return sp.Matrix([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+
+
+def rot_x(t):
+    c, s = sp.cos(t), sp.sin(t)
+    return sp.Matrix([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
+
+
+def rot_y(t):
+    c, s = sp.cos(t), sp.sin(t)
+    return sp.Matrix([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]])
+
+
+def trans(x=0, y=0, z=0):
+    return sp.Matrix([[1, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z], [0, 0, 0, 1]])
+
+
+def mdh_transform(theta, d, a, alpha, beta=0):
+    """``Rot(z, θ) Trans(z, d) Trans(x, a) Rot(x, α) Rot(y, β)`` of Eq. (1)."""
+    return rot_z(theta) * trans(z=d) * trans(x=a) * rot_x(alpha) * rot_y(beta)
+
+
+def joint_symbol(j: int) -> sp.Symbol:
+    """The joint variable ``q_j`` (an angle for R, a length for P)."""
+    return sp.Symbol(f"q{j}", real=True)
+
+
+def nominal_symbol(limb: Limb, p: Parameter):
+    """Nominal value of ``p`` as sympy: fixed value, ``q_j`` or a symbol."""
+    v = limb.nominal_value(p)
+    if v == "joint":
+        return joint_symbol(p.index)
+    if v is None:
+        return sp.Symbol(p.nominal_name, real=True)
+    return v
+
+
+def link_transforms(limb: Limb, with_errors: bool = False) -> list[sp.Matrix]:
+    """Homogeneous transforms ``K_j -> K_{j+1}`` (``j = 0..n+1``) of Eq. (1).
+
+    With ``with_errors=True`` every parameter ``x`` is replaced by ``x + δx``
+    (sympy symbols named after :class:`~symcal.parameters.Parameter.name`)."""
+    n = limb.n
+    out = []
+    for j in range(n + 2):
+        kinds = ("theta", "d", "a", "alpha", "beta") if j <= n else ("theta", "d")
+        vals = []
+        for k in kinds:
+            p = Parameter(k, j)
+            v = nominal_symbol(limb, p)
+            if with_errors:
+                v = v + sp.Symbol(p.name, real=True)
+            vals.append(v)
+        out.append(mdh_transform(*vals) if j <= n else rot_z(vals[0]) * trans(z=vals[1]))
+    return out
+
+
+class LocalFrames:
+    """Poses of ``K_0 .. K_{n+2}`` in the reference frame ``K_m``, exactly.
+
+    Attributes
+    ----------
+    ring : TrigRing
+        Generators: ``s_qj, c_qj`` per revolute joint angle, ``qj`` per prismatic
+        joint variable, and sine/cosine or length generators for every symbolic
+        nominal value.
+    m : int
+        Index of the reference frame.
+    poses : list
+        ``poses[k]`` is the 4×4 pose of ``K_k`` in ``K_m`` (nested lists of ring
+        elements).
+    """
+
+    def __init__(self, limb: Limb, m: int | None = None):
+        self.limb = limb
+        n = limb.n
+        angles, lengths = [], []
+        for j in range(n + 2):
+            for kind in ("theta", "d", "a", "alpha") if j <= n else ("theta", "d"):
+                p = Parameter(kind, j)
+                v = limb.nominal_value(p)
+                if v == "joint":
+                    (angles if kind == "theta" else lengths).append(f"q{j}")
+                elif v is None:
+                    (angles if kind in ("theta", "alpha") else lengths).append(p.nominal_name)
+        self.ring = R = TrigRing(angles, lengths)
+        self.m = best_reference(limb) if m is None else m
+        self._A = [self._link(j) for j in range(n + 2)]
+        self._Ainv = [self._link_inverse(j) for j in range(n + 2)]
+        poses: list = [None] * (n + 3)
+        poses[self.m] = _identity(R)
+        for k in range(self.m + 1, n + 3):
+            poses[k] = R.matmul(poses[k - 1], self._A[k - 1])
+        for k in range(self.m - 1, -1, -1):
+            poses[k] = R.matmul(poses[k + 1], self._Ainv[k])
+        self.poses = poses
+
+    # -- elementary transforms in the ring ----------------------------------------------
+    def _cs(self, p: Parameter):
+        R, v = self.ring, self.limb.nominal_value(p)
+        if v == "joint":
+            return R.cos(f"q{p.index}"), R.sin(f"q{p.index}")
+        if v is None:
+            return R.cos(p.nominal_name), R.sin(p.nominal_name)
+        return R.const(sp.cos(v)), R.const(sp.sin(v))
+
+    def _len(self, p: Parameter):
+        R, v = self.ring, self.limb.nominal_value(p)
+        if v == "joint":
+            return R.gen(f"q{p.index}")
+        if v is None:
+            return R.gen(p.nominal_name)
+        return R.const(v)
+
+    def _link(self, j: int):
+        R = self.ring
+        ct, st = self._cs(Parameter("theta", j))
+        d = self._len(Parameter("d", j))
+        if j == self.limb.n + 1:
+            return [[ct, -st, R.zero, R.zero], [st, ct, R.zero, R.zero], [R.zero, R.zero, R.one, d], [R.zero] * 3 + [R.one]]
+        a = self._len(Parameter("a", j))
+        ca, sa = self._cs(Parameter("alpha", j))
+        # Rz(θ) Tz(d) Tx(a) Rx(α)   (β = 0 nominally)
+        return [
+            [ct, -st * ca, st * sa, a * ct],
+            [st, ct * ca, -ct * sa, a * st],
+            [R.zero, sa, ca, d],
+            [R.zero, R.zero, R.zero, R.one],
+        ]
+
+    def _link_inverse(self, j: int):
+        A = self._link(j)
+        Rt = [[A[c][r] for c in range(3)] for r in range(3)]
+        p = [A[r][3] for r in range(3)]
+        t = [-(Rt[r][0] * p[0] + Rt[r][1] * p[1] + Rt[r][2] * p[2]) for r in range(3)]
+        t = [self.ring.reduce(x) for x in t]
+        return [Rt[0] + [t[0]], Rt[1] + [t[1]], Rt[2] + [t[2]], [self.ring.zero] * 3 + [self.ring.one]]
+
+    # -- frame features ---------------------------------------------------------------
+    def origin(self, k: int) -> list:
+        """``A_k`` in ``K_m``."""
+        return [self.poses[k][r][3] for r in range(3)]
+
+    def axis(self, k: int, which: str) -> list:
+        """Unit vector ``u_k`` (x), ``v_k`` (y) or ``w_k`` (z) of ``K_k`` in ``K_m``."""
+        c = {"u": 0, "v": 1, "w": 2}[which]
+        return [self.poses[k][r][c] for r in range(3)]
+
+    def line_twist(self, point: list, direction: list) -> list:
+        """``(r × s; s)`` about the origin of ``K_m``."""
+        return self.ring.cross(point, direction) + list(direction)
+
+    def joint_twist(self, j: int) -> list:
+        """Unit twist of joint ``j`` about the origin of ``K_m``."""
+        w = self.axis(j, "w")
+        if self.limb.kinds[j - 1] == "R":
+            return self.line_twist(self.origin(j), w)
+        return list(w) + [self.ring.zero] * 3
+
+    def error_twist(self, p: Parameter) -> list:
+        """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m``."""
+        kind, j = p.kind, p.index
+        if kind == "theta":
+            return self.line_twist(self.origin(j), self.axis(j, "w"))
+        if kind == "d":
+            return self.axis(j, "w") + [self.ring.zero] * 3
+        if kind == "a":
+            return self.axis(j + 1, "u") + [self.ring.zero] * 3
+        which = "u" if kind == "alpha" else "v"
+        return self.line_twist(self.origin(j + 1), self.axis(j + 1, which))
+
+
+def _identity(R: TrigRing):
+    return [[R.one if r == c else R.zero for c in range(4)] for r in range(4)]
+
+
+def best_reference(limb: Limb) -> int:
+    """Reference frame index ``m`` that keeps the fewest revolute joint angles in
+    the frame poses (frames after ``m`` depend on joints ``m..k-1``, frames
+    before it on joints ``k..m-1``)."""
+    n = limb.n
+    rev = {j for j in range(1, n + 1) if limb.kinds[j - 1] == "R"}
+
+    def cost(m):
+        total = 0
+        for k in range(n + 3):
+            js = range(m, k) if k > m else range(k, m)
+            total += sum(1 for j in js if j in rev) ** 2
+        return total
+
+    return min(range(1, n + 2), key=lambda m: (cost(m), m))
+
+
+@lru_cache(maxsize=256)
+def local_frames(limb: Limb) -> LocalFrames:
+    """Cached :class:`LocalFrames` in the default reference frame (identical limb
+    definitions share one derivation)."""
+    return LocalFrames(limb)
