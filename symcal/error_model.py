@@ -178,3 +178,126 @@ def minimal_model(limb: Limb, algorithm: str = "forward") -> MinimalModel:
             f"4n_r + 2n_p + 6 - n = {expected}; this joint arrangement is outside the paper's method"
         )
     return MinimalModel(limb, algorithm, offsets, structural, redundant)
+
+
+# ---------------------------------------------------------------------------------------
+# Certification of the serial model, and the repair symcal applies where §2.2 falls short.
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SerialCheck:
+    """Exact check of a minimal model's completeness and minimality.
+
+    ``rank`` is the exact rank of the model's columns stacked over rational
+    configurations (a certified lower bound of the generic rank); ``full`` is
+    ``4 n_r + 2 n_p + 6``, an upper bound for *any* error model of the chain (each
+    revolute joint makes two, each prismatic joint four of the ``6(n+1)`` link
+    errors redundant).  ``rank == full`` therefore certifies the rank exactly.
+
+    Where the rules of §2.2 leave dependent columns (coaxial P and R axes, or
+    parallel axes across a prismatic joint — geometries the paper does not treat),
+    ``certified`` is the repaired set: paper columns kept in order while they add
+    rank (encoder offsets first), then parameters that §2.2 removed, added back
+    while they add rank.  ``dependencies`` lists each removed column's exact
+    relation when it is a constant combination verified as an identity.
+    """
+
+    model: MinimalModel
+    rank: int
+    full: int
+    certified: tuple
+    removed: tuple
+    added: tuple
+    dependencies: tuple
+
+    @property
+    def complete(self) -> bool:
+        return self.rank == self.full
+
+    @property
+    def minimal(self) -> bool:
+        return self.rank == self.model.serial_count
+
+    @property
+    def certified_structural(self) -> tuple:
+        offs = set(self.model.encoder_offsets)
+        return tuple(p for p in self.certified if p not in offs)
+
+
+def _stacked_values(limb: Limb, params, rng, configs: int):
+    """Columns of ``params`` evaluated over GF(p) and stacked over ``configs``
+    configurations that share one random draw of the nominal dimensions."""
+    from .exact import evaluate_mod, modular_point
+
+    L = local_frames(limb)
+    R = L.ring
+    cols = [L.error_twist(p) for p in params]
+    base = modular_point(R, rng)
+    dims = {x: (base[2 * i + 1], base[2 * i]) for i, x in enumerate(R.angles) if not x.startswith("q")}
+    off = 2 * len(R.angles)
+    dims.update({x: base[off + i] for i, x in enumerate(R.lengths) if not x.startswith("q")})
+    rows = []
+    for _ in range(configs):
+        pt = modular_point(R, rng, fixed=dims)
+        vals = [[evaluate_mod(e, pt) for e in col] for col in cols]
+        rows += [[vals[c][r] for c in range(len(cols))] for r in range(6)]
+    return rows
+
+
+@lru_cache(maxsize=256)
+def serial_check(limb: Limb, algorithm: str = "forward", seed: int = 0) -> SerialCheck:
+    """Certify (exactly) the minimal model of ``limb`` and repair it if needed.
+
+    Up to two independent draws of the nominal dimensions are tried; each gives a
+    certified lower bound of the generic rank, and the larger one is used.
+    """
+    import numpy as np
+
+    from .exact import PRIME, nullspace_mod, pivots_mod, rational_reconstruct
+
+    model = minimal_model(limb, algorithm)
+    full = 4 * limb.n_r + 2 * limb.n_p + 6
+    paper = list(model.encoder_offsets) + list(model.structural)
+    step2 = [p for p, why in model.redundant if "step 2" in why]
+    ordered = paper + step2 + [p for p, _ in model.redundant if p not in step2]
+    rng = np.random.default_rng(seed)
+    configs = (len(ordered) + 5) // 6 + 4
+    best = None
+    for _ in range(2):
+        rows = _stacked_values(limb, ordered, rng, configs)
+        piv = pivots_mod(rows)
+        rank_paper = len(pivots_mod([r[: len(paper)] for r in rows]))
+        if best is None or (len(piv), rank_paper) > (len(best[1]), best[2]):
+            best = (rows, piv, rank_paper)
+        if len(piv) == full and rank_paper == len(paper):
+            break
+    rows, piv, rank = best
+    kept = [ordered[i] for i in piv]
+    removed = tuple(p for p in paper if p not in kept)
+    added = tuple(p for p in kept if p not in paper)
+    col = {p: i for i, p in enumerate(ordered)}
+    L = local_frames(limb)
+    R = L.ring
+    deps = []
+    basis = [q for q in paper if q not in removed]
+    for p in removed:
+        ns = nullspace_mod([[row[col[q]] for q in basis + [p]] for row in rows])
+        v = next((v for v in ns if v[-1] != 0), None)
+        if v is None:
+            continue
+        inv = pow(v[-1], PRIME - 2, PRIME)
+        coeffs = {q: rational_reconstruct(-c * inv) for q, c in zip(basis, v[:-1]) if c}
+        if any(c is None for c in coeffs.values()):
+            deps.append(f"{p.name} depends on the other columns (rank certificate over GF(p))")
+            continue
+        acc = list(L.error_twist(p))
+        for q, c in coeffs.items():
+            acc = [a - R.const(c) * b for a, b in zip(acc, L.error_twist(q))]
+        if all(R.is_zero(e) for e in acc):
+            rhs = " + ".join(q.name if c == 1 else f"{c}*{q.name}" for q, c in coeffs.items())
+            same = len(coeffs) == 1 and next(iter(coeffs.values())) == 1
+            deps.append(f"{p.name} = {rhs} ({'identical twists' if same else 'constant combination'}, exact identity)")
+        else:
+            deps.append(f"{p.name} depends on the other columns (rank certificate over GF(p))")
+    certified = tuple(sorted(kept, key=lambda p: p.sort_key))
+    return SerialCheck(model, rank, full, certified, removed, added, tuple(deps))

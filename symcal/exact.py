@@ -209,3 +209,107 @@ def in_span(R: TrigRing, basis: list[list], vec: list) -> bool:
     _, r0 = nullspace(R, [list(b) for b in basis])
     _, r1 = nullspace(R, [list(b) for b in basis] + [list(vec)])
     return r0 == r1
+
+
+# ---------------------------------------------------------------------------------------
+# Exact rank certificates at points of the variety over a prime field.
+#
+# On every circle the point (c, s) = ((1 - t²)/(1 + t²), 2t/(1 + t²)) satisfies
+# c² + s² = 1 exactly, here in GF(p) with p = 2^61 - 1; lengths are random field
+# elements.  A minor that is non-zero modulo p is non-zero over Q, so the rank of a
+# stack of such evaluations is a certified *lower bound* of the generic rank over Q
+# (a full-rank witness is a proof); with an independent upper bound it certifies the
+# rank exactly.  A dependency seen modulo p is only a candidate until it is verified
+# as an exact identity in the ring.
+# ---------------------------------------------------------------------------------------
+
+PRIME = (1 << 61) - 1
+
+
+def modular_point(R: TrigRing, rng, fixed: dict | None = None) -> list[int]:
+    """A random point of the ring's variety over GF(PRIME), as field elements in
+    generator order.  ``fixed`` maps angle names to ``(c, s)`` and length names to
+    values to keep (e.g. the nominal dimensions while joint angles vary)."""
+    fixed = fixed or {}
+    vals: list[int] = []
+    for x in R.angles:
+        if x in fixed:
+            c, s = fixed[x]
+        else:
+            while True:
+                t = int(rng.integers(2, PRIME - 2))
+                den = (1 + t * t) % PRIME
+                if den:
+                    break
+            inv = pow(den, PRIME - 2, PRIME)
+            c, s = (1 - t * t) * inv % PRIME, 2 * t * inv % PRIME
+        vals += [s, c]
+    for x in R.lengths:
+        vals.append(fixed[x] if x in fixed else int(rng.integers(1, PRIME - 1)))
+    return vals
+
+
+def evaluate_mod(p, point: list[int]) -> int:
+    """Value of a ring element at a point of :func:`modular_point` (mod PRIME)."""
+    total = 0
+    for monom, coeff in p.terms():
+        term = coeff.numerator % PRIME * pow(coeff.denominator % PRIME, PRIME - 2, PRIME) % PRIME
+        for v, e in zip(point, monom):
+            if e:
+                term = term * pow(v, e, PRIME) % PRIME
+        total += term
+    return total % PRIME
+
+
+def _echelon_mod(rows: list[list[int]]):
+    M = [[e % PRIME for e in r] for r in rows]
+    pivots, r = [], 0
+    ncols = len(M[0]) if M else 0
+    for c in range(ncols):
+        p = next((i for i in range(r, len(M)) if M[i][c]), None)
+        if p is None:
+            continue
+        M[r], M[p] = M[p], M[r]
+        inv = pow(M[r][c], PRIME - 2, PRIME)
+        M[r] = [e * inv % PRIME for e in M[r]]
+        for i in range(len(M)):
+            if i != r and M[i][c]:
+                f = M[i][c]
+                M[i] = [(a - f * b) % PRIME for a, b in zip(M[i], M[r])]
+        pivots.append(c)
+        r += 1
+        if r == len(M):
+            break
+    return M, pivots
+
+
+def pivots_mod(rows: list[list[int]]) -> tuple[int, ...]:
+    """Pivot columns (greedy choice of independent columns in column order)."""
+    return tuple(_echelon_mod(rows)[1]) if rows else ()
+
+
+def nullspace_mod(rows: list[list[int]]) -> list[list[int]]:
+    """Right null space over GF(PRIME)."""
+    M, piv = _echelon_mod(rows)
+    ncols = len(rows[0])
+    out = []
+    for f in (c for c in range(ncols) if c not in piv):
+        v = [0] * ncols
+        v[f] = 1
+        for i, c in enumerate(piv):
+            v[c] = -M[i][f] % PRIME
+        out.append(v)
+    return out
+
+
+def rational_reconstruct(a: int, bound: int = 1 << 28):
+    """The small rational ``n/d`` congruent to ``a`` mod PRIME, or None."""
+    import sympy as sp
+
+    r0, r1, s0, s1 = PRIME, a % PRIME, 0, 1
+    while r1 > bound:
+        q = r0 // r1
+        r0, r1, s0, s1 = r1, r0 - q * r1, s1, s0 - q * s1
+    if s1 == 0 or abs(s1) > bound:
+        return None
+    return sp.Rational(r1, s1)
