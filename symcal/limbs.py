@@ -38,7 +38,7 @@ from .parameters import KINDS, Parameter
 JOINT_LETTERS = {"R": ("R",), "P": ("P",), "U": ("R", "R"), "S": ("R", "R", "R")}
 MAX_JOINTS = 6
 
-_COND_RE = re.compile(r"^\s*w(\d+)\s*(perp|⊥|_\|_|=|==|parallel|\|\|)\s*w(\d+)\s*$", re.IGNORECASE)
+_COND_RE = re.compile(r"\s*w(0|[1-9][0-9]?)\s*(perp|⊥|_\|_|=|==|parallel|\|\|)\s*w(0|[1-9][0-9]?)\s*", re.IGNORECASE)
 _PERP = {"perp", "⊥", "_|_"}
 
 
@@ -61,7 +61,7 @@ class Condition:
     def parse(cls, text: str) -> "Condition":
         if not isinstance(text, str):
             raise SpecError(f"a condition must be a string like 'w1 perp w2', got {text!r}")
-        m = _COND_RE.match(text)
+        m = _COND_RE.fullmatch(text)
         if not m:
             raise SpecError(f"cannot parse condition {text!r} (expected 'wI perp wK' or 'wI = wK')")
         i, op, k = int(m.group(1)), m.group(2).lower(), int(m.group(3))

@@ -44,8 +44,8 @@ _TWIST = {
     "beta": ("line", "v", 1),
 }
 
-_NAME_RE = re.compile(r"^d(theta|d|a|alpha|beta)(\d+)$")
-_NOMINAL_RE = re.compile(r"^(theta|d|a|alpha|beta)(\d+)$")
+_NAME_RE = re.compile(r"d(theta|d|a|alpha|beta)(0|[1-9][0-9]?)")
+_NOMINAL_RE = re.compile(r"(theta|d|a|alpha|beta)(0|[1-9][0-9]?)")
 
 
 @dataclass(frozen=True, order=False)
@@ -103,7 +103,7 @@ class Parameter:
     @classmethod
     def parse(cls, name: str) -> "Parameter":
         """Parse an error-parameter name such as ``dalpha3``."""
-        m = _NAME_RE.match(name)
+        m = _NAME_RE.fullmatch(name) if isinstance(name, str) else None
         if not m:
             raise SpecError(f"not an error-parameter name: {name!r} (expected e.g. 'dtheta2', 'dd3')")
         return cls(m.group(1), int(m.group(2)))
@@ -111,7 +111,7 @@ class Parameter:
     @classmethod
     def parse_nominal(cls, name: str) -> "Parameter":
         """Parse a nominal-value name such as ``alpha3`` or ``a1``."""
-        m = _NOMINAL_RE.match(name)
+        m = _NOMINAL_RE.fullmatch(name) if isinstance(name, str) else None
         if not m:
             raise SpecError(
                 f"not a nominal parameter name: {name!r} (expected a_j, d_j, alpha_j, theta_j or beta_j, e.g. 'a1')"
