@@ -1,0 +1,285 @@
+"""Beyond the paper: the true identifiable set of an assembled mechanism.
+
+The Eq. (13) test removes parameters that are invisible one at a time; it does
+not see parameters that are visible but linearly dependent over every motion the
+mechanism can make.  This module measures the truth on a numeric instance:
+
+1. **Rank over the motion** — the identification matrix (platform pose error
+   twist per parameter error, actuated joints fixed, passive joints free) stacked
+   over sampled configurations, computed twice and independently: (a) from
+   symcal's certified minimal model (the Eq. 8 projection) and (b) from the
+   complete, redundant POE referee of :class:`~symcal.identification.Referee`.
+2. **Truly minimal model** — per limb, the columns kept greedily in preference
+   order (encoder offset first, then the paper's identifiable structural errors
+   base to end), and how each dropped parameter regroups into kept ones.
+3. **Dependencies, decided exactly where possible** — a combination
+   ``Σ c_j ξ_j`` is unobservable at every configuration of the *limb* when it
+   does no work on the limb's wrench system identically.  symcal solves that as a
+   linear system over the exact ring of nominal dimensions
+   (:mod:`symcal.exact`): coefficients ``c_j`` may be functions of the
+   dimensions.  Dependencies that exist only over the *mechanism's* restricted
+   motion are reported as decided numerically, with the singular-value gap.
+
+>>> from symcal.mechanisms import catalog_mechanism
+>>> tr = true_rank(catalog_mechanism("3-RPS"), configs=12)
+>>> tr.rank == tr.referee_rank, tr.rank
+(True, 39)
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import sympy as sp
+
+from .errors import SymcalError
+from .exact import nullspace
+from .frames import local_frames
+from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
+from .identification import minimal_selection, stacked_matrix, stacked_rank
+from .instance import build_instance, sample_configurations
+from .limbs import Limb
+from .mechanisms import Mechanism
+from .parameters import Parameter
+
+
+@dataclass(frozen=True)
+class Dependency:
+    """A dropped parameter's regrouping: ``η_dropped`` is seen only through
+    ``η_kept + Σ c · η_dropped`` (column relation ``col_dropped = Σ c_k col_kept``)."""
+
+    parameter: str
+    combination: dict  # kept name -> coefficient (string)
+    decided: str  # "exact" | "numeric"
+    how: str
+
+    def __str__(self) -> str:
+        rhs = " + ".join(f"({c})*{k}" for k, c in self.combination.items()) or "0"
+        return f"{self.parameter} = {rhs}  [{self.how}]"
+
+
+@dataclass(frozen=True)
+class LimbRank:
+    """One limb's contribution to the true rank."""
+
+    name: str
+    rank: int
+    referee_rank: int
+    exact_rank: int | None
+    columns: tuple  # parameters of model (a) for this limb
+    minimal: tuple  # kept parameter names, base to end
+    dependent: tuple  # parameters passing Eq. (13) but dropped
+    dependencies: tuple  # Dependency
+
+
+@dataclass(frozen=True)
+class TrueRank:
+    """The true number of identifiable parameters of an instance."""
+
+    rank: int
+    referee_rank: int
+    gap: float
+    referee_gap: float
+    threshold: float
+    singular_values: tuple
+    limbs: tuple
+    instance: object
+    configs: int
+    precision: str
+    gap_mp: float | None = None
+    seconds: float = 0.0
+
+    @property
+    def agree(self) -> bool:
+        return self.rank == self.referee_rank
+
+
+def model_columns(analysis: LimbAnalysis) -> tuple:
+    """Columns of model (a) for a limb: the actuated encoder offset and the
+    certified structural errors (passive offsets are design freedoms)."""
+    off = (analysis.model.actuated_offset,) if analysis.limb.actuated else ()
+    return off + tuple(analysis.check.certified_structural)
+
+
+def _preference(analysis: LimbAnalysis, cols) -> list[int]:
+    paper_ok = [p for p in analysis.model.structural if p not in analysis.unidentifiable]
+
+    def key(k):
+        p = cols[k]
+        if analysis.limb.is_joint_variable(p):
+            return (0, p.sort_key)
+        if p in paper_ok:
+            return (1, p.sort_key)
+        return (2, p.sort_key)
+
+    return sorted(range(len(cols)), key=key)
+
+
+@lru_cache(maxsize=128)
+def limb_dependencies(limb: Limb) -> tuple:
+    """Exact limb-level null space of the Eq. (8) projection.
+
+    Columns are :func:`model_columns`; returns ``(columns, basis)`` where each
+    basis vector holds exact ring coefficients (polynomials in the nominal
+    dimensions) of a combination that does no work on the limb's wrenches at
+    every configuration of the limb."""
+    a = analyze_limb(limb)
+    cols = model_columns(a)
+    L = local_frames(limb)
+    R = L.ring
+    ws = a.wrenches.all
+    joint_gens = {i for i, g in enumerate(R.ring.gens) if str(g).lstrip("sc_").startswith("q") or str(g).startswith("q")}
+    names = [str(g) for g in R.ring.gens]
+    joint_idx = [i for i, nm in enumerate(names) if nm in {f"s_q{j}" for j in range(1, limb.n + 1)}
+                 | {f"c_q{j}" for j in range(1, limb.n + 1)} | {f"q{j}" for j in range(1, limb.n + 1)}]
+    jset = set(joint_idx)
+    rows: dict = {}
+    for ci, p in enumerate(cols):
+        tw = L.error_twist(p)
+        for k, w in enumerate(ws):
+            prod = R.dot(w.vector, tw)
+            for monom, coeff in prod.terms():
+                jm = tuple(monom[i] for i in joint_idx)
+                dm = tuple(0 if i in jset else e for i, e in enumerate(monom))
+                key = (k, jm)
+                row = rows.setdefault(key, [R.zero] * len(cols))
+                row[ci] = row[ci] + R.ring({dm: coeff})
+    mat = [list(r) for r in rows.values()]
+    uniq = []
+    seen = set()
+    for r in mat:
+        t = tuple(str(e) for e in r)
+        if t not in seen and any(e != 0 for e in r):
+            seen.add(t)
+            uniq.append(r)
+    basis, rank = nullspace(R, uniq) if uniq else ([], 0)
+    return cols, tuple(tuple(b) for b in basis), rank
+
+
+def _exact_relation(limb: Limb, kept: list, p: Parameter):
+    """Exact coefficients c (strings) with col_p = Σ c_k col_k over the limb's
+    motion, or None when no such identity exists."""
+    cols, basis, _ = limb_dependencies(limb)
+    if not basis:
+        return None
+    R = local_frames(limb).ring
+    idx = {q: i for i, q in enumerate(cols)}
+    # find a combination of basis vectors with zero weight outside kept ∪ {p} and non-zero at p
+    sub = [q for q in cols if q not in kept and q != p]
+    rows = [[b[idx[q]] for b in basis] for q in sub] if sub else []
+    if rows:
+        lam, _ = nullspace(R, rows)
+    else:
+        lam = [[R.one if i == j else R.zero for i in range(len(basis))] for j in range(len(basis))]
+    for l in lam:
+        v = [R.reduce(sum((l[t] * basis[t][i] for t in range(len(basis))), R.zero)) for i in range(len(cols))]
+        cp = v[idx[p]]
+        if cp == 0:
+            continue
+        out = {}
+        for q in kept:
+            c = v[idx[q]]
+            if c != 0:
+                expr = sp.simplify(-R.to_expr(c) / R.to_expr(cp))
+                out[q.name] = str(expr)
+        return out
+    return None
+
+
+def true_rank(
+    mechanism: Mechanism,
+    seed: int = 0,
+    configs: int = 20,
+    precision: str = "double",
+    analysis: MechanismAnalysis | None = None,
+    exact_dependencies: bool = True,
+    progress=None,
+) -> TrueRank:
+    """Measure the true identifiable set of ``mechanism`` on a seeded instance.
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+    seed : int
+        Picks the numeric instance (:func:`~symcal.instance.build_instance`) and
+        the sampled configurations.
+    configs : int
+        Number of sampled configurations (each contributes 6 rows).
+    precision : {"double", "mp"}
+        ``"mp"`` recomputes the singular values at 50 digits (slow, decisive gap).
+    exact_dependencies : bool
+        Decide limb-level dependencies exactly (symbolic in the dimensions).
+    progress : callable, optional
+        Called with a short message at each stage.
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda msg: None)
+    analysis = analysis or analyze_mechanism(mechanism)
+    say("building the numeric instance")
+    inst = build_instance(mechanism, seed=seed)
+    say(f"sampling {configs} configurations")
+    samples = sample_configurations(inst, configs, seed=seed)
+    params = [list(model_columns(a)) for a in analysis.limbs]
+    say("model (a): symcal's minimal model")
+    rep_a = stacked_rank(inst, samples, params, model="mdh")
+    say("model (b): complete POE referee")
+    rep_b = stacked_rank(inst, samples, None, model="referee")
+    gap_mp = None
+    if precision == "mp":
+        say("high-precision singular values (mpmath, 50 digits)")
+        gap_mp = stacked_rank(inst, samples, params, model="mdh", precision="mp").gap
+    A, labels, slices, projections = stacked_matrix(inst, samples, params, model="mdh")
+    limbs = []
+    for i, a in enumerate(analysis.limbs):
+        limb_name = mechanism.limbs[i].name
+        say(f"truly minimal set of limb {limb_name}")
+        cols = params[i]
+        lam = projections[i]
+        sel = minimal_selection(lam, cols, _preference(a, cols), rtol=rep_a.threshold)
+        kept = [p for p in cols if p in sel.kept]
+        dropped = [p for p in cols if p in sel.dropped]
+        passing = set(cols) - set(a.unidentifiable_certified)
+        dependent = tuple(p.name for p in dropped if p in passing)
+        exact_rank = None
+        deps = []
+        if exact_dependencies:
+            _, basis, rk = limb_dependencies(a.limb)
+            exact_rank = len(cols) - len(basis)
+        for p in dropped:
+            if p not in passing:
+                continue
+            combo = _exact_relation(a.limb, kept, p) if exact_dependencies else None
+            if combo is not None:
+                deps.append(Dependency(p.name, combo, "exact", "identity at every limb configuration, exact in the dimensions"))
+            else:
+                coeffs = {k.name: f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
+                deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, gap {rep_a.gap:.1e}"))
+        limbs.append(
+            LimbRank(
+                name=limb_name,
+                rank=rep_a.per_limb[i],
+                referee_rank=rep_b.per_limb[i],
+                exact_rank=exact_rank,
+                columns=tuple(cols),
+                minimal=tuple(p.name for p in sorted(kept, key=lambda p: p.sort_key)),
+                dependent=dependent,
+                dependencies=tuple(deps),
+            )
+        )
+    return TrueRank(
+        rank=rep_a.rank,
+        referee_rank=rep_b.rank,
+        gap=rep_a.gap,
+        referee_gap=rep_b.gap,
+        threshold=rep_a.threshold,
+        singular_values=tuple(float(s) for s in rep_a.singular_values),
+        limbs=tuple(limbs),
+        instance=inst,
+        configs=configs,
+        precision=precision,
+        gap_mp=gap_mp,
+        seconds=time.perf_counter() - t0,
+    )
