@@ -63,13 +63,20 @@ class MinimalModel:
 
     @property
     def N(self) -> int:
-        """Number of structural errors, ``4 n_r + 2 n_p + 6 − n``."""
-        return len(self.structural)
+        """Number of structural errors, ``4 n_r + 2 n_p + 6 − n`` (Eq. 8's N_i)."""
+        l = self.limb
+        return 4 * l.n_r + 2 * l.n_p + 6 - l.n
+
+    @property
+    def count_matches(self) -> bool:
+        """Do the §2.2 rules leave exactly ``N`` structural errors?  (Not for
+        adjacent prismatic joints, which the paper does not treat.)"""
+        return len(self.structural) == self.N
 
     @property
     def serial_count(self) -> int:
         """``N_serial = 4 n_r + 2 n_p + 6`` (offsets plus structural errors)."""
-        return len(self.structural) + len(self.encoder_offsets)
+        return len(self.structural) + len(self.encoder_offsets)  # 4n_r + 2n_p + 6 when count_matches
 
     @property
     def parameters(self) -> tuple:
@@ -171,12 +178,8 @@ def minimal_model(limb: Limb, algorithm: str = "forward") -> MinimalModel:
     offsets = tuple(limb.joint_variable(j) for j in range(1, n + 1))
     structural = tuple(p for p in all_parameters(n) if p not in dropped and p not in offsets)
     redundant = tuple(sorted(dropped.items(), key=lambda kv: kv[0].sort_key))
-    expected = 4 * limb.n_r + 2 * limb.n_p + 6 - n
-    if len(structural) != expected:
-        raise GeometryError(
-            f"{limb.name}: the rules of §2.2 leave {len(structural)} structural errors, not "
-            f"4n_r + 2n_p + 6 - n = {expected}; this joint arrangement is outside the paper's method"
-        )
+    # Adjacent prismatic joints share an `a` in step 2, so §2.2 can leave more than
+    # N = 4n_r + 2n_p + 6 - n; serial_check() certifies and repairs such models.
     return MinimalModel(limb, algorithm, offsets, structural, redundant)
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 from functools import reduce as _fold
 from typing import Iterable, Sequence
 
+import flint
 import sympy as sp
 from sympy import QQ
 from sympy.polys.orderings import lex
@@ -53,6 +54,9 @@ class TrigRing:
         self.ring, *gens = ring(",".join(names), QQ, lex)
         self._gens = dict(zip(names, gens))
         self.relations = [self._gens[f"s_{x}"] ** 2 + self._gens[f"c_{x}"] ** 2 - 1 for x in self.angles]
+        self._fctx = flint.fmpq_mpoly_ctx.get(tuple(names), "lex")
+        self._pairs = [(names.index(f"s_{x}"), names.index(f"c_{x}")) for x in self.angles]
+        self._powers: dict = {}
         self.zero = self.ring.zero
         self.one = self.ring.one
 
@@ -75,10 +79,43 @@ class TrigRing:
 
     # -- normal forms -------------------------------------------------------------------
     def reduce(self, p):
-        """Canonical normal form of ``p`` (no sine squared remains)."""
-        if not self.relations or p == 0:
+        """Canonical normal form of ``p``: every ``s_x^e`` with ``e >= 2`` becomes
+        ``s_x^(e mod 2) (1 - c_x²)^(e div 2)``.  This is the remainder modulo the
+        Gröbner basis ``{s_x² + c_x² - 1}`` in one pass (the factors contain no
+        sine, so no new reducible term appears)."""
+        if not self._pairs or not p:
             return p
-        return p.rem(self.relations)
+        pairs = self._pairs
+        if all(m[si] < 2 for m in p for si, _ in pairs):
+            return p
+        out: dict = {}
+        for monom, coeff in p.items():
+            m = list(monom)
+            factors = []
+            for k, (si, _) in enumerate(pairs):
+                e = m[si]
+                if e >= 2:
+                    m[si] = e & 1
+                    factors.append(self._power(k, e >> 1))
+            terms = {tuple(m): coeff}
+            for f in factors:
+                nxt: dict = {}
+                for tm, tc in terms.items():
+                    for fm, fc in f.items():
+                        key = tuple(a + b for a, b in zip(tm, fm))
+                        nxt[key] = nxt.get(key, 0) + tc * fc
+                terms = nxt
+            for tm, tc in terms.items():
+                out[tm] = out.get(tm, 0) + tc
+        return self.ring({m: c for m, c in out.items() if c})
+
+    def _power(self, k: int, e: int):
+        """``(1 - c_k²)^e``, cached."""
+        key = (k, e)
+        if key not in self._powers:
+            c = self.ring.gens[self._pairs[k][1]]
+            self._powers[key] = (1 - c * c) ** e
+        return self._powers[key]
 
     def is_zero(self, p) -> bool:
         """Exact test: is ``p`` zero at every real configuration and dimension?"""
@@ -102,15 +139,45 @@ class TrigRing:
     def primitive(self, vec: Sequence) -> list:
         """Divide a vector by the gcd of its entries and fix its sign (first
         non-zero entry has a positive leading coefficient).  Exact: the gcd is a
-        polynomial factor common to all entries."""
+        polynomial factor common to all entries (computed with python-flint)."""
         nz = [e for e in vec if e != 0]
         if not nz:
             return list(vec)
-        g = _fold(lambda x, y: x.gcd(y), nz)
-        out = [e.exquo(g) if e != 0 else e for e in vec]
-        if nz and out[[i for i, e in enumerate(vec) if e != 0][0]].LC < 0:
+        fl = [self._to_flint(e) if e != 0 else None for e in vec]
+        g = None
+        for f in fl:
+            if f is not None:
+                g = f if g is None else g.gcd(f)
+                if g.is_one():
+                    break
+        if not g.is_one():
+            fl = [f / g if f is not None else None for f in fl]
+        out = [self._from_flint(f) if f is not None else self.zero for f in fl]
+        first = next(e for e in out if e != 0)
+        if first.LC < 0:
             out = [-e for e in out]
         return out
+
+    def lcm(self, polys: Sequence):
+        """Least common multiple (python-flint)."""
+        acc = None
+        for p in polys:
+            f = self._to_flint(p)
+            acc = f if acc is None else (acc * f) / acc.gcd(f)
+        return self._from_flint(acc) if acc is not None else self.one
+
+    def exquo(self, p, q):
+        """Exact polynomial division ``p / q`` (python-flint)."""
+        return self._from_flint(self._to_flint(p) / self._to_flint(q))
+
+    # -- python-flint bridge (fast multivariate gcd and exact division) -------------------
+    def _to_flint(self, p):
+        return self._fctx.from_dict({m: int(c.numerator) if c.denominator == 1 else flint.fmpq(int(c.numerator), int(c.denominator))
+                                     for m, c in p.items()}) if p else self._fctx.from_dict({})
+
+    def _from_flint(self, f):
+        QQd = self.ring.domain
+        return self.ring({tuple(int(e) for e in m): QQd(int(c.p), int(c.q)) for m, c in f.to_dict().items()})
 
     # -- conversion -------------------------------------------------------------------------
     def symbols(self) -> list:
@@ -168,12 +235,15 @@ def nullspace(R: TrigRing, rows: list[list]) -> tuple[list[list], int]:
     M = [[R.reduce(e) for e in row] for row in rows]
     ncols = len(M[0]) if M else 0
     pivots: list[tuple[int, int]] = []
+    used: set = set()
     r = 0
-    for col in range(ncols):
-        cand = [i for i in range(r, len(M)) if M[i][col] != 0]
+    while r < len(M):
+        # full pivoting on the smallest non-zero entry keeps the polynomials small
+        cand = [(len(M[i][c].terms()), M[i][c].degree(), i, c)
+                for i in range(r, len(M)) for c in range(ncols) if c not in used and M[i][c] != 0]
         if not cand:
-            continue
-        p = min(cand, key=lambda i: (len(M[i][col].terms()), M[i][col].degree()))
+            break
+        _, _, p, col = min(cand)
         M[r], M[p] = M[p], M[r]
         piv = M[r][col]
         for i in range(len(M)):
@@ -183,21 +253,18 @@ def nullspace(R: TrigRing, rows: list[list]) -> tuple[list[list], int]:
             M[i] = R.primitive([R.reduce(piv * M[i][j] - e * M[r][j]) for j in range(ncols)])
         M[r] = R.primitive(M[r])
         pivots.append((r, col))
+        used.add(col)
         r += 1
-        if r == len(M):
-            break
     pivot_cols = {c for _, c in pivots}
     free = [c for c in range(ncols) if c not in pivot_cols]
     basis = []
-    if pivots:
-        L = _fold(lambda x, y: x.lcm(y), [M[i][c] for i, c in pivots])
-    else:
-        L = R.one
     for f in free:
+        rows_f = [(i, c) for i, c in pivots if M[i][f] != 0]
+        L = R.lcm([M[i][c] for i, c in rows_f]) if rows_f else R.one
         v = [R.zero] * ncols
         v[f] = L
-        for i, c in pivots:
-            v[c] = R.reduce(-M[i][f] * L.exquo(M[i][c]))
+        for i, c in rows_f:
+            v[c] = R.reduce(-M[i][f] * R.exquo(L, M[i][c]))
         basis.append(R.primitive(v))
     return basis, len(pivots)
 

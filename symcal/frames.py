@@ -227,6 +227,16 @@ def best_reference(limb: Limb) -> int:
 
 @lru_cache(maxsize=256)
 def local_frames(limb: Limb) -> LocalFrames:
-    """Cached :class:`LocalFrames` in the default reference frame (identical limb
-    definitions share one derivation)."""
-    return LocalFrames(limb)
+    """Cached :class:`LocalFrames` in the reference frame where the joint twists
+    are smallest (total number of polynomial terms; ties go to
+    :func:`best_reference`'s cost).  A frame at an S or U centre, for instance,
+    makes those joints' twists pure rotations.  Identical limb definitions share
+    one derivation."""
+    best = None
+    for m in range(1, limb.n + 2):
+        L = LocalFrames(limb, m)
+        size = sum(len(e.terms()) for j in range(1, limb.n + 1) for e in L.joint_twist(j))
+        key = (size, m != best_reference(limb), m)
+        if best is None or key < best[0]:
+            best = (key, L)
+    return best[1]

@@ -72,7 +72,9 @@ class Parameter:
     @property
     def latex(self) -> str:
         """LaTeX of the error, e.g. ``\\delta\\theta_{2}``."""
-        return rf"\delta{_LATEX[self.kind]}_{{{self.index}}}"
+        sym = _LATEX[self.kind]
+        sep = "" if sym.startswith("\\") else " "  # \delta\theta_{2}, \delta d_{2}
+        return rf"\delta{sep}{sym}_{{{self.index}}}"
 
     @property
     def nominal_latex(self) -> str:
