@@ -1,0 +1,10 @@
+"""Emission: Jinja drivers that turn derivation results into files.
+
+* :mod:`symcal.emit.environment` — the one shared Jinja environment factory
+  (LaTeX and Python flavours) and the LaTeX escape filter;
+* :mod:`symcal.emit.latex` — the paper's Table 1 for a mechanism or limbs;
+* :mod:`symcal.emit.module` — generated Python modules.
+
+Templates live in the top-level ``templates/`` folder (shipped as
+``symcal.templates``); no code or LaTeX is built by string concatenation.
+"""

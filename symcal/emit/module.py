@@ -1,0 +1,491 @@
+"""Generated Python modules: a mechanism's identification model as standalone numpy code.
+
+:func:`render_module` writes one module (numpy only) for the numeric instance
+of a mechanism that :func:`~symcal.rank.true_rank` measures at ``seed``:
+
+* ``PARAMETERS`` — the truly minimal identifiable parameters, qualified by limb
+  (``"L1.dd2"``: limb 1 of the mechanism, parameter ``δd_2``), the column order
+  of everything else;
+* ``forward_kinematics(actuated, errors=None)`` — the nonlinear MDH+β model of
+  Eq. (1) with parameter deviations, closed by damped Newton with continuation
+  from home, vectorized over a batch;
+* ``identification_matrix(joints)`` — ``ξ = G η`` (Eq. 6–8) per configuration,
+  from closed-form kernels printed from sympy.
+
+The pipeline keeps derivation and emission apart.  :func:`limb_twists` derives
+per limb the unit joint twists and the unit error twists of Eq. (2) as sympy
+expressions in the limb's joint values, with the instance's numeric nominal
+values and mounting substituted.  :func:`module_record` runs ``sympy.cse`` on
+them (or not), prints every expression with a numpy printer that writes floats
+with ``repr`` and hands a small typed record (:class:`ModuleRecord`: kernels with
+their CSE terms, outputs and op counts) to the template ``module.py.jinja``.
+Every piece of user text (mechanism, limb and source names) reaches the output
+as a ``repr()`` string literal only; every identifier is checked against
+:data:`IDENTIFIER`.  Same input, same bytes.
+"""
+
+from __future__ import annotations
+
+import keyword
+import re
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+from sympy.printing.numpy import NumPyPrinter
+
+from ..errors import SpecError
+from ..frames import joint_symbol, link_transforms
+from ..instance import Instance
+from ..mechanisms import Mechanism
+from ..parameters import KINDS, Parameter
+from ..rank import true_rank
+from .environment import python_environment, symcal_version
+
+__all__ = [
+    "IDENTIFIER",
+    "TEMPLATE",
+    "Entry",
+    "Kernel",
+    "LimbData",
+    "LimbTwists",
+    "ModuleRecord",
+    "Term",
+    "limb_twists",
+    "module_record",
+    "render_module",
+]
+
+#: The template every generated module comes from.
+TEMPLATE = "module.py.jinja"
+#: What an identifier in generated code must look like.
+IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: Names the kernel functions use themselves (CSE and joint symbols must not clash).
+_KERNEL_LOCALS = frozenset({"np", "cos", "sin", "batch", "joints", "passive", "errors"})
+_VERSION = re.compile(r"[0-9A-Za-z.+!_-]+")
+
+
+# ---------------------------------------------------------------------------------------
+# Derivation: closed-form twists of a numeric limb (pure sympy)
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LimbTwists:
+    """Closed-form twists of one limb of a numeric instance, about the limb's end point.
+
+    The reference point is the origin ``A_{n+2}`` of the limb's end frame, which is
+    the platform reference point ``P`` at every closed configuration; twists are
+    ``(linear; angular)`` in base coordinates (:mod:`symcal.screws`).
+
+    Attributes
+    ----------
+    joints : tuple of sympy.Symbol
+        ``q_1 .. q_n``, the only free symbols of the expressions.
+    passive : sympy.Matrix, shape (6, #passive)
+        Unit twists of the passive joints, in joint order.
+    errors : sympy.Matrix, shape (6, len(parameters))
+        Unit error twists of Eq. (2) of ``parameters``.
+    parameters : tuple of Parameter
+    """
+
+    joints: tuple
+    passive: sp.Matrix
+    errors: sp.Matrix
+    parameters: tuple
+
+
+def _numeric_nominal(li) -> dict:
+    """Substitution of the limb's free nominal symbols by the instance's floats
+    (fixed values stay exact, so exact zeros stay zero)."""
+    return {sp.Symbol(name, real=True): sp.Float(li.nominal[name]) for name in li.limb.free_nominal}
+
+
+def _frames(li) -> list:
+    """Poses of ``K_0 .. K_{n+2}`` in the base frame (Eq. 1 with the numeric nominal
+    values and the mounting ``M_i``), sympy 4×4 matrices in ``q_1..q_n``."""
+    sub = _numeric_nominal(li)
+    F = [sp.Matrix(4, 4, [sp.Float(float(x)) for x in np.asarray(li.base, dtype=float).flat])]
+    for A in link_transforms(li.limb):
+        F.append(F[-1] * A.xreplace(sub))
+    return F
+
+
+def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
+    """Passive joint twists and unit error twists (Eq. 2) of limb ``i`` in closed form.
+
+    Parameters
+    ----------
+    instance : Instance
+        Numeric instance (:func:`~symcal.instance.build_instance`); its nominal
+        values and mounting transform are substituted as floats.
+    i : int
+        Limb index (0-based).
+    parameters : sequence of Parameter or str
+        Columns of ``errors``, e.g. ``TrueRank.limbs[i].minimal``.
+
+    Returns
+    -------
+    LimbTwists
+        Expressions in the joint values only: ``θ_j`` line(A_j, z_j), ``d_j``
+        free(z_j), ``a_j`` free(x_{j+1}), ``α_j`` line(A_{j+1}, x_{j+1}), ``β_j``
+        line(A_{j+1}, y_{j+1}); a line twist is ``((r − c) × s; s)`` and a free one
+        ``(s; 0)`` about the end point ``c = A_{n+2}``.
+    """
+    if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < len(instance.limbs):
+        raise SpecError(f"limb index must be an integer 0..{len(instance.limbs) - 1}, got {i!r}")
+    li = instance.limbs[i]
+    params = tuple(Parameter.parse(p) if isinstance(p, str) else p for p in parameters)
+    F = _frames(li)
+    c = F[-1][:3, 3]
+
+    def origin(k):
+        return F[k][:3, 3]
+
+    def axis(k, col):
+        return F[k][:3, col]
+
+    def line(r, s):
+        return (r - c).cross(s).col_join(s)
+
+    def free(s):
+        return s.col_join(sp.zeros(3, 1))
+
+    def error_twist(p: Parameter):
+        j = p.index
+        if p.kind == "theta":
+            return line(origin(j), axis(j, 2))
+        if p.kind == "d":
+            return free(axis(j, 2))
+        if p.kind == "a":
+            return free(axis(j + 1, 0))
+        return line(origin(j + 1), axis(j + 1, 0 if p.kind == "alpha" else 1))
+
+    passive = [line(origin(j), axis(j, 2)) if li.limb.kinds[j - 1] == "R" else free(axis(j, 2)) for j in li.passive]
+    errors = [error_twist(p) for p in params]
+    return LimbTwists(
+        joints=tuple(joint_symbol(j) for j in range(1, li.n + 1)),
+        passive=sp.Matrix.hstack(*passive) if passive else sp.zeros(6, 0),
+        errors=sp.Matrix.hstack(*errors) if errors else sp.zeros(6, 0),
+        parameters=params,
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Emission record
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Term:
+    """One common subexpression ``name = expr`` of a kernel (``expr``: printer output)."""
+
+    name: str
+    expr: str
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One structurally nonzero output entry ``out[:, row, column] = expr``."""
+
+    row: int
+    column: int
+    expr: str
+
+
+@dataclass(frozen=True)
+class Input:
+    """A joint value the kernel reads: ``name = joints[:, column]``."""
+
+    name: str
+    column: int
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """The twist kernel of one limb.
+
+    Attributes
+    ----------
+    name : str
+        Function name in the generated module.
+    limb : int
+        1-based limb number.
+    inputs : tuple of Input
+        Joint values used (those the expressions depend on).
+    terms : tuple of Term
+        CSE assignments in evaluation order (empty without CSE).
+    passive, errors : tuple of Entry
+        Nonzero entries of the passive joint twists ``(B, 6, n_passive)`` and of
+        the error twists ``(B, 6, n_errors)``.
+    ops : int
+        ``sympy.count_ops`` of the emitted code (terms and outputs).
+    ops_unsimplified : int
+        ``sympy.count_ops`` of the expressions before CSE.
+    """
+
+    name: str
+    limb: int
+    inputs: tuple
+    terms: tuple
+    passive: tuple
+    errors: tuple
+    n_passive: int
+    n_errors: int
+    ops: int
+    ops_unsimplified: int
+
+
+@dataclass(frozen=True)
+class LimbData:
+    """One limb's tables; every ``*_literal`` / literal tuple is Python source (``repr``)."""
+
+    key: str
+    name_literal: str
+    joints_literal: str
+    kinds_literal: str
+    n: int
+    actuated_literal: str
+    actuated: tuple
+    passive: tuple
+    parameters: tuple  # of (name literal, value literal), Eq. (1) order
+    mounting: tuple  # 4 rows of 4 float literals
+    home: tuple  # float literals
+    joint_columns: tuple  # (start, stop) in JOINTS
+    parameter_columns: tuple  # (start, stop) in PARAMETERS
+
+
+@dataclass(frozen=True)
+class ModuleRecord:
+    """Everything ``module.py.jinja`` needs; literals are ``repr`` output."""
+
+    version: str
+    version_literal: str
+    template: str
+    mechanism_literal: str
+    source_literal: str
+    seed: int
+    cse: bool
+    parameters: tuple  # literals
+    joints: tuple  # literals
+    actuated: tuple  # literals
+    actuated_columns: tuple
+    passive_columns: tuple
+    error_slots: tuple  # (limb, link j, kind index) per parameter
+    home_actuated: tuple  # float literals
+    home_joints: tuple
+    home_pose: tuple  # 4 rows of 4 float literals
+    limbs: tuple
+    kernels: tuple
+    numpy_functions: tuple
+    ops: int
+    ops_unsimplified: int
+
+
+class _KernelPrinter(NumPyPrinter):
+    """numpy printer with bare function names (imported ``from numpy``) and floats
+    written with ``repr`` (round-trip exact, platform independent)."""
+
+    def __init__(self):
+        super().__init__({"fully_qualified_modules": False})
+
+    def _print_Float(self, expr):
+        return repr(float(expr))
+
+
+def _identifier(name: str) -> str:
+    if not isinstance(name, str) or not IDENTIFIER.fullmatch(name) or keyword.iskeyword(name):
+        raise SpecError(f"not a valid identifier for generated code: {name!r}")
+    return name
+
+
+def _literal(value) -> str:
+    """Python source of a str, None, int or float (``repr``; floats round-trip)."""
+    if value is None or isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (bool, np.bool_)):
+        raise SpecError(f"unexpected boolean {value!r} in a generated table")
+    if isinstance(value, (int, np.integer)):
+        return repr(int(value))
+    x = float(value)
+    if not np.isfinite(x):
+        raise SpecError(f"non-finite number {x!r} in a generated table")
+    return repr(x)
+
+
+def _matrix_literal(M) -> tuple:
+    return tuple(tuple(_literal(x) for x in row) for row in np.asarray(M, dtype=float))
+
+
+def _entries(M: sp.Matrix, printed: dict) -> tuple:
+    return tuple(
+        Entry(r, c, printed[(r, c)]) for c in range(M.shape[1]) for r in range(M.shape[0]) if (r, c) in printed
+    )
+
+
+def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter) -> Kernel:
+    """CSE (optional) and printing of one limb's twists."""
+    outputs, keys = [], []
+    for which, M in (("passive", twists.passive), ("errors", twists.errors)):
+        for c in range(M.shape[1]):
+            for r in range(M.shape[0]):
+                e = M[r, c]
+                if e != 0:
+                    outputs.append(e)
+                    keys.append((which, r, c))
+    ops_raw = int(sp.count_ops(outputs))
+    if cse:
+        replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("x"), order="canonical")
+    else:
+        replacements, reduced = [], outputs
+    ops = int(sp.count_ops([e for _, e in replacements]) + sp.count_ops(reduced))
+    used = set()
+    for e in [e for _, e in replacements] + list(reduced):
+        used |= e.free_symbols
+    inputs = tuple(Input(_identifier(q.name), k) for k, q in enumerate(twists.joints) if q in used)
+    terms = tuple(Term(_identifier(s.name), printer.doprint(e)) for s, e in replacements)
+    names = [t.name for t in terms] + [x.name for x in inputs]
+    if len(set(names)) != len(names) or _KERNEL_LOCALS & set(names):
+        raise SpecError(f"kernel {number}: clashing names in generated code")
+    printed = {"passive": {}, "errors": {}}
+    for (which, r, c), e in zip(keys, reduced):
+        printed[which][(r, c)] = printer.doprint(e)
+    return Kernel(
+        name=_identifier(f"_limb{number}_twists"),
+        limb=number,
+        inputs=inputs,
+        terms=terms,
+        passive=_entries(twists.passive, printed["passive"]),
+        errors=_entries(twists.errors, printed["errors"]),
+        n_passive=twists.passive.shape[1],
+        n_errors=twists.errors.shape[1],
+        ops=ops,
+        ops_unsimplified=ops_raw,
+    )
+
+
+def _limb_parameters(li) -> tuple:
+    """(name, value) literals of every non-joint parameter of Eq. (1), in Eq. (1) order."""
+    out = []
+    for j in range(li.n + 2):
+        for kind in KINDS if j <= li.n else ("theta", "d"):
+            p = Parameter(kind, j)
+            if li.limb.is_joint_variable(p):
+                continue
+            out.append((_literal(p.nominal_name), _literal(li.nominal[p.nominal_name])))
+    return tuple(out)
+
+
+def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
+                  rank=None) -> ModuleRecord:
+    """The typed record of a generated module (see :func:`render_module`).
+
+    ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank` result for the
+    same mechanism and seed.
+    """
+    if not isinstance(mechanism, Mechanism):
+        raise SpecError(f"a generated module needs a Mechanism, got {type(mechanism).__name__}")
+    if not isinstance(cse, bool):
+        raise SpecError(f"cse must be True or False, got {cse!r}")
+    if source is not None and not isinstance(source, str):
+        raise SpecError(f"source must be a string or None, got {type(source).__name__}")
+    tr = true_rank(mechanism, seed=seed) if rank is None else rank
+    inst = tr.instance
+    if inst.seed != seed or len(tr.limbs) != len(inst.limbs):
+        raise SpecError("the rank result does not belong to this seed")
+    version = symcal_version()
+    if not _VERSION.fullmatch(version):
+        raise SpecError(f"unexpected symcal version string {version!r}")
+
+    printer = _KernelPrinter()
+    parameters, joints, actuated, actuated_columns, passive_columns, slots = [], [], [], [], [], []
+    limbs, kernels = [], []
+    for i, (li, lr) in enumerate(zip(inst.limbs, tr.limbs)):
+        number = i + 1
+        key = _identifier(f"L{number}")
+        params = tuple(Parameter.parse(name) for name in lr.minimal)
+        j0, c0 = len(joints), len(parameters)
+        for j in range(1, li.n + 1):
+            (actuated_columns if j in li.measured else passive_columns).append(len(joints))
+            if j in li.measured:
+                actuated.append(_literal(f"{key}.q{j}"))
+            joints.append(_literal(f"{key}.q{j}"))
+        for p in params:
+            parameters.append(_literal(f"{key}.{p.name}"))
+            slots.append((i, p.index, KINDS.index(p.kind)))
+        kernels.append(_kernel(number, limb_twists(inst, i, params), cse, printer))
+        limbs.append(
+            LimbData(
+                key=key,
+                name_literal=_literal(li.limb.name),
+                joints_literal=_literal(li.limb.joints),
+                kinds_literal=_literal("".join(li.limb.kinds)),
+                n=li.n,
+                actuated_literal=repr(tuple(int(j) for j in li.measured)),
+                actuated=tuple(li.measured),
+                passive=tuple(li.passive),
+                parameters=_limb_parameters(li),
+                mounting=_matrix_literal(li.base),
+                home=tuple(_literal(x) for x in li.home),
+                joint_columns=(j0, len(joints)),
+                parameter_columns=(c0, len(parameters)),
+            )
+        )
+    if sum(6 - k.n_passive for k in kernels) != 6:
+        raise SpecError(f"{mechanism.name!r}: the limbs do not give 6 wrenches of actuation and constraint")
+    functions = sorted(name for names in printer.module_imports.values() for name in names)
+    home_joints = np.concatenate([li.home for li in inst.limbs])
+    return ModuleRecord(
+        version=version,
+        version_literal=_literal(version),
+        template=TEMPLATE,
+        mechanism_literal=_literal(mechanism.name),
+        source_literal=_literal(source),
+        seed=int(inst.seed),
+        cse=cse,
+        parameters=tuple(parameters),
+        joints=tuple(joints),
+        actuated=tuple(actuated),
+        actuated_columns=tuple(actuated_columns),
+        passive_columns=tuple(passive_columns),
+        error_slots=tuple(slots),
+        home_actuated=tuple(_literal(home_joints[k]) for k in actuated_columns),
+        home_joints=tuple(_literal(x) for x in home_joints),
+        home_pose=_matrix_literal(inst.platform),
+        limbs=tuple(limbs),
+        kernels=tuple(kernels),
+        numpy_functions=tuple(_identifier(f) for f in functions),
+        ops=sum(k.ops for k in kernels),
+        ops_unsimplified=sum(k.ops_unsimplified for k in kernels),
+    )
+
+
+def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None) -> str:
+    """Generate a standalone numpy module of the mechanism's identification model.
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+    seed : int
+        Seed of the numeric instance and of the rank measurement
+        (:func:`~symcal.rank.true_rank`).
+    cse : bool
+        Run ``sympy.cse`` on each limb's twists (the expressions are otherwise
+        printed as derived).
+    source : str, optional
+        Where the mechanism came from (catalog name, spec path), for the preamble.
+
+    Returns
+    -------
+    str
+        Python source, deterministic for equal inputs.  Its API:
+        ``PARAMETERS``, ``JOINTS``, ``ACTUATED``, ``HOME_ACTUATED``,
+        ``HOME_JOINTS``, ``HOME_POSE``, ``NOMINAL``,
+        ``forward_kinematics(actuated, errors=None)``,
+        ``identification_matrix(joints)``, ``pose_error(poses, reference)``.
+
+    Raises
+    ------
+    SpecError
+        If ``mechanism`` is not a :class:`Mechanism` or an argument is malformed.
+    """
+    record = module_record(mechanism, seed=seed, cse=cse, source=source)
+    return python_environment().get_template(TEMPLATE).render(module=record)
