@@ -1,0 +1,46 @@
+"""symcal — closed-form geometric error models and exact identifiability for
+calibrating parallel manipulators (screw theory, modified D-H + Hayati β).
+
+The pipeline, one module per step::
+
+    limbs / mechanisms / specs  ->  frames (Eq. 1)  ->  error_model (Eq. 2, §2.2, Eq. 5)
+    ->  wrenches (Eq. 7)  ->  identifiability (Eqs. 13-18)  ->  rank (true rank)
+    ->  emit (LaTeX tables, numeric modules)
+
+>>> import symcal
+>>> a = symcal.analyze_mechanism(symcal.catalog_mechanism("3-RPS"))
+>>> a.non_redundant, a.eq18
+(60, 45)
+"""
+
+from .errors import ContradictionError, GeometryError, SingularError, SpecError, SymcalError
+from .error_model import MinimalModel, minimal_model, serial_check
+from .identifiability import analyze_limb, analyze_mechanism
+from .limbs import Condition, Limb, catalog_limb
+from .mechanisms import Mechanism, catalog_mechanism
+from .parameters import Parameter, all_parameters
+from .screws import Twist, Wrench
+from .specs import load_spec, parse_spec, resolve
+from .wrenches import limb_wrenches
+
+
+def true_rank(*args, **kwargs):
+    """See :func:`symcal.rank.true_rank` (imported lazily: it pulls in numpy work)."""
+    from .rank import true_rank as _tr
+
+    return _tr(*args, **kwargs)
+
+
+def build_report(*args, **kwargs):
+    """See :func:`symcal.report.build_report`."""
+    from .report import build_report as _br
+
+    return _br(*args, **kwargs)
+
+
+__all__ = [
+    "Condition", "ContradictionError", "GeometryError", "Limb", "Mechanism", "MinimalModel", "Parameter",
+    "SingularError", "SpecError", "SymcalError", "Twist", "Wrench", "all_parameters", "analyze_limb",
+    "analyze_mechanism", "build_report", "catalog_limb", "catalog_mechanism", "limb_wrenches", "load_spec",
+    "minimal_model", "parse_spec", "resolve", "serial_check", "true_rank",
+]

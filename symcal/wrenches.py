@@ -17,8 +17,8 @@ constant squared norm is normalised to unit length.
 >>> ws = limb_wrenches(catalog_limb("RPS"))
 >>> [(w.kind, w.screw_type) for w in ws.all]
 [('actuation', 'force'), ('constraint', 'force')]
->>> ws.all[1].coordinates()     # force along w1 through the S centre, in K4
-('0', '1', '0', '0', '0', '0')
+>>> ws.frame, ws.all[0].coordinates()     # force along the leg through the S centre
+(3, ('0', '0', '1', '0', '0', '0'))
 """
 
 from __future__ import annotations
