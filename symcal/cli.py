@@ -68,6 +68,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-cse", action="store_true")
     _add_common(e)
 
+    c = sub.add_parser("calibrate", help="simulated calibration: true errors, pose selection, identification, validation", epilog=EPILOG)
+    c.add_argument("target")
+    c.add_argument("--simulate", action="store_true", help="simulate the measurements (required: no measurement import yet)")
+    c.add_argument("--seed", type=int, default=0, help="instance, true errors, poses and noise (default 0)")
+    c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.add_argument("--model", choices=["minimal", "eq18"], default="minimal", help="truly minimal set or the paper's Eq. 18 set")
+    c.add_argument("--position-only", action="store_true", help="measure the platform point only (no orientation)")
+    c.add_argument("--poses", type=int, default=40, help="measurement poses (default 40)")
+    c.add_argument("--validation", type=int, default=20, help="held-out poses (default 20)")
+    _add_common(c)
+
     lst = sub.add_parser("list", help="list the built-in limbs and mechanisms")
     _add_common(lst)
     return ap
@@ -81,7 +92,8 @@ def _cmd_analyze(args, say):
         raise SymcalError(f"--configs must be between 3 and 500, got {args.configs}")
     target = resolve(args.target)
     rep = build_report(target, rank=not args.no_rank, seed=args.seed, configs=args.configs,
-                       precision="mp" if args.precise else "double", algorithm=args.algorithm, progress=say)
+                       precision="mp" if args.precise else "double", algorithm=args.algorithm, progress=say,
+                       timing=not args.json)
     sys.stderr.flush()
     print(json.dumps(rep, indent=2, ensure_ascii=False) if args.json else format_report(rep), flush=True)
 
@@ -121,6 +133,22 @@ def _cmd_emit(args, say):
     _write(args.output, render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target))
 
 
+def _cmd_calibrate(args, say):
+    from .calibrate import calibrate, format_result
+    from .limbs import Limb
+    from .specs import resolve
+
+    if not args.simulate:
+        raise SymcalError("only --simulate is supported (no measurement import yet)")
+    target = resolve(args.target)
+    if isinstance(target, Limb):
+        raise SymcalError(f"{args.target} is a limb; calibrate needs a mechanism (e.g. 3-RPS or a spec file)")
+    res = calibrate(target, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
+                    position_only=args.position_only, model=args.model, progress=say)
+    sys.stderr.flush()
+    print(json.dumps(res.to_json(), indent=2, ensure_ascii=False) if args.json else format_result(res), flush=True)
+
+
 def _cmd_list(args, say):
     from .limbs import CATALOG
     from .mechanisms import ALIASES, MECHANISMS
@@ -144,7 +172,7 @@ def _write(path: str, text: str):
     print(f"wrote {path}", file=sys.stderr)
 
 
-COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "list": _cmd_list}
+COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "calibrate": _cmd_calibrate, "list": _cmd_list}
 
 
 def main(argv=None) -> int:
@@ -170,6 +198,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("symcal: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
+        if args.debug:
+            raise
+        print(f"symcal: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug and report it)",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -203,7 +203,7 @@ class TrigRing:
         point += [values[x] for x in self.lengths]
         total = mpmath.mpf(0)
         for monom, coeff in p.terms():
-            term = mpmath.mpf(coeff.numerator) / coeff.denominator
+            term = mpmath.mpf(int(coeff.numerator)) / int(coeff.denominator)
             for v, e in zip(point, monom):
                 if e:
                     term *= v ** e

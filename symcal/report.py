@@ -97,12 +97,14 @@ def limb_entry(a: LimbAnalysis, name: str, limb_rank=None) -> dict:
 
 
 def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, configs: int = 20,
-                 precision: str = "double", algorithm: str = "forward", progress=None) -> dict:
+                 precision: str = "double", algorithm: str = "forward", progress=None, timing: bool = False) -> dict:
     """Analyse a mechanism or a lone limb and return the JSON-ready report.
 
     For a mechanism with ``rank=True`` the true rank is measured on the numeric
     instance picked by ``seed`` (:func:`symcal.rank.true_rank`); for a lone limb
-    the rank is the certified serial rank of its chain.
+    the rank is the certified serial rank of its chain.  ``timing=True`` adds the
+    wall time of the rank check (``rank_check.seconds``); it is off by default so
+    that the report is byte-identical across runs.
     """
     say = progress or (lambda msg: None)
     rep = {"symcal_version": symcal_version()}
@@ -149,8 +151,9 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
             "configurations": tr.configs,
             "precision": tr.precision,
             "seed": seed,
-            "seconds": round(tr.seconds, 3),
         }
+        if timing:
+            rep["rank_check"]["seconds"] = round(tr.seconds, 3)
         rep["instance"] = tr.instance.to_json()["instance"]
     return rep
 
@@ -223,7 +226,8 @@ def format_report(rep: dict) -> str:
         gap = f", mp gap {rc['gap_mp']:.1e}" if rc.get("gap_mp") else ""
         lines.append(
             f"rank check: symcal model {c['rank']} vs complete referee {rc['referee_rank']} ({verdict}); "
-            f"singular-value gap {rc['gap']:.1e}{gap}; {rc['configurations']} configurations, seed {rc['seed']}, {rc['seconds']} s"
+            f"singular-value gap {rc['gap']:.1e}{gap}; {rc['configurations']} configurations, seed {rc['seed']}"
+            + (f", {rc['seconds']} s" if "seconds" in rc else "")
         )
         per = ", ".join(f"{e['name']} {e['rank']}" for e in rep["limbs"])
         lines.append(f"per-limb rank: {per}")
