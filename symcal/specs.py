@@ -421,6 +421,9 @@ def resolve(target) -> Mechanism | Limb:
         exists = False
     if exists:
         return load_spec(target)
+    if re.fullmatch(r"[A-Z]{1,10}", target) and not target.startswith("L"):
+        # an ad-hoc joint string such as "RRPR": a generic passive limb (no conditions)
+        return Limb.define(target, name=target)
     raise SpecError(
         _escape(
             f"{_quote(target, 80)}: not a built-in mechanism or limb (built-in: {', '.join(catalog_names())}), "
