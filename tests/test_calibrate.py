@@ -1,0 +1,91 @@
+"""Simulated calibration (symcal.calibrate): identification recovers the true poses."""
+
+import math
+
+import pytest
+
+from symcal.calibrate import calibrate, format_result
+from symcal.cli import main
+from symcal.errors import SpecError
+from symcal.mechanisms import catalog_mechanism
+
+SMALL = {"3-RPS": dict(n_poses=14, n_validation=8), "3-UPS&UP": dict(n_poses=10, n_validation=6)}
+
+
+@pytest.fixture(scope="module")
+def results():
+    out = {}
+    for name, kw in SMALL.items():
+        out[name] = calibrate(catalog_mechanism(name), seed=0, **kw)
+    return out
+
+
+@pytest.fixture(scope="module")
+def rps_eq18():
+    return calibrate(catalog_mechanism("3-RPS"), seed=0, model="eq18", **SMALL["3-RPS"])
+
+
+@pytest.mark.parametrize("name", list(SMALL))
+def test_heldout_accuracy(results, name):
+    r = results[name]
+    assert r.position_rms_after <= 3 * r.position_noise
+    assert r.position_rms_before >= 10 * r.position_rms_after
+    assert r.orientation_rms_after <= 5 * r.orientation_noise
+    assert r.orientation_rms_before >= 10 * r.orientation_rms_after
+    assert r.iterations["coarse"] >= 1 and r.iterations["fine"] >= 1
+    assert math.isfinite(r.condition_number)
+    assert r.observability["greedy"]["O1"] >= r.observability["random"]["O1"]
+
+
+def test_result_json_and_summary(results):
+    r = results["3-RPS"]
+    d = r.to_json()
+    for key in ("position_rms_before", "position_rms_after", "orientation_rms_before", "orientation_rms_after",
+                "position_noise", "orientation_noise", "iterations", "condition_number", "observability",
+                "parameters", "seconds"):
+        assert key in d
+    assert r.n_parameters == 39 and len(d["parameters"]) == 39
+    assert {"name", "identified", "true", "limb"} <= set(d["parameters"][0])
+    assert "held-out position rms" in format_result(r)
+
+
+def test_eq18_is_worse_conditioned(results, rps_eq18):
+    m = results["3-RPS"]
+    assert rps_eq18.n_parameters == 45 and m.n_parameters == 39
+    print(f"condition number 3-RPS: minimal (39) {m.condition_number:.3g}, eq18 (45) {rps_eq18.condition_number:.3g}")
+    assert rps_eq18.condition_number > 1e3 * m.condition_number
+
+
+def test_position_only():
+    r = calibrate(catalog_mechanism("3-RPS"), seed=1, n_poses=16, n_validation=5, position_only=True)
+    assert r.orientation_rms_after is None
+    assert r.position_rms_after <= 3 * r.position_noise
+    assert r.position_rms_before >= 10 * r.position_rms_after
+
+
+@pytest.mark.parametrize(
+    "kw, text",
+    [
+        (dict(noise_position=-1e-5), "noise_position"),
+        (dict(noise_orientation=float("nan")), "noise_orientation"),
+        (dict(n_poses=3), "n_poses"),
+        (dict(model="full"), "unknown model"),
+        (dict(pose_selection="best"), "pose_selection"),
+    ],
+)
+def test_bad_input(kw, text):
+    with pytest.raises(SpecError) as exc:
+        calibrate(catalog_mechanism("3-RPS"), **kw)
+    msg = str(exc.value)
+    assert text in msg and "\n" not in msg
+
+
+def test_cli_requires_simulate(capsys):
+    assert main(["calibrate", "3-RPS"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "symcal: error: only --simulate is supported (no measurement import yet)"
+    with pytest.raises(SystemExit) as ex:
+        main(["calibrate", "3-RPS", "--simulate", "--model", "full"])
+    assert ex.value.code == 2
+    assert main(["calibrate", "3-RPS", "--simulate", "--poses", "2"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 2
