@@ -6,7 +6,6 @@ from __future__ import annotations
 import builtins
 import importlib.util
 import os
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -66,15 +65,7 @@ def test_outputs_are_byte_identical_across_hash_seeds(tmp_path):
     for key in commands:
         a, b = runs[key, "1"], runs[key, "4242"]
         assert a, key
-        if key == "analyze":  # the report carries the rank's wall-clock time; everything else must match
-            a, b = _mask_seconds(a), _mask_seconds(b)
         assert a == b, f"{key}: output differs between PYTHONHASHSEED=1 and 4242"
-
-
-def _mask_seconds(raw: bytes) -> bytes:
-    masked, count = re.subn(rb'"seconds": [0-9.eE+-]+', b'"seconds": <masked>', raw)
-    assert count == 1
-    return masked
 
 
 def test_analyze_json_is_byte_identical_unmasked(tmp_path):
