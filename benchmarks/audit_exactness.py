@@ -184,18 +184,17 @@ def audit_limb(args):
             counts["dependency vectors"] += 1
             for i, v in enumerate(pts):
                 cvals = [ev(c, v) for c in b]
+                # a null vector is defined up to scale: normalise it (max |c_j| = 1) at this
+                # point, then require the strict absolute bound
+                big = max(abs(x) for x in cvals)
+                if big == 0:
+                    continue
+                cvals = [x / big for x in cvals]
                 comb = [mpmath.fsum(cvals[ci] * XI[ci][i][r] for ci in range(len(cols))) for r in range(6)]
-                # scale: the same sum with absolute values, so that 50-digit rounding of large
-                # terms is not mistaken for a non-zero (an absolute 1e-40 is reported too)
-                scale = max(mpmath.fsum(abs(W[i][k][r] * cvals[ci] * XI[ci][i][r])
-                                        for ci in range(len(cols)) for r in range(6)) for k in range(len(ws)))
                 m = max(abs(dot(W[i][k], comb)) for k in range(len(ws)))
                 counts["dependency checks"] += 1
                 if m >= ZERO_TOL:
-                    counts["dependency abs>=1e-40 (rounding)"] += 1
-                if m >= ZERO_TOL * max(1, scale):
-                    bad.append(f"{label}: dependency vector {b_i} does work {mpmath.nstr(m, 5)} "
-                               f"(term scale {mpmath.nstr(scale, 5)})")
+                    bad.append(f"{label}: dependency vector {b_i} does work {mpmath.nstr(m, 5)}")
                     break
             if all(all(abs(ev(c, v)) < ZERO_TOL for c in b) for v in pts[:1]):
                 bad.append(f"{label}: dependency vector {b_i} is zero at a random point")
@@ -240,8 +239,7 @@ def main(argv=None):
               "dependency vectors"):
         print(f"  {k:<22} {total[k]:>7}")
     print(f"  decisions audited      {decisions:>7}   (dependency point checks {total['dependency checks']})")
-    print(f"  dependency checks with |value| >= 1e-40 but < 1e-40 x term scale (50-digit rounding): "
-          f"{total['dependency abs>=1e-40 (rounding)']}")
+
     print(f"  disagreements          {len(bad):>7}")
     for line in bad[:20]:
         print("  DISAGREE " + line)
