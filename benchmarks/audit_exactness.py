@@ -74,25 +74,8 @@ def _point(R, rng, mpmath):
 
 
 def evaluate(R, p, values, mpmath):
-    """``R.evaluate(p, values)``; falls back to the same sum with the coefficients
-    converted to int when TrigRing.evaluate fails on python-flint coefficients
-    (``mpmath.mpf(fmpz)`` raises TypeError: a symcal bug, see the report)."""
-    try:
-        return R.evaluate(p, values)
-    except TypeError:
-        pass
-    point = []
-    for x in R.angles:
-        point += [mpmath.sin(values[x]), mpmath.cos(values[x])]
-    point += [values[x] for x in R.lengths]
-    total = mpmath.mpf(0)
-    for monom, coeff in p.terms():
-        term = mpmath.mpf(int(coeff.numerator)) / int(coeff.denominator)
-        for v, e in zip(point, monom):
-            if e:
-                term *= v ** e
-        total += term
-    return total
+    """``R.evaluate(p, values)`` in the current mpmath precision."""
+    return R.evaluate(p, values)
 
 
 def audit_limb(args):
