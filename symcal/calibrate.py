@@ -43,7 +43,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import SingularError, SpecError, SymcalError
+from .errors import SingularError, SpecError
 from .identification import (
     _complement,
     _error_twist,
@@ -144,7 +144,7 @@ def _jacobian(inst, qs, cols, errs) -> np.ndarray:
     the deviations ``errs``, with the frames of the deviated geometry."""
     frames = [_limb_frames(li, q, e, _FLOAT) for li, q, e in zip(inst.limbs, qs, errs)]
     c = frames[0][-1][:3, 3]
-    Ws, Es = [], []
+    Ws = []
     for li, F in zip(inst.limbs, frames):
         Jp = np.array([_joint_twist(F, li.limb.kinds[j - 1], j, c) for j in li.passive], dtype=float)
         Jp = Jp.T if Jp.size else np.zeros((6, 0))

@@ -23,8 +23,7 @@ False
 
 from __future__ import annotations
 
-from functools import reduce as _fold
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import flint
 import sympy as sp

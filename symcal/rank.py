@@ -29,13 +29,11 @@ mechanism can make.  This module measures the truth on a numeric instance:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
-import numpy as np
 import sympy as sp
 
-from .errors import SymcalError
 from .exact import nullspace
 from .frames import local_frames
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
@@ -131,7 +129,6 @@ def limb_dependencies(limb: Limb) -> tuple:
     L = local_frames(limb)
     R = L.ring
     ws = a.wrenches.all
-    joint_gens = {i for i, g in enumerate(R.ring.gens) if str(g).lstrip("sc_").startswith("q") or str(g).startswith("q")}
     names = [str(g) for g in R.ring.gens]
     joint_idx = [i for i, nm in enumerate(names) if nm in {f"s_q{j}" for j in range(1, limb.n + 1)}
                  | {f"c_q{j}" for j in range(1, limb.n + 1)} | {f"q{j}" for j in range(1, limb.n + 1)}]

@@ -1,14 +1,12 @@
 """Issue 2: the paper's minimal serial models come out of the code, and symcal
 certifies (and where needed repairs) them, checked against an independent referee."""
 
-import numpy as np
 import pytest
-import sympy as sp
 
 from symcal.error_model import minimal_model, serial_check
 from symcal.frames import local_frames
 from symcal.limbs import Limb, catalog_limb
-from symcal.parameters import Parameter, all_parameters
+from symcal.parameters import Parameter
 
 P = Parameter.parse
 
