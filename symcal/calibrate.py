@@ -51,7 +51,7 @@ from .identification import (
     W_COND_MAX,
     minimal_selection,
 )
-from .instance import _limb_frames, _FLOAT, build_instance, parallel_fk, sample_configurations
+from .instance import _FLOAT, _limb_frames, _rotation, build_instance, parallel_fk, sample_configurations
 from .mechanisms import Mechanism
 from .parameters import Parameter, all_parameters
 
@@ -128,15 +128,6 @@ def _rotvec(R) -> np.ndarray:
 def _pose_error(T_meas, T_pred) -> np.ndarray:
     """``(p_meas − p_pred; log(R_meas R_predᵀ))``."""
     return np.r_[T_meas[:3, 3] - T_pred[:3, 3], _rotvec(T_meas[:3, :3] @ T_pred[:3, :3].T)]
-
-
-def _rot(w) -> np.ndarray:
-    t = np.linalg.norm(w)
-    if t < 1e-300:
-        return np.eye(3)
-    k = w / t
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(t) * K + (1 - math.cos(t)) * (K @ K)
 
 
 def _jacobian(inst, qs, cols, errs) -> np.ndarray:
@@ -397,7 +388,7 @@ def calibrate(
         for T in Ts:
             Tm = T.copy()
             Tm[:3, 3] = T[:3, 3] + rng.normal(scale=sp_, size=3)
-            Tm[:3, :3] = _rot(rng.normal(scale=so_, size=3)) @ T[:3, :3]
+            Tm[:3, :3] = _rotation(rng.normal(scale=so_, size=3)) @ T[:3, :3]
             out.append(Tm)
         return out
 
