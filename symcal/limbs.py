@@ -187,7 +187,7 @@ class Limb:
         def fix(pname: str, value, why: str):
             if pname in fixed and sp.simplify(fixed[pname] - value) != 0:
                 raise ContradictionError(
-                    f"{pname} = {_show(value)} ({why}) contradicts {pname} = {_show(fixed[pname])} ({fixed_by[pname]})"
+                    f"{pname} = {show_value(value)} ({why}) contradicts {pname} = {show_value(fixed[pname])} ({fixed_by[pname]})"
                 )
             if pname not in fixed:
                 fixed[pname], fixed_by[pname] = value, why
@@ -237,7 +237,7 @@ class Limb:
                     ok = sp.cos(fixed[f"alpha{cond.i}"]) == 0 if cond.kind == "perp" else sp.cos(fixed[f"alpha{cond.i}"]) == 1
                     if not ok:
                         raise ContradictionError(
-                            f"nominal alpha{cond.i} = {_show(fixed[f'alpha{cond.i}'])} contradicts '{cond}'"
+                            f"nominal alpha{cond.i} = {show_value(fixed[f'alpha{cond.i}'])} contradicts '{cond}'"
                         )
                     continue
                 fix(f"alpha{cond.i}", v, str(cond))
@@ -334,7 +334,8 @@ def _nominal_parameters(n: int) -> list[Parameter]:
     return ps + [Parameter("theta", n + 1), Parameter("d", n + 1)]
 
 
-def _show(v) -> str:
+def show_value(v) -> str:
+    """A nominal value as people read it: angles in degrees (``90 deg``), lengths as numbers."""
     if isinstance(v, sp.Expr) and v.has(sp.pi):
         return f"{sp.nsimplify(v * 180 / sp.pi)} deg"
     return str(v)

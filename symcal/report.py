@@ -15,7 +15,7 @@ from importlib.metadata import PackageNotFoundError, version
 import sympy as sp
 
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
-from .limbs import Limb
+from .limbs import Limb, show_value
 from .mechanisms import Mechanism
 
 
@@ -36,12 +36,6 @@ def _readable(expr) -> str:
     return str(expr)
 
 
-def _show_value(v) -> str:
-    if isinstance(v, sp.Expr) and v.has(sp.pi):
-        return f"{sp.nsimplify(v * 180 / sp.pi)} deg"
-    return str(v)
-
-
 def limb_entry(a: LimbAnalysis, name: str, limb_rank=None) -> dict:
     """The report entry of one limb (Eq. 5 model, wrenches, Eq. 13 test, checks)."""
     l, m, c = a.limb, a.model, a.check
@@ -55,7 +49,7 @@ def limb_entry(a: LimbAnalysis, name: str, limb_rank=None) -> dict:
         "encoder_offset": m.actuated_offset.name if m.actuated_offset else None,
         "structural": _names(m.structural),
         "conditions": [str(x) for x in l.conditions],
-        "nominal_fixed": {k: {"value": _show_value(v), "by": l.fixed_by[k]} for k, v in l.fixed_items},
+        "nominal_fixed": {k: {"value": show_value(v), "by": l.fixed_by[k]} for k, v in l.fixed_items},
         "nominal_symbolic": list(l.free_nominal),
         "encoder_offsets": _names(m.encoder_offsets),
         "redundant": {p.name: why for p, why in m.redundant},
