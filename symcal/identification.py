@@ -645,6 +645,7 @@ def stacked_rank(
     precision: str = "double",
     dps: int = 50,
     rtol: float | None = None,
+    stacked: tuple | None = None,
 ) -> RankReport:
     """Rank of the identification matrix stacked over configurations.
 
@@ -666,6 +667,9 @@ def stacked_rank(
     rtol : float, optional
         Relative rank threshold; default :data:`RTOL_DOUBLE` (1e-8) in double,
         ``10^(-dps/2)`` in mp.
+    stacked : tuple, optional
+        The output of :func:`stacked_matrix` for the same arguments, to reuse it
+        (double precision only) instead of stacking again.
 
     Returns
     -------
@@ -678,7 +682,7 @@ def stacked_rank(
         raise SpecError(f"unknown precision {precision!r}; use 'double' or 'mp'")
     if precision == "double":
         rt = RTOL_DOUBLE if rtol is None else float(rtol)
-        A, labels, slices, projections = stacked_matrix(instance, samples, params, model)
+        A, labels, slices, projections = stacked or stacked_matrix(instance, samples, params, model)
         s = np.linalg.svd(A, compute_uv=False)
         r, gap = _rank_of(s, rt)
         if projections is None:

@@ -221,14 +221,15 @@ def true_rank(
     samples = sample_configurations(inst, configs, seed=seed)
     params = [list(model_columns(a)) for a in analysis.limbs]
     say("model (a): symcal's minimal model")
-    rep_a = stacked_rank(inst, samples, params, model="mdh")
+    stacked = stacked_matrix(inst, samples, params, model="mdh")
+    rep_a = stacked_rank(inst, samples, params, model="mdh", stacked=stacked)
     say("model (b): complete POE referee")
     rep_b = stacked_rank(inst, samples, None, model="referee")
     gap_mp = None
     if precision == "mp":
         say("high-precision singular values (mpmath, 50 digits)")
         gap_mp = stacked_rank(inst, samples, params, model="mdh", precision="mp").gap
-    A, labels, slices, projections = stacked_matrix(inst, samples, params, model="mdh")
+    projections = stacked[3]
     limbs = []
     for i, a in enumerate(analysis.limbs):
         limb_name = mechanism.limbs[i].name
@@ -243,7 +244,7 @@ def true_rank(
         exact_rank = None
         deps = []
         if exact_dependencies:
-            _, basis, rk = limb_dependencies(a.limb)
+            _, basis, _ = limb_dependencies(a.limb)
             exact_rank = len(cols) - len(basis)
         for p in dropped:
             if p not in passing:
