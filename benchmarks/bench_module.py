@@ -39,7 +39,7 @@ import sympy as sp
 
 from symcal.emit.environment import python_environment
 from symcal.emit.module import TEMPLATE, limb_twists, module_record, render_module
-from symcal.instance import sample_configurations
+from symcal.sampling import sample_configurations
 from symcal.mechanisms import catalog_mechanism
 from symcal.parameters import Parameter
 from symcal.rank import true_rank

@@ -134,7 +134,7 @@ def _cmd_emit(args, say):
 
 
 def _cmd_calibrate(args, say):
-    from .calibrate import calibrate, format_result
+    from .calibration import calibrate, format_result
     from .limbs import Limb
     from .specs import resolve
 

@@ -15,7 +15,7 @@ platform reference point ``P``, base coordinates, ``(linear; angular)``):
     (:func:`identification_matrix`).
 
 (b) **referee** (:class:`Referee`), written independently of MDH and of (a):
-    reads only :meth:`~symcal.instance.Instance.to_json` (the joint lines at
+    reads only :meth:`~symcal.geometry.Instance.to_json` (the joint lines at
     home), builds a product-of-exponentials model, puts a complete redundant
     6-parameter error twist on every link (before joint 1, between all joints,
     after joint n: ``6(n+1)`` per limb) and eliminates the passive joint
@@ -32,7 +32,8 @@ mpmath (through the Gram matrix and ``mp.eigsy``), where the gap is decisive.
 preference order and regroups every dropped column onto the kept ones.
 
 >>> from symcal.mechanisms import catalog_mechanism
->>> from symcal.instance import build_instance, sample_configurations
+>>> from symcal.geometry import build_instance
+>>> from symcal.sampling import sample_configurations
 >>> inst = build_instance(catalog_mechanism("3-PRS"), seed=0)
 >>> S = sample_configurations(inst, 12, seed=1)
 >>> rep = stacked_rank(inst, S)
@@ -51,18 +52,17 @@ import mpmath
 import numpy as np
 
 from .errors import GeometryError, SingularError, SpecError
-from .instance import (
+from .geometry import (
+    FLOAT,
     Instance,
-    _check_joint_vector,
-    _check_limb_index,
-    _check_q,
-    _limb_frames,
-    _FLOAT,
-    _MP,
-    closure_residual,
+    MPBackend,
+    check_configuration,
+    check_joint_vector,
+    check_limb_index,
+    limb_frames,
     mp_instance,
-    refine_configuration,
 )
+from .kinematics import closure_residual, refine_configuration
 from .parameters import Parameter, all_parameters
 
 #: A limb whose passive joint twists have σ_min/σ_max below this is singular.
@@ -94,7 +94,7 @@ def _free(s):
     return np.concatenate([s, s * 0])
 
 
-def _error_twist(F, p: Parameter, c):
+def error_twist(F, p: Parameter, c):
     """Unit error twist of Eq. (2) of parameter ``p`` from the frame poses ``F``."""
     j = p.index
     if p.kind == "theta":
@@ -108,7 +108,7 @@ def _error_twist(F, p: Parameter, c):
     return _line(F[j + 1][:3, 3], F[j + 1][:3, 1], c)
 
 
-def _joint_twist(F, kind: str, j: int, c):
+def joint_twist(F, kind: str, j: int, c):
     return _line(F[j][:3, 3], F[j][:3, 2], c) if kind == "R" else _free(F[j][:3, 2])
 
 
@@ -165,11 +165,11 @@ def joint_twists(instance: Instance, i: int, q, about=None) -> np.ndarray:
         Column ``j−1``: ``(r_j × w_j; w_j)`` about the point for a revolute joint,
         ``(w_j; 0)`` for a prismatic one, base coordinates.
     """
-    li = _check_limb_index(instance, i)
-    qv = _check_joint_vector(li, q)
-    F = _limb_frames(li, qv, {}, _FLOAT)
+    li = check_limb_index(instance, i)
+    qv = check_joint_vector(li, q)
+    F = limb_frames(li, qv, {}, FLOAT)
     c = F[-1][:3, 3] if about is None else _point(about)
-    return np.array([_joint_twist(F, li.limb.kinds[j - 1], j, c) for j in range(1, li.n + 1)]).T
+    return np.array([joint_twist(F, li.limb.kinds[j - 1], j, c) for j in range(1, li.n + 1)]).T
 
 
 def limb_error_twists(instance: Instance, i: int, q, params=None, about=None) -> np.ndarray:
@@ -195,14 +195,14 @@ def limb_error_twists(instance: Instance, i: int, q, params=None, about=None) ->
     -------
     ndarray, shape (6, len(params))
     """
-    li = _check_limb_index(instance, i)
-    qv = _check_joint_vector(li, q)
+    li = check_limb_index(instance, i)
+    qv = check_joint_vector(li, q)
     ps = _check_param_list(li, params)
-    F = _limb_frames(li, qv, {}, _FLOAT)
+    F = limb_frames(li, qv, {}, FLOAT)
     c = F[-1][:3, 3] if about is None else _point(about)
     if not ps:
         return np.zeros((6, 0))
-    return np.array([_error_twist(F, p, c) for p in ps]).T
+    return np.array([error_twist(F, p, c) for p in ps]).T
 
 
 @dataclass
@@ -229,7 +229,7 @@ class IdentificationBlocks:
     columns: list
 
 
-def _complement(Jp, name: str, bk):
+def wrench_complement(Jp, name: str, bk):
     """Orthonormal basis of the complement of ``span(Jp)`` (6 × (6 − k))."""
     k = Jp.shape[1]
     if bk.kind == "float":
@@ -249,15 +249,15 @@ def _complement(Jp, name: str, bk):
 
 def _mdh_blocks(inst: Instance, qs, params, bk, c=None):
     """(W, [Λ_i], G) at one configuration for backend ``bk``."""
-    frames = [_limb_frames(li, q, {}, bk) for li, q in zip(inst.limbs, qs)]
+    frames = [limb_frames(li, q, {}, bk) for li, q in zip(inst.limbs, qs)]
     if c is None:
         c = frames[0][-1][:3, 3]
     Ws, Ls = [], []
     for li, F, ps in zip(inst.limbs, frames, params):
-        Jp = np.array([_joint_twist(F, li.limb.kinds[j - 1], j, c) for j in li.passive], dtype=object if bk.kind == "mp" else float)
+        Jp = np.array([joint_twist(F, li.limb.kinds[j - 1], j, c) for j in li.passive], dtype=object if bk.kind == "mp" else float)
         Jp = Jp.T if Jp.size else np.zeros((6, 0), dtype=Jp.dtype)
-        Wi = _complement(Jp, li.limb.name, bk)
-        E = np.array([_error_twist(F, p, c) for p in ps], dtype=Wi.dtype).T if ps else np.zeros((6, 0), dtype=Wi.dtype)
+        Wi = wrench_complement(Jp, li.limb.name, bk)
+        E = np.array([error_twist(F, p, c) for p in ps], dtype=Wi.dtype).T if ps else np.zeros((6, 0), dtype=Wi.dtype)
         Ws.append(Wi)
         Ls.append(Wi.T @ E if ps else np.zeros((Wi.shape[1], 0), dtype=Wi.dtype))
     W = np.hstack(Ws)
@@ -313,12 +313,12 @@ def identification_matrix(instance: Instance, q, params=None, return_blocks: boo
         If a limb's passive twists are dependent or ``W`` is ill-conditioned
         (cond > :data:`W_COND_MAX`).
     """
-    qs = _check_q(instance, q)
+    qs = check_configuration(instance, q)
     ps = _check_params(instance, params)
     res = closure_residual(instance, qs)
     if res > CLOSURE_TOL:
         raise GeometryError(f"{instance.name}: the configuration does not close (residual {res:.3g})")
-    W, Ls, G = _mdh_blocks(instance, qs, ps, _FLOAT)
+    W, Ls, G = _mdh_blocks(instance, qs, ps, FLOAT)
     if not return_blocks:
         return G
     cols = [(i, p) for i, pl in enumerate(ps) for p in pl]
@@ -553,7 +553,7 @@ def stacked_matrix(instance: Instance, samples, params=None, model: str = "mdh")
     ----------
     instance : Instance
     samples : list of ndarray, shape (K, n_i) each
-        :func:`~symcal.instance.sample_configurations` output.
+        :func:`~symcal.sampling.sample_configurations` output.
     params : sequence of parameter lists, optional
         Model "mdh" only; default all ``5n_i + 7`` per limb.
     model : {"mdh", "referee"}
@@ -626,7 +626,7 @@ def _mp_stack(instance: Instance, configs, params, dps: int):
     """Refine every configuration at ``dps`` digits and build G and Λ_i in mpmath."""
     with mpmath.workdps(dps):
         mi = mp_instance(instance)
-        bk = _MP()
+        bk = MPBackend()
         rows, lams = [], [[] for _ in instance.limbs]
         for q in configs:
             qm, Pm = refine_configuration(instance, q, dps, mi)
@@ -653,7 +653,7 @@ def stacked_rank(
     ----------
     instance : Instance
     samples : list of ndarray, shape (K, n_i) each
-        :func:`~symcal.instance.sample_configurations` output.
+        :func:`~symcal.sampling.sample_configurations` output.
     params : sequence of parameter lists, optional
         Columns per limb (model "mdh"); default all ``5n_i + 7``.
     model : {"mdh", "referee"}

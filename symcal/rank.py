@@ -38,7 +38,8 @@ from .exact import nullspace
 from .frames import local_frames
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from .identification import minimal_selection, stacked_matrix, stacked_rank
-from .instance import build_instance, sample_configurations
+from .geometry import build_instance
+from .sampling import sample_configurations
 from .limbs import Limb
 from .mechanisms import Mechanism
 from .parameters import Parameter
@@ -201,7 +202,7 @@ def true_rank(
     ----------
     mechanism : Mechanism
     seed : int
-        Picks the numeric instance (:func:`~symcal.instance.build_instance`) and
+        Picks the numeric instance (:func:`~symcal.geometry.build_instance`) and
         the sampled configurations.
     configs : int
         Number of sampled configurations (each contributes 6 rows).

@@ -1,10 +1,10 @@
-"""Simulated calibration (symcal.calibrate): identification recovers the true poses."""
+"""Simulated calibration (symcal.calibration): identification recovers the true poses."""
 
 import math
 
 import pytest
 
-from symcal.calibrate import calibrate, format_result
+from symcal.calibration import calibrate, format_result
 from symcal.cli import main
 from symcal.errors import SpecError
 from symcal.mechanisms import catalog_mechanism

@@ -159,7 +159,8 @@ def test_paper_model_is_already_minimal_elsewhere(name):
 def test_certified_model_against_the_independent_referee(name):
     """Numeric, independent path: POE referee with 6 errors on every link."""
     from symcal.identification import stacked_rank
-    from symcal.instance import build_instance, sample_configurations
+    from symcal.geometry import build_instance
+    from symcal.sampling import sample_configurations
 
     limb = SERIAL[name]
     inst = build_instance(limb, seed=1)

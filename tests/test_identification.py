@@ -15,7 +15,9 @@ from symcal.identification import (
     stacked_matrix,
     stacked_rank,
 )
-from symcal.instance import build_instance, configuration, limb_fk, parallel_fk, sample_configurations
+from symcal.geometry import build_instance
+from symcal.kinematics import limb_fk, parallel_fk
+from symcal.sampling import configuration, sample_configurations
 from symcal.limbs import Limb, catalog_limb
 from symcal.mechanisms import catalog_mechanism
 from symcal.parameters import Parameter, all_parameters

@@ -7,21 +7,9 @@ import numpy as np
 import pytest
 
 from symcal.errors import SingularError, SpecError
-from symcal.instance import (
-    ANGLE_BANDS_DEG,
-    COND_MAX,
-    LENGTH_RANGE,
-    PRISMATIC_HOME,
-    build_instance,
-    closure_condition,
-    closure_residual,
-    configuration,
-    limb_fk,
-    mp_instance,
-    parallel_fk,
-    refine_configuration,
-    sample_configurations,
-)
+from symcal.geometry import ANGLE_BANDS_DEG, LENGTH_RANGE, PRISMATIC_HOME, build_instance, mp_instance
+from symcal.kinematics import closure_condition, closure_residual, limb_fk, parallel_fk, refine_configuration
+from symcal.sampling import COND_MAX, configuration, sample_configurations
 from symcal.limbs import Limb, catalog_limb
 from symcal.mechanisms import catalog_mechanism
 from symcal.parameters import Parameter
@@ -191,9 +179,8 @@ def test_refine_configuration_high_precision(instances):
     q = configuration(sample_configurations(inst, 1, seed=5), 0)
     qm, Pm = refine_configuration(inst, q, dps=40)
     assert all(abs(float(a) - b) < 1e-11 for qi, qf in zip(qm, q) for a, b in zip(qi, qf))
-    from symcal.instance import _MP, _system  # residual at 40 digits
+    from symcal.geometry import MPBackend  # residual at 40 digits
 
     with mpmath.workdps(40):
         mi = mp_instance(inst)
-        r, _, _ = _system(mi, qm, Pm, [{} for _ in mi.limbs], _MP(), jacobian=False)
-        assert max(abs(x) for x in r) < mpmath.mpf(10) ** -34
+        assert closure_residual(mi, qm, backend=MPBackend()) < mpmath.mpf(10) ** -34

@@ -23,7 +23,8 @@ import pytest
 
 from symcal.emit.module import render_module
 from symcal.identification import identification_matrix as symcal_identification_matrix
-from symcal.instance import build_instance, sample_configurations
+from symcal.geometry import build_instance
+from symcal.sampling import sample_configurations
 from symcal.mechanisms import catalog_mechanism
 from symcal.parameters import Parameter
 from symcal.specs import parse_spec

@@ -6,7 +6,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from symcal.identification import stacked_rank
-from symcal.instance import build_instance, sample_configurations
+from symcal.geometry import build_instance
+from symcal.sampling import sample_configurations
 from symcal.limbs import Limb
 from symcal.mechanisms import Mechanism, catalog_mechanism
 from symcal.rank import limb_dependencies, true_rank

@@ -36,7 +36,7 @@ from sympy.printing.numpy import NumPyPrinter
 
 from ..errors import SpecError
 from ..frames import joint_symbol, link_transforms
-from ..instance import Instance
+from ..geometry import Instance
 from ..mechanisms import Mechanism
 from ..parameters import KINDS, Parameter
 from ..rank import true_rank
@@ -116,7 +116,7 @@ def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
     Parameters
     ----------
     instance : Instance
-        Numeric instance (:func:`~symcal.instance.build_instance`); its nominal
+        Numeric instance (:func:`~symcal.geometry.build_instance`); its nominal
         values and mounting transform are substituted as floats.
     i : int
         Limb index (0-based).

@@ -1,14 +1,14 @@
 """Simulated kinematic calibration of a parallel mechanism.
 
 :func:`calibrate` runs a complete closed-loop calibration study on a seeded
-numeric instance (:func:`~symcal.instance.build_instance`):
+numeric instance (:func:`~symcal.geometry.build_instance`):
 
 1. a "true" mechanism is drawn: the instance plus random deviations on the
    *complete* MDH+β parameter set of every limb (every ``θ, d, a, α, β`` incl.
    β and the passive joints' offsets) — encoder offsets up to
    :data:`OFFSET_LENGTH` / :data:`OFFSET_ANGLE`, structural errors of
    :data:`STRUCT_LENGTH` and :data:`STRUCT_ANGLE`;
-2. candidate poses are sampled (:func:`~symcal.instance.sample_configurations`,
+2. candidate poses are sampled (:func:`~symcal.sampling.sample_configurations`,
    a pool of ``3 n_poses``) and ``n_poses`` measurement poses are chosen greedily
    (D-optimal: maximize ``log det`` of the weighted, column-scaled information
    matrix) or at random; the observability indices of both choices are reported;
@@ -44,14 +44,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .errors import SingularError, SpecError
-from .identification import (
-    _complement,
-    _error_twist,
-    _joint_twist,
-    W_COND_MAX,
-    minimal_selection,
-)
-from .instance import _FLOAT, _limb_frames, _rotation, build_instance, parallel_fk, sample_configurations
+from .geometry import FLOAT, build_instance, limb_frames, rotation_from_vector
+from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
+from .kinematics import parallel_fk
+from .sampling import sample_configurations
 from .mechanisms import Mechanism
 from .parameters import Parameter, all_parameters
 
@@ -133,13 +129,13 @@ def _pose_error(T_meas, T_pred) -> np.ndarray:
 def _jacobian(inst, qs, cols, errs) -> np.ndarray:
     """Eq. (8) identification matrix (6 × len(cols)) at a configuration closed under
     the deviations ``errs``, with the frames of the deviated geometry."""
-    frames = [_limb_frames(li, q, e, _FLOAT) for li, q, e in zip(inst.limbs, qs, errs)]
+    frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errs)]
     c = frames[0][-1][:3, 3]
     Ws = []
     for li, F in zip(inst.limbs, frames):
-        Jp = np.array([_joint_twist(F, li.limb.kinds[j - 1], j, c) for j in li.passive], dtype=float)
+        Jp = np.array([joint_twist(F, li.limb.kinds[j - 1], j, c) for j in li.passive], dtype=float)
         Jp = Jp.T if Jp.size else np.zeros((6, 0))
-        Ws.append(_complement(Jp, li.limb.name, _FLOAT))
+        Ws.append(wrench_complement(Jp, li.limb.name, FLOAT))
     W = np.hstack(Ws)
     cw = np.linalg.cond(W)
     if not np.isfinite(cw) or cw > W_COND_MAX:
@@ -147,7 +143,7 @@ def _jacobian(inst, qs, cols, errs) -> np.ndarray:
     off = np.cumsum([0] + [w.shape[1] for w in Ws])
     Lam = np.zeros((6, len(cols)))
     for k, (i, p) in enumerate(cols):
-        Lam[off[i]: off[i + 1], k] = Ws[i].T @ _error_twist(frames[i], p, c)
+        Lam[off[i]: off[i + 1], k] = Ws[i].T @ error_twist(frames[i], p, c)
     return np.linalg.solve(W.T, Lam)
 
 
@@ -388,7 +384,7 @@ def calibrate(
         for T in Ts:
             Tm = T.copy()
             Tm[:3, 3] = T[:3, 3] + rng.normal(scale=sp_, size=3)
-            Tm[:3, :3] = _rotation(rng.normal(scale=so_, size=3)) @ T[:3, :3]
+            Tm[:3, :3] = rotation_from_vector(rng.normal(scale=so_, size=3)) @ T[:3, :3]
             out.append(Tm)
         return out
 
