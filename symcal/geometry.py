@@ -114,6 +114,12 @@ class Instance:
     seed : int
     mechanism : Mechanism or None
         None for a serial instance (one limb, every joint measured, no closure).
+    home_reading : ndarray, shape (n_measured,), or None
+        The actuated *readings* at home.  A reading is what the machine's encoder
+        reports: ``reading = q_j − q_j(home) + home_reading`` for every measured
+        joint ``j`` (:meth:`readings`, :meth:`measured_from_readings`).  ``None``
+        means the home joint values themselves, so that a reading *is* the MDH
+        joint variable (the convention of random instances).
     """
 
     name: str
@@ -121,6 +127,26 @@ class Instance:
     platform: np.ndarray
     seed: int
     mechanism: Mechanism | None
+    home_reading: np.ndarray | None = None
+
+    @property
+    def home_readings(self) -> np.ndarray:
+        """Readings at home, shape ``(n_measured,)`` (see ``home_reading``)."""
+        if self.home_reading is None:
+            return self.measured_values(self.home)
+        return np.array(self.home_reading, dtype=float).reshape(-1)
+
+    def readings(self, q: Sequence) -> np.ndarray:
+        """Actuated readings of configuration ``q``, shape ``(n_measured,)``:
+        ``q_measured − q_measured(home) + home_readings``."""
+        return self.measured_values(q) - self.measured_values(self.home) + self.home_readings
+
+    def measured_from_readings(self, readings) -> np.ndarray:
+        """Measured joint values (MDH variables) from actuated readings, shape ``(..., n_measured)``."""
+        r = np.asarray(readings, dtype=float)
+        if r.shape[-1:] != (self.n_measured,):
+            raise SpecError(f"{self.name}: expected {self.n_measured} readings per configuration, got shape {r.shape}")
+        return r - self.home_readings + self.measured_values(self.home)
 
     @property
     def serial(self) -> bool:
@@ -547,7 +573,8 @@ def mp_instance(instance: Instance) -> Instance:
     lis = tuple(
         LimbInstance(li.limb, li.nominal, li.exact, _mp_pose(li.base), li.home, li.measured) for li in instance.limbs
     )
-    return Instance(instance.name, lis, _mp_pose(instance.platform), instance.seed, instance.mechanism)
+    return Instance(instance.name, lis, _mp_pose(instance.platform), instance.seed, instance.mechanism,
+                    instance.home_reading)
 
 
 
