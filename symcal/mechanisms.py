@@ -16,7 +16,7 @@ equal the number of actuated limbs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import SpecError
 from .limbs import CATALOG, Limb, catalog_limb
@@ -24,10 +24,18 @@ from .limbs import CATALOG, Limb, catalog_limb
 
 @dataclass(frozen=True)
 class Mechanism:
-    """An immutable parallel mechanism: a name and its limbs in report order."""
+    """An immutable parallel mechanism: a name and its limbs in report order.
+
+    ``geometry`` is the numeric nominal geometry of a real machine
+    (:class:`symcal.geometry.GivenGeometry`, from a spec's ``axes`` or compact
+    form), or None.  It is not part of the identity: equality and hashing, and
+    so every cached exact analysis, depend only on the name and the limb
+    definitions.  :func:`symcal.geometry.build_instance` uses it when present.
+    """
 
     name: str
     limbs: tuple
+    geometry: object = field(default=None, compare=False, repr=False)
 
     @classmethod
     def define(cls, name: str, limbs, *, source: str = "") -> "Mechanism":

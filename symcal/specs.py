@@ -34,6 +34,13 @@ Limb keys:
     Repetitions of the limb (1..12) and its name.  Limbs of the mechanism are
     named ``L{k}:{name}``, numbered across the whole mechanism.
 
+The nominal geometry of a real machine (optional) is a ``[platform]`` table
+(``home``: the platform frame at home, or ``position`` + ``rpy_deg``) plus, per
+limb table, either ``axes`` (general form: per copy one ``{point, direction}`` per
+one-DOF joint, base coordinates at home) or ``base_joints`` + ``platform_joints``
+(compact form, with optional ``base_axes`` and ``rod_length``), and optionally
+``home_reading`` (one per copy); see :func:`attach_geometry`.
+
 Every problem raises :class:`~symcal.errors.SpecError` (or its subclass
 :class:`~symcal.errors.ContradictionError`) with a one-line message
 ``<source>: <location>: <problem>``, where the location is a key path such as
@@ -60,10 +67,11 @@ from .errors import SpecError
 from .limbs import CATALOG, MAX_JOINTS, Condition, Limb, catalog_limb, expand_joints
 from .mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catalog_names
 
-__all__ = ["load_spec", "parse_spec", "resolve", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
+__all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
 
-TOP_KEYS = ("name", "limbs")
-LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name")
+TOP_KEYS = ("name", "limbs", "platform")
+LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name",
+             "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length")
 MAX_NAME = 64
 MAX_COPIES = 12
 MAX_LIMBS = 12
@@ -264,9 +272,10 @@ def _build(data: dict, source: str) -> Mechanism:
         k = len(limbs) + 1
         limbs += [limb.renamed(f"L{k + c}:{limb.name}") for c in range(copies)]
     try:
-        return Mechanism.define(name, limbs)
+        mech = Mechanism.define(name, limbs)
     except SpecError as e:
         raise _error(source, "limbs", str(e), type(e)) from e
+    return attach_geometry(mech, data, source)
 
 
 def _limb(table, source: str, where: str) -> tuple[Limb, int]:
@@ -388,6 +397,215 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
     except SpecError as e:
         raise _error(source, where, str(e), type(e)) from e
     return limb, copies
+
+
+# ---------------------------------------------------------------------------------------
+# the machine's nominal geometry: [platform] and the geometry keys of [[limbs]]
+# (kept in this block; the numbers are fitted and checked by symcal.geometry)
+# ---------------------------------------------------------------------------------------
+
+PLATFORM_KEYS = ("home", "position", "rpy_deg")
+GENERAL_KEYS = ("axes",)
+COMPACT_KEYS = ("base_joints", "platform_joints", "base_axes", "rod_length")
+AXIS_KEYS = ("point", "direction")
+
+
+def _vector(source: str, where: str, value, length: int = 3) -> list:
+    if not isinstance(value, list) or len(value) != length:
+        raise _error(source, where, f"expected an array of {length} numbers, got {_describe(value)}"
+                     + (f" of length {len(value)}" if isinstance(value, list) else ""))
+    return [float(_check_number(source, f"{where}[{i}]", v)) for i, v in enumerate(value, 1)]
+
+
+def _vectors(source: str, where: str, value, count: int, what: str) -> list:
+    if not isinstance(value, list):
+        raise _error(source, where, f"expected an array of {count} {what} (one per copy), got {_describe(value)}")
+    if len(value) != count:
+        raise _error(source, where, f"expected {count} {what} (one per copy), got {len(value)}")
+    return [_vector(source, f"{where}[{c}]", v) for c, v in enumerate(value, 1)]
+
+
+def _rpy(roll: float, pitch: float, yaw: float) -> list:
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` (fixed axes x, y, z; degrees) as rows."""
+    cr, sr = math.cos(math.radians(roll)), math.sin(math.radians(roll))
+    cp, sp_ = math.cos(math.radians(pitch)), math.sin(math.radians(pitch))
+    cy, sy = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    return [
+        [cy * cp, cy * sp_ * sr - sy * cr, cy * sp_ * cr + sy * sr],
+        [sy * cp, sy * sp_ * sr + cy * cr, sy * sp_ * cr - cy * sr],
+        [-sp_, cp * sr, cp * cr],
+    ]
+
+
+def _platform_home(source: str, data: dict):
+    from .geometry import check_platform_frame
+
+    table = data["platform"]
+    if not isinstance(table, dict):
+        raise _error(source, "platform", f"expected a table ([platform]), got {_describe(table)}")
+    for key in table:
+        if key not in PLATFORM_KEYS:
+            raise _unknown_key(source, "platform", key, PLATFORM_KEYS)
+    if "home" in table:
+        if "position" in table or "rpy_deg" in table:
+            raise _error(source, "platform", "give either home (a 4x4 matrix) or position and rpy_deg, not both")
+        rows = table["home"]
+        if not isinstance(rows, list) or len(rows) != 4:
+            raise _error(source, "platform.home", f"expected a 4x4 matrix (4 rows of 4 numbers), got {_describe(rows)}")
+        T = [_vector(source, f"platform.home[{r}]", row, 4) for r, row in enumerate(rows, 1)]
+    elif "position" in table:
+        pos = _vector(source, "platform.position", table["position"])
+        rpy = _vector(source, "platform.rpy_deg", table["rpy_deg"]) if "rpy_deg" in table else [0.0, 0.0, 0.0]
+        R = _rpy(*rpy)
+        T = [R[0] + [pos[0]], R[1] + [pos[1]], R[2] + [pos[2]], [0.0, 0.0, 0.0, 1.0]]
+    else:
+        raise _error(source, "platform", 'missing the home pose: home = [[4x4]] or position = [x, y, z] (with rpy_deg)')
+    try:
+        return check_platform_frame(T)
+    except SpecError as e:
+        raise _error(source, "platform.home" if "home" in table else "platform.rpy_deg", str(e), type(e)) from e
+
+
+def _general_axes(source: str, where: str, raw, limb: Limb, copies: int) -> list:
+    if not isinstance(raw, list):
+        raise _error(source, where, f"expected an array with one list of axes per copy ({copies}), got {_describe(raw)}")
+    if len(raw) != copies:
+        raise _error(source, where, f"expected {copies} lists of axes (one per copy), got {len(raw)}")
+    out = []
+    for c, axes in enumerate(raw, 1):
+        w = f"{where}[{c}]"
+        if not isinstance(axes, list):
+            raise _error(source, w, f"expected an array of {limb.n} axes {{point = [...], direction = [...]}}, got {_describe(axes)}")
+        if len(axes) != limb.n:
+            raise _error(source, w, f"(copy {c}): {limb.joints} has {limb.n} one-DOF joints ({' '.join(limb.kinds)}), "
+                         f"so {limb.n} axes are needed; got {len(axes)}")
+        lines = []
+        for j, ax in enumerate(axes, 1):
+            wj = f"{w}[{j}]"
+            if not isinstance(ax, dict):
+                raise _error(source, wj, f"expected a table {{point = [x, y, z], direction = [x, y, z]}}, got {_describe(ax)}")
+            for key in ax:
+                if key not in AXIS_KEYS:
+                    raise _unknown_key(source, wj, key, AXIS_KEYS)
+            for key in AXIS_KEYS:
+                if key not in ax:
+                    raise _error(source, wj, f'missing required key "{key}"')
+            p = _vector(source, f"{wj}.point", ax["point"])
+            u = _vector(source, f"{wj}.direction", ax["direction"])
+            if math.sqrt(sum(x * x for x in u)) < 1e-12:
+                raise _error(source, f"{wj}.direction", f"(copy {c}, joint {j}): zero direction {u}; give the axis direction")
+            lines.append((tuple(p), tuple(u)))
+        out.append(lines)
+    return out
+
+
+def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
+    """The mechanism with the spec's nominal geometry attached (``mech.geometry``), or
+    ``mech`` unchanged when the spec gives none.
+
+    Keys: ``[platform]`` ``home`` (4×4, base coordinates) or ``position`` +
+    ``rpy_deg`` (``Rz(yaw) Ry(pitch) Rx(roll)``, degrees); per ``[[limbs]]`` table
+    either the general form ``axes`` (per copy, one ``{point, direction}`` per
+    one-DOF joint) or the compact form ``base_joints``, ``platform_joints``
+    (platform coordinates), optional ``base_axes`` and ``rod_length``
+    (:func:`symcal.geometry.axes_from_joints`); optional ``home_reading`` (one per
+    copy).  The geometry is fitted and checked here
+    (:func:`symcal.geometry.instance_from_axes`); a violation is one line naming the
+    file, the key, the copy and the condition with its measured deviation.
+    """
+    from dataclasses import replace
+
+    from .errors import SingularError
+    from .geometry import COMPACT_FAMILIES, GivenGeometry, GivenGeometryError, axes_from_joints, instance_from_axes
+
+    tables = data["limbs"]
+    geo_keys = GENERAL_KEYS + COMPACT_KEYS + ("home_reading",)
+    has = [any(k in t for k in geo_keys) for t in tables]
+    if not any(has) and "platform" not in data:
+        return mech
+    if "platform" not in data:
+        t = has.index(True) + 1
+        raise _error(source, f"limbs[{t}]", "geometry keys need the platform's home pose: add [platform] home = [[4x4]]")
+    P = _platform_home(source, data)
+    if not all(has):
+        t = has.index(False) + 1
+        raise _error(source, f"limbs[{t}]", "the machine's geometry is given for the other limbs: give axes "
+                     "(or base_joints and platform_joints) for this limb too")
+    axes, readings, origin, forms = [], [], [], []
+    k = 0
+    for t, table in enumerate(tables, 1):
+        where = f"limbs[{t}]"
+        limb = mech.limbs[k]
+        copies = table.get("copies", 1)
+        general = "axes" in table
+        compact = [key for key in COMPACT_KEYS if key in table]
+        if general and compact:
+            raise _error(source, where, f"give either axes (general form) or {', '.join(compact)} (compact form), not both")
+        if general:
+            axes += _general_axes(source, f"{where}.axes", table["axes"], limb, copies)
+            forms.append("axes")
+        else:
+            for key in ("base_joints", "platform_joints"):
+                if key not in table:
+                    raise _error(source, where, f'missing "{key}" (the compact form needs base_joints and platform_joints), or give axes')
+            if limb.joints not in COMPACT_FAMILIES:
+                raise _error(source, where, f"no compact form for {_quote(limb.joints)} (compact forms: "
+                             f"{', '.join(COMPACT_FAMILIES)}); give axes")
+            B = _vectors(source, f"{where}.base_joints", table["base_joints"], copies, "base joint centres")
+            S = _vectors(source, f"{where}.platform_joints", table["platform_joints"], copies, "platform joint centres")
+            A = _vectors(source, f"{where}.base_axes", table["base_axes"], copies, "directions") if "base_axes" in table else None
+            rods = None
+            if "rod_length" in table:
+                raw = table["rod_length"]
+                if isinstance(raw, list):
+                    if len(raw) != copies:
+                        raise _error(source, f"{where}.rod_length", f"expected {copies} lengths (one per copy), got {len(raw)}")
+                    rods = [float(_check_number(source, f"{where}.rod_length[{c}]", v)) for c, v in enumerate(raw, 1)]
+                else:
+                    rods = float(_check_number(source, f"{where}.rod_length", raw))
+                if limb.joints not in ("PUS", "PRS"):
+                    raise _error(source, f"{where}.rod_length", f"rod_length is for PUS and PRS limbs, not {_quote(limb.joints)}")
+            try:
+                axes += axes_from_joints(limb.joints, B, S, P, A, rods)
+            except GivenGeometryError as e:
+                key = e.key or "platform_joints"
+                key = f"{where}.{key}" + (f"[{e.limb + 1}]" if key != "rod_length" or isinstance(rods, list) else "")
+                raise _error(source, key, f"(copy {e.limb + 1}): {e.problem}") from None
+            forms.append(limb.joints)
+        if "home_reading" in table:
+            raw = table["home_reading"]
+            w = f"{where}.home_reading"
+            if limb.actuated is None:
+                raise _error(source, w, "a passive limb has no actuated reading")
+            if not isinstance(raw, list) or len(raw) != copies:
+                raise _error(source, w, f"expected {copies} numbers (one per copy), got {_describe(raw)}")
+            readings += [float(_check_number(source, f"{w}[{c}]", v)) for c, v in enumerate(raw, 1)]
+        else:
+            readings += [0.0 if limb.actuated else None] * copies
+        origin += [(t, c, general) for c in range(1, copies + 1)]
+        k += copies
+    try:
+        instance_from_axes(mech, axes, P, readings)
+    except GivenGeometryError as e:
+        t, c, general = origin[e.limb]
+        n = mech.limbs[e.limb].n
+        if e.joint is not None and e.joint > n:
+            key, what = "platform.home", f"copy {c} of limbs[{t}]"
+        elif general:
+            key = f"limbs[{t}].axes[{c}]" + (f"[{e.joint}]" if e.joint is not None else "")
+            what = f"copy {c}" + (f", joint {e.joint}" if e.joint is not None else "")
+        else:
+            key, what = f"limbs[{t}]", f"copy {c}" + (f", derived axis {e.joint}" if e.joint is not None else "")
+        raise _error(source, key, f"({what}): {e.problem}") from None
+    except SingularError as e:
+        raise _error(source, "platform.home", str(e), type(e)) from None
+    geometry = GivenGeometry(
+        platform=tuple(tuple(float(v) for v in row) for row in P),
+        axes=tuple(tuple((tuple(p), tuple(u)) for p, u in ls) for ls in axes),
+        home_reading=tuple(readings),
+        form="+".join(dict.fromkeys(forms)),
+    )
+    return replace(mech, geometry=geometry)
 
 
 # ---------------------------------------------------------------------------------------

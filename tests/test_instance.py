@@ -119,7 +119,8 @@ def test_json_schema(instances):
     json.dumps(data)  # serialisable
     assert list(data) == ["instance"]
     body = data["instance"]
-    assert sorted(body) == ["limbs", "platform"]
+    assert sorted(body) == ["geometry", "limbs", "platform"]  # "geometry" added with given geometry (issue 10)
+    assert body["geometry"] == "random"
     assert np.array(body["platform"]).shape == (4, 4)
     assert [L["name"] for L in body["limbs"]] == ["UPS", "UPS", "UPS", "UP"]
     for L, li in zip(body["limbs"], inst.limbs):
