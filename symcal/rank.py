@@ -202,8 +202,9 @@ def true_rank(
     ----------
     mechanism : Mechanism
     seed : int
-        Picks the numeric instance (:func:`~symcal.geometry.build_instance`) and
-        the sampled configurations.
+        Picks the numeric instance (:func:`~symcal.geometry.build_instance`; a
+        mechanism with a given geometry uses it, whatever the seed) and the
+        sampled configurations.
     configs : int
         Number of sampled configurations (each contributes 6 rows).
     precision : {"double", "mp"}

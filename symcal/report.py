@@ -95,7 +95,9 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
     """Analyse a mechanism or a lone limb and return the JSON-ready report.
 
     For a mechanism with ``rank=True`` the true rank is measured on the numeric
-    instance picked by ``seed`` (:func:`symcal.rank.true_rank`); for a lone limb
+    instance (:func:`symcal.rank.true_rank`): the machine's given geometry when the
+    mechanism has one (``rank_check.geometry == "given"``), else the random instance
+    picked by ``seed``; for a lone limb
     the rank is the certified serial rank of its chain.  ``timing=True`` adds the
     wall time of the rank check (``rank_check.seconds``); it is off by default so
     that the report is byte-identical across runs.
@@ -145,6 +147,7 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
             "configurations": tr.configs,
             "precision": tr.precision,
             "seed": seed,
+            "geometry": tr.instance.geometry,
         }
         if timing:
             rep["rank_check"]["seconds"] = round(tr.seconds, 3)
@@ -221,6 +224,7 @@ def format_report(rep: dict) -> str:
         lines.append(
             f"rank check: symcal model {c['rank']} vs complete referee {rc['referee_rank']} ({verdict}); "
             f"singular-value gap {rc['gap']:.1e}{gap}; {rc['configurations']} configurations, seed {rc['seed']}"
+            + ("; on the given geometry" if rc.get("geometry") == "given" else "")
             + (f", {rc['seconds']} s" if "seconds" in rc else "")
         )
         per = ", ".join(f"{e['name']} {e['rank']}" for e in rep["limbs"])

@@ -477,7 +477,7 @@ def _general_axes(source: str, where: str, raw, limb: Limb, copies: int) -> list
         if not isinstance(axes, list):
             raise _error(source, w, f"expected an array of {limb.n} axes {{point = [...], direction = [...]}}, got {_describe(axes)}")
         if len(axes) != limb.n:
-            raise _error(source, w, f"(copy {c}): {limb.joints} has {limb.n} one-DOF joints ({' '.join(limb.kinds)}), "
+            raise _error(source, f"{w} (copy {c})", f"{limb.joints} has {limb.n} one-DOF joints ({' '.join(limb.kinds)}), "
                          f"so {limb.n} axes are needed; got {len(axes)}")
         lines = []
         for j, ax in enumerate(axes, 1):
@@ -493,7 +493,7 @@ def _general_axes(source: str, where: str, raw, limb: Limb, copies: int) -> list
             p = _vector(source, f"{wj}.point", ax["point"])
             u = _vector(source, f"{wj}.direction", ax["direction"])
             if math.sqrt(sum(x * x for x in u)) < 1e-12:
-                raise _error(source, f"{wj}.direction", f"(copy {c}, joint {j}): zero direction {u}; give the axis direction")
+                raise _error(source, f"{wj}.direction (copy {c}, joint {j})", f"zero direction {u}; give the axis direction")
             lines.append((tuple(p), tuple(u)))
         out.append(lines)
     return out
@@ -570,7 +570,7 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
             except GivenGeometryError as e:
                 key = e.key or "platform_joints"
                 key = f"{where}.{key}" + (f"[{e.limb + 1}]" if key != "rod_length" or isinstance(rods, list) else "")
-                raise _error(source, key, f"(copy {e.limb + 1}): {e.problem}") from None
+                raise _error(source, f"{key} (copy {e.limb + 1})", e.problem) from None
             forms.append(limb.joints)
         if "home_reading" in table:
             raw = table["home_reading"]
@@ -596,7 +596,7 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
             what = f"copy {c}" + (f", joint {e.joint}" if e.joint is not None else "")
         else:
             key, what = f"limbs[{t}]", f"copy {c}" + (f", derived axis {e.joint}" if e.joint is not None else "")
-        raise _error(source, key, f"({what}): {e.problem}") from None
+        raise _error(source, f"{key} ({what})", e.problem) from None
     except SingularError as e:
         raise _error(source, "platform.home", str(e), type(e)) from None
     geometry = GivenGeometry(

@@ -1,0 +1,317 @@
+"""Given machine geometry (issue 10): specs with the nominal geometry of real machines.
+
+The four example machines (6-UPS, 6-PUS, 3-RPS, 3-PRS; real dimensions, uneven
+joint angles, directions not multiples of 90°) are loaded from ``examples/``.
+Checked: the fit reproduces the given axes, the instance closes at home and
+round-trips through its JSON, the true rank on the given geometry agrees with the
+independent POE referee (and with the random-instance rank of the same limb
+definitions), and bad geometry gives one-line errors naming file, key, copy and
+the violated condition with its deviation (CLI exit code 2).
+"""
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from symcal.cli import main
+from symcal.errors import SpecError
+from symcal.geometry import (
+    GEOMETRY_RTOL,
+    axes_from_json,
+    build_instance,
+    instance_from_axes,
+)
+from symcal.kinematics import closure_residual, limb_fk
+from symcal.mechanisms import Mechanism, catalog_mechanism
+from symcal.rank import true_rank
+from symcal.report import build_report
+from symcal.specs import load_spec, parse_spec
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+MACHINES = {
+    "hexapod_ups.toml": "6-UPS",
+    "hexapod_pus.toml": None,  # no catalog 6-PUS: compared with a random 6 x PUS instance
+    "tripod_rps.toml": "3-RPS",
+    "tripod_prs.toml": "3-PRS",
+}
+
+
+def line_distance(p, u, q, v):
+    """Max of the direction difference and the distance of point q from line (p, u)."""
+    p, u, q, v = (np.asarray(x, dtype=float) for x in (p, u, q, v))
+    u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
+    d = q - p
+    return max(float(np.linalg.norm(u - v)), float(np.linalg.norm(d - (d @ u) * u)))
+
+
+@pytest.fixture(scope="module")
+def machines():
+    out = {}
+    for f in MACHINES:
+        m = load_spec(EXAMPLES / f)
+        out[f] = (m, build_instance(m))
+    return out
+
+
+@pytest.mark.parametrize("f", list(MACHINES))
+def test_given_geometry_is_used_and_closes(machines, f):
+    m, inst = machines[f]
+    assert m.geometry is not None and inst.geometry == "given"
+    assert closure_residual(inst, inst.home) < 1e-12
+    # the seed does not change a given geometry
+    other = build_instance(m, seed=7)
+    for a, b in zip(inst.limbs, other.limbs):
+        assert np.array_equal(a.base, b.base) and a.nominal == b.nominal and np.array_equal(a.home, b.home)
+    # geometry is not part of the mechanism's identity
+    assert replace(m, geometry=None) == m and hash(replace(m, geometry=None)) == hash(m)
+
+
+@pytest.mark.parametrize("f", list(MACHINES))
+def test_instance_reproduces_the_given_axes(machines, f):
+    m, inst = machines[f]
+    body = inst.to_json()["instance"]
+    assert np.max(np.abs(np.array(body["platform"]) - np.array(m.geometry.platform))) < 1e-15
+    size = max(np.linalg.norm(p) for limb in m.geometry.axes for p, _ in limb)
+    for given, out in zip(m.geometry.axes, body["limbs"]):
+        assert len(given) == len(out["joints"])
+        for (p, u), j in zip(given, out["joints"]):
+            assert line_distance(p, u, j["point"], j["direction"]) < 1e-12 * max(1.0, size)
+
+
+@pytest.mark.parametrize("f", list(MACHINES))
+def test_fixed_values_are_exact_and_angles_are_not_quarter_turns(machines, f):
+    m, inst = machines[f]
+    generic = []
+    for li in inst.limbs:
+        for key, v in li.limb.fixed.items():
+            assert li.exact[key] == v and li.nominal[key] == float(v)
+        for key in li.limb.free_nominal:
+            if key.startswith("alpha") and not key.endswith("0"):
+                generic.append(math.degrees(li.nominal[key]) % 90)
+    # the machine's own (non-90°) angles reach the numeric model
+    assert generic and all(1e-6 < g < 90 - 1e-6 for g in generic)
+
+
+@pytest.mark.parametrize("f", list(MACHINES))
+def test_instance_round_trips_through_json(machines, f):
+    m, inst = machines[f]
+    text = json.dumps(inst.to_json())
+    axes, platform, readings = axes_from_json(json.loads(text))
+    again = instance_from_axes(m, axes, platform, readings)
+    assert json.dumps(again.to_json()) == text or _same_lines(again.to_json(), inst.to_json())
+    assert np.allclose(again.home_readings, inst.home_readings, rtol=0, atol=1e-15)
+    for a, b in zip(again.limbs, inst.limbs):
+        assert np.allclose(a.base, b.base, rtol=0, atol=1e-12)
+        # angles compare modulo 2 pi (a joint at exactly 180 deg may come out as -180 deg)
+        dh = np.where(np.array(a.limb.kinds) == "R", np.angle(np.exp(1j * (a.home - b.home))), a.home - b.home)
+        assert np.max(np.abs(dh)) < 1e-12
+        assert a.nominal.keys() == b.nominal.keys()
+        assert all(abs(math.remainder(a.nominal[k] - b.nominal[k], 2 * math.pi) if k.startswith(("theta", "alpha"))
+                       else a.nominal[k] - b.nominal[k]) < 1e-12 for k in a.nominal)
+
+
+def _same_lines(ja, jb):
+    for la, lb in zip(ja["instance"]["limbs"], jb["instance"]["limbs"]):
+        for a, b in zip(la["joints"], lb["joints"]):
+            if line_distance(a["point"], a["direction"], b["point"], b["direction"]) > 1e-12:
+                return False
+    return True
+
+
+def test_home_reading(machines):
+    m, inst = machines["hexapod_ups.toml"]
+    assert np.allclose(inst.home_readings, [0.7120, 0.7085, 0.7133, 0.7101, 0.7092, 0.7117], rtol=0, atol=0)
+    assert np.allclose(inst.readings(inst.home), inst.home_readings, rtol=0, atol=1e-15)
+    assert inst.to_json()["instance"]["home_reading"] == [0.7120, 0.7085, 0.7133, 0.7101, 0.7092, 0.7117]
+    m2, inst2 = machines["tripod_rps.toml"]  # no home_reading: a reading is the displacement from home
+    assert np.array_equal(inst2.home_readings, np.zeros(3))
+
+
+@pytest.fixture(scope="module")
+def ranks(machines):
+    out = {}
+    for f, cat in MACHINES.items():
+        m, _ = machines[f]
+        given = true_rank(m, configs=20)
+        ref_mech = catalog_mechanism(cat) if cat else Mechanism.define("6-PUS", [l for l in m.limbs])
+        out[f] = (given, true_rank(ref_mech, configs=20))
+    return out
+
+
+@pytest.mark.parametrize("f", list(MACHINES))
+def test_true_rank_on_given_geometry_agrees_with_referee(ranks, machines, f):
+    given, random = ranks[f]
+    assert given.instance.geometry == "given"
+    assert given.rank == given.referee_rank  # two independent paths on the given geometry
+    assert given.gap > 1e6
+    # the real machines have no special coincidence beyond their limb's conditions:
+    # their rank is the generic (random-instance) rank of the same limb definitions
+    assert random.instance.geometry == "random" and random.rank == random.referee_rank
+    assert given.rank == random.rank
+    assert [l.rank for l in given.limbs] == [l.rank for l in random.limbs]
+
+
+def test_analyze_json_uses_the_given_geometry(machines):
+    m, inst = machines["tripod_rps.toml"]
+    rep = build_report(m, configs=12)
+    assert rep["rank_check"]["geometry"] == "given" and rep["instance"]["geometry"] == "given"
+    assert rep["counts"]["rank"] == rep["rank_check"]["referee_rank"]
+    for given, out in zip(m.geometry.axes, rep["instance"]["limbs"]):
+        for (p, u), j in zip(given, out["joints"]):
+            assert line_distance(p, u, j["point"], j["direction"]) < 1e-12
+
+
+def test_random_instances_refit_exactly():
+    """instance_from_axes inverts to_json on random instances of every catalog family
+    (incl. UPU's non-adjacent condition and the passive UP limb)."""
+    for name in ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-UPU"]:
+        m = catalog_mechanism(name)
+        inst = build_instance(m, seed=3)
+        axes, platform, readings = axes_from_json(inst.to_json())
+        fit = instance_from_axes(m, axes, platform, readings)
+        assert closure_residual(fit, fit.home) < 1e-12
+        assert _same_lines(fit.to_json(), inst.to_json())
+        for i in range(len(fit.limbs)):
+            assert np.max(np.abs(limb_fk(fit, i, fit.limbs[i].home) - inst.platform)) < 1e-12
+
+
+# ---------------------------------------------------------------------------------------
+# bad geometry: one line, file + key + copy + condition + deviation; CLI exit 2
+# ---------------------------------------------------------------------------------------
+
+def _axes_toml(limbs) -> str:
+    rows = []
+    for L in limbs:
+        rows.append("[" + ", ".join(
+            f"{{point = {json.dumps([float(x) for x in j['point']])}, direction = {json.dumps([float(x) for x in j['direction']])}}}"
+            for j in L["joints"]) + "]")
+    return "axes = [\n  " + ",\n  ".join(rows) + "]\n"
+
+
+@pytest.fixture(scope="module")
+def hexapod_axes(machines):
+    m, inst = machines["hexapod_ups.toml"]
+    body = inst.to_json()["instance"]
+    head = f'name = "hexapod axes"\n[platform]\nhome = {json.dumps(body["platform"])}\n[[limbs]]\ncatalog = "UPS"\ncopies = 6\n'
+    return head, body["limbs"]
+
+
+def _shift(L, copy, joint, offset):
+    j = L[copy - 1]["joints"][joint - 1]
+    j["point"] = [float(x) for x in np.add(j["point"], offset)]
+
+
+def _normal(L, copy, a, b):
+    u = np.array(L[copy - 1]["joints"][a - 1]["direction"])
+    v = np.array(L[copy - 1]["joints"][b - 1]["direction"])
+    n = np.cross(u, v)
+    return n / np.linalg.norm(n)
+
+
+def _bad_variants(head, limbs):
+    out = {}
+    L = json.loads(json.dumps(limbs))
+    _shift(L, 4, 2, 1e-3 * _normal(L, 4, 1, 2))
+    out["u_miss"] = (head + _axes_toml(L), "limbs[1].axes[4][2] (copy 4, joint 2)",
+                     "U joint 1-2: axes intersect (a1 = 0): axes 1 and 2 miss each other by 1.000e-03 m")
+    L = json.loads(json.dumps(limbs))
+    _shift(L, 2, 5, 1e-3 * _normal(L, 2, 4, 5))  # the S centre is off the leg's S axis
+    out["s_miss"] = (head + _axes_toml(L), "limbs[1].axes[2][5] (copy 2, joint 5)",
+                     "S joint 4-6: axes concurrent (a4 = 0): axes 4 and 5 miss each other by 1.000e-03 m")
+    L = json.loads(json.dumps(limbs))
+    _shift(L, 5, 3, 2e-3 * _normal(L, 5, 2, 3))  # leg shifted off the U centre
+    out["leg_miss_u"] = (head + _axes_toml(L), "limbs[1].axes[5][3] (copy 5, joint 3)", "(a2 = 0)")
+    L = json.loads(json.dumps(limbs))
+    del L[6 - 1]["joints"][5]
+    out["count"] = (head + _axes_toml(L), "limbs[1].axes[6] (copy 6)", "6 axes are needed; got 5")
+    L = json.loads(json.dumps(limbs))
+    L[3 - 1]["joints"][3 - 1]["direction"] = [0.0, 0.0, 0.0]
+    out["zero"] = (head + _axes_toml(L), "limbs[1].axes[3][3].direction (copy 3, joint 3)", "zero direction")
+    L = json.loads(json.dumps(limbs))
+    u1 = np.array(L[0]["joints"][0]["direction"])
+    u2 = np.array(L[0]["joints"][1]["direction"])
+    L[0]["joints"][1]["direction"] = [float(x) for x in math.cos(0.01) * u2 + math.sin(0.01) * u1]
+    out["perp"] = (head + _axes_toml(L), "limbs[1].axes[1][2] (copy 1, joint 2)",
+                   "'w1 ⊥ w2': axes 1 and 2 must be perpendicular; they are at 89.427042 deg (deviation 1.000e-02 rad)")
+    L = json.loads(json.dumps(limbs))
+    u3 = np.array(L[1]["joints"][2]["direction"])
+    tilt = _normal(L, 2, 3, 4) if abs(u3 @ L[1]["joints"][3]["direction"]) < 0.999 else np.cross(u3, [0.0, 0.0, 1.0])
+    tilt = tilt / np.linalg.norm(tilt)
+    L[1]["joints"][3]["direction"] = [float(x) for x in math.cos(0.02) * u3 + math.sin(0.02) * tilt]
+    out["parallel"] = (head + _axes_toml(L), "limbs[1].axes[2][4] (copy 2, joint 4)",
+                       "'w3 = w4': axes 3 and 4 must be parallel in the same sense")
+    prs = (EXAMPLES / "tripod_prs.toml").read_text().replace("rod_length = 0.36", "rod_length = 0.35")
+    out["no_closure"] = (prs, "limbs[1].rod_length (copy 1)", "the platform does not close at home")
+    rps = (EXAMPLES / "tripod_rps.toml").read_text() + "base_axes = [[0, 1, 0], [1, 0, 0], [0.6, 0.8, 0]]\n"
+    out["rps_axis_not_perp"] = (rps, "limbs[1] (copy 1, derived axis 2)", "'w1 ⊥ w2'")
+    return out
+
+
+BAD = ["u_miss", "s_miss", "leg_miss_u", "count", "zero", "perp", "parallel", "no_closure", "rps_axis_not_perp"]
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_geometry_one_line_error(hexapod_axes, case):
+    text, key, needle = _bad_variants(*hexapod_axes)[case]
+    with pytest.raises(SpecError) as exc:
+        parse_spec(text, source="machine.toml")
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"machine.toml: {key}: "), msg
+    assert needle in msg, msg
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_geometry_cli_exit_2(hexapod_axes, case, tmp_path, capsys):
+    text, key, needle = _bad_variants(*hexapod_axes)[case]
+    path = tmp_path / "machine.toml"
+    path.write_text(text, encoding="utf-8")
+    assert main(["analyze", str(path), "--no-rank"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert key in err and needle in err
+
+
+def test_good_general_form_is_accepted(hexapod_axes):
+    head, limbs = hexapod_axes
+    m = parse_spec(head + _axes_toml(limbs), source="machine.toml")
+    assert m.geometry.form == "axes"
+    inst = build_instance(m)
+    assert inst.geometry == "given" and closure_residual(inst, inst.home) < 1e-12
+
+
+def test_tolerance_is_relative_to_the_machine_size(hexapod_axes):
+    """A U that misses by well under GEOMETRY_RTOL x size is accepted (and made exact)."""
+    head, limbs = hexapod_axes
+    L = json.loads(json.dumps(limbs))
+    size = max(np.linalg.norm(j["point"]) for l in L for j in l["joints"])
+    _shift(L, 4, 2, 0.1 * GEOMETRY_RTOL * size * _normal(L, 4, 1, 2))
+    inst = build_instance(parse_spec(head + _axes_toml(L)))
+    assert inst.limbs[3].nominal["a1"] == 0.0 and closure_residual(inst, inst.home) < 1e-12
+
+
+@pytest.mark.parametrize("snippet, key, needle", [
+    ('[platform]\nhome = [[1,0,0,0],[0,1,0,0],[0,0,1,0.5]]\n', "platform.home", "4x4"),
+    ('[platform]\nhome = [[1,0.1,0,0],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]]\n', "platform.home", "orthonormal"),
+    ('[platform]\nposition = [0, 0, 0.5]\ncolour = 1\n', "platform", "unknown key"),
+])
+def test_bad_platform(snippet, key, needle):
+    text = (EXAMPLES / "tripod_rps.toml").read_text().split("[platform]")[0] + snippet + \
+        "[[limbs]]\ncatalog = \"RPS\"\ncopies = 3\nbase_joints = [[0.4,0,0],[-0.2,0.35,0],[-0.2,-0.35,0]]\n" \
+        "platform_joints = [[0.2,0,0],[-0.1,0.17,0],[-0.1,-0.17,0]]\n"
+    with pytest.raises(SpecError) as exc:
+        parse_spec(text, source="m.toml")
+    assert str(exc.value).startswith(f"m.toml: {key}") and needle in str(exc.value)
+
+
+def test_geometry_needs_every_limb_and_the_platform():
+    base = 'name = "x"\n[[limbs]]\ncatalog = "RPS"\ncopies = 3\nbase_joints = [[0.4,0,0],[-0.2,0.35,0],[-0.2,-0.35,0]]\n' \
+           'platform_joints = [[0.2,0,0],[-0.1,0.17,0],[-0.1,-0.17,0]]\n'
+    with pytest.raises(SpecError, match=r"limbs\[1\]: geometry keys need the platform's home pose"):
+        parse_spec(base)
+    with pytest.raises(SpecError, match="give either axes"):
+        parse_spec(base + 'axes = []\n[platform]\nposition = [0, 0, 0.5]\n')
