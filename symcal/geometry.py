@@ -5,9 +5,11 @@ dimension of every limb (per copy), the mounting transform of each limb's base
 frame ``K_{0,i}`` in the base frame, the home joint values and the platform frame
 ``P`` at home.  All limbs meet ``P`` exactly at home (§3.1, Fig. 4: all
 ``K_{n_i+2,i}`` coincide with ``P``).  This module builds instances
-(:func:`build_instance`: a random draw from a seed) and evaluates the frames of a
+(:func:`build_instance`: the given geometry, or a random draw from a seed) and evaluates the frames of a
 limb by the MDH+β transforms of Eq. (1) (:func:`limb_frames`), in float64 or in
-mpmath (:data:`FLOAT`, :class:`MPBackend`).
+mpmath (:data:`FLOAT`, :class:`MPBackend`).  A real machine's geometry — its joint
+axes at home (:class:`GivenGeometry`, from a spec) — is fitted and checked by
+:func:`instance_from_axes`; :func:`axes_from_joints` expands the compact forms.
 
 Kinematics of the assembled mechanism (closure, forward kinematics) live in
 :mod:`symcal.kinematics`, configuration sampling in :mod:`symcal.sampling`.
