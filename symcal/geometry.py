@@ -971,14 +971,15 @@ def instance_from_geometry(mechanism: Mechanism, geometry: GivenGeometry, seed: 
 
 
 #: Joint strings with a compact form (:func:`axes_from_joints`).
-COMPACT_FAMILIES = ("UPS", "PUS", "RPS", "PRS")
+COMPACT_FAMILIES = ("UPS", "PUS", "RPS", "PRS", "RUS")
 #: The platform-fixed direction (platform coordinates) from which the compact form
 #: derives each S joint's second axis: its component ⊥ the S's first axis (generic,
 #: so that no S axis meets another joint's axis at home by accident).
 S_REFERENCE = (0.48, 0.36, 0.80)
 
 
-def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_axes=None, rod_length=None) -> list:
+def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_axes=None, rod_length=None,
+                     crank_joints=None) -> list:
     """The joint axes at home of a symmetric-design limb family, from joint centres.
 
     The compact form of a spec (``base_joints``, ``platform_joints``) is expanded
@@ -998,6 +999,11 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
     * ``PRS``: rail ``a`` (default ``ẑ``) through the carriage ``B_c``; R axis
       ``a × e`` (⊥ rail and rod) through ``B_c``; S first axis parallel to it
       through ``S_c``.
+    * ``RUS``: motor axis ``a`` through ``B_c`` (default: horizontal and
+      tangential, ``ẑ × B_c``); the U centre at the crank's end at home is
+      ``crank_joints[c]`` (base coordinates) and ``e`` runs from it to ``P · S_c``;
+      U first axis ``a`` (parallel to the motor axis), second ``a × e``; the S
+      first axis parallel to the U's second axis through ``S_c``.
 
     Every S joint (centre ``S_c``) then gets its second axis along the component ⊥
     its first of the platform direction :data:`S_REFERENCE` and its third along
@@ -1014,8 +1020,10 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
         The platform frame at home.
     base_axes : array_like, shape (copies, 3), optional
     rod_length : float or sequence of float, optional
-        ``PUS``/``PRS``: the rod length(s); the home pose must place every platform
-        joint at this distance from its carriage joint (closure at home).
+        ``PUS``/``PRS``/``RUS``: the rod length(s); the home pose must place every
+        platform joint at this distance from its carriage (crank) joint (closure at home).
+    crank_joints : array_like, shape (copies, 3)
+        ``RUS`` only (required): the U centres at home, base coordinates.
 
     Returns
     -------
@@ -1039,10 +1047,19 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
     A = None if base_axes is None else np.asarray(base_axes, dtype=float)
     if A is not None and A.shape != B.shape:
         raise SpecError(f"base_axes must have one 3-vector per copy ({copies}), got shape {A.shape}")
+    C = None
+    if joints == "RUS":
+        if crank_joints is None:
+            raise SpecError("the compact form of RUS needs crank_joints (the U centres at home)")
+        C = np.asarray(crank_joints, dtype=float)
+        if C.shape != B.shape:
+            raise SpecError(f"crank_joints must have one 3-vector per copy ({copies}), got shape {C.shape}")
+    elif crank_joints is not None:
+        raise SpecError(f"crank_joints is for RUS limbs, not {joints}")
     rods = None
     if rod_length is not None:
-        if joints not in ("PUS", "PRS"):
-            raise SpecError(f"rod_length is for PUS and PRS limbs, not {joints}")
+        if joints not in ("PUS", "PRS", "RUS"):
+            raise SpecError(f"rod_length is for PUS, PRS and RUS limbs, not {joints}")
         rods = np.broadcast_to(np.asarray(rod_length, dtype=float), (copies,))
     size = max(float(np.max(np.linalg.norm(B, axis=1))), float(np.linalg.norm(P[:3, 3])), 1e-300)
     tol = GEOMETRY_RTOL * size
@@ -1051,7 +1068,7 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
     out = []
     for c in range(copies):
         b, s = B[c], P[:3, :3] @ S[c] + P[:3, 3]
-        leg = s - b
+        leg = s - (b if C is None else C[c])
         L = float(np.linalg.norm(leg))
         if L <= tol:
             raise GivenGeometryError(c, None, f"the platform joint coincides with the base joint at home (distance {L:.3e} m)",
@@ -1088,6 +1105,16 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
         elif joints == "RPS":
             a1 = axis_or(np.cross(ez, e), "R axis")
             axes = [(b, a1), (b, e)] + spherical(e)
+        elif joints == "RUS":
+            tang = np.cross(ez, b)
+            motor = axis_or(tang if np.linalg.norm(tang) > tol else np.array([0.0, 0.0, 0.0]), "motor axis")
+            if rods is not None and abs(L - rods[c]) > tol:
+                raise GivenGeometryError(
+                    c, None, f"the platform does not close at home: the platform joint is {L:.6g} m from the crank's "
+                    f"U centre, but rod_length = {rods[c]:.6g} m (deviation {abs(L - rods[c]):.3e} m)", "rod_length"
+                )
+            u2 = across(motor, e, "the rod lies along the motor axis")
+            axes = [(b, motor), (C[c], motor), (C[c], u2)] + spherical(u2)
         else:
             rail = axis_or(ez, "rail")
             if rods is not None and abs(L - rods[c]) > tol:

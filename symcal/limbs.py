@@ -480,6 +480,13 @@ CATALOG: dict[str, CatalogEntry] = {
         "Table 1 style limb (3-UPR machines)",
         "leg through the U centre; R axis meets the leg and is parallel to the U's second axis",
     ),
+    "RUS": CatalogEntry(
+        "RUS", 1, ("w1 = w2", "w2 perp w3", "w3 = w4", "w4 perp w5", "w5 perp w6"),
+        (("d2", 0), ("d3", 0), ("d4", 0)),
+        "rotary-actuated limb of 6-RUS hexapods",
+        "actuated crank (length a1) normal to the motor axis; U first axis parallel to the motor axis at the "
+        "crank's end; rod of length a3 normal to the U's second axis to the S centre",
+    ),
     "UPU": CatalogEntry(
         "UPU", 3, ("w1 perp w2", "w2 perp w3", "w3 perp w4", "w4 = w2", "w4 perp w5"),
         (("a2", 0), ("d2", 0), ("a3", 0), ("d4", 0)),
@@ -491,7 +498,7 @@ CATALOG: dict[str, CatalogEntry] = {
 
 def catalog_limb(name: str, actuated: int | None | str = "default") -> Limb:
     """A limb from the built-in catalog (``RPS``, ``UPS``, ``UP``, ``SPR``, ``PRS``,
-    ``PUS``, ``UPR``, ``UPU``), optionally with another actuated joint."""
+    ``PUS``, ``RUS``, ``UPR``, ``UPU``), optionally with another actuated joint."""
     key = name.upper()
     if key not in CATALOG:
         raise SpecError(f"unknown limb {name!r}; catalog limbs: {', '.join(CATALOG)}")

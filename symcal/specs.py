@@ -71,7 +71,7 @@ __all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", 
 
 TOP_KEYS = ("name", "limbs", "platform")
 LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name",
-             "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length")
+             "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length", "crank_joints")
 MAX_NAME = 64
 MAX_COPIES = 12
 MAX_LIMBS = 12
@@ -406,7 +406,7 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
 
 PLATFORM_KEYS = ("home", "position", "rpy_deg")
 GENERAL_KEYS = ("axes",)
-COMPACT_KEYS = ("base_joints", "platform_joints", "base_axes", "rod_length")
+COMPACT_KEYS = ("base_joints", "platform_joints", "base_axes", "rod_length", "crank_joints")
 AXIS_KEYS = ("point", "direction")
 
 
@@ -507,7 +507,8 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
     ``rpy_deg`` (``Rz(yaw) Ry(pitch) Rx(roll)``, degrees); per ``[[limbs]]`` table
     either the general form ``axes`` (per copy, one ``{point, direction}`` per
     one-DOF joint) or the compact form ``base_joints``, ``platform_joints``
-    (platform coordinates), optional ``base_axes`` and ``rod_length``
+    (platform coordinates), optional ``base_axes`` and ``rod_length``, and for RUS
+    ``crank_joints``
     (:func:`symcal.geometry.axes_from_joints`); optional ``home_reading`` (one per
     copy).  The geometry is fitted and checked here
     (:func:`symcal.geometry.instance_from_axes`); a violation is one line naming the
@@ -563,10 +564,18 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
                     rods = [float(_check_number(source, f"{where}.rod_length[{c}]", v)) for c, v in enumerate(raw, 1)]
                 else:
                     rods = float(_check_number(source, f"{where}.rod_length", raw))
-                if limb.joints not in ("PUS", "PRS"):
-                    raise _error(source, f"{where}.rod_length", f"rod_length is for PUS and PRS limbs, not {_quote(limb.joints)}")
+                if limb.joints not in ("PUS", "PRS", "RUS"):
+                    raise _error(source, f"{where}.rod_length",
+                                 f"rod_length is for PUS, PRS and RUS limbs, not {_quote(limb.joints)}")
+            Cj = None
+            if limb.joints == "RUS":
+                if "crank_joints" not in table:
+                    raise _error(source, where, 'missing "crank_joints" (the U centres at home; the compact form of RUS needs them)')
+                Cj = _vectors(source, f"{where}.crank_joints", table["crank_joints"], copies, "U centres")
+            elif "crank_joints" in table:
+                raise _error(source, f"{where}.crank_joints", f"crank_joints is for RUS limbs, not {_quote(limb.joints)}")
             try:
-                axes += axes_from_joints(limb.joints, B, S, P, A, rods)
+                axes += axes_from_joints(limb.joints, B, S, P, A, rods, Cj)
             except GivenGeometryError as e:
                 key = e.key or "platform_joints"
                 key = f"{where}.{key}" + (f"[{e.limb + 1}]" if key != "rod_length" or isinstance(rods, list) else "")

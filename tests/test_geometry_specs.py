@@ -37,6 +37,8 @@ MACHINES = {
     "hexapod_pus.toml": None,  # no catalog 6-PUS: compared with a random 6 x PUS instance
     "tripod_rps.toml": "3-RPS",
     "tripod_prs.toml": "3-PRS",
+    "hexapod_rus.toml": None,  # RUS: catalog limb, no catalog mechanism
+    "tripod_rps_axes.toml": "3-RPS",  # the general form
 }
 
 
@@ -75,11 +77,13 @@ def test_instance_reproduces_the_given_axes(machines, f):
     m, inst = machines[f]
     body = inst.to_json()["instance"]
     assert np.max(np.abs(np.array(body["platform"]) - np.array(m.geometry.platform))) < 1e-15
-    size = max(np.linalg.norm(p) for limb in m.geometry.axes for p, _ in limb)
+    # compact forms are expanded exactly; the general-form example is printed to 9 digits, so
+    # it meets its conditions to ~1e-9 and the exact instance moves its lines by that much
+    tol = 1e-8 if m.geometry.form == "axes" else 1e-12
     for given, out in zip(m.geometry.axes, body["limbs"]):
         assert len(given) == len(out["joints"])
         for (p, u), j in zip(given, out["joints"]):
-            assert line_distance(p, u, j["point"], j["direction"]) < 1e-12 * max(1.0, size)
+            assert line_distance(p, u, j["point"], j["direction"]) < tol
 
 
 @pytest.mark.parametrize("f", list(MACHINES))
@@ -137,7 +141,7 @@ def ranks(machines):
     for f, cat in MACHINES.items():
         m, _ = machines[f]
         given = true_rank(m, configs=20)
-        ref_mech = catalog_mechanism(cat) if cat else Mechanism.define("6-PUS", [l for l in m.limbs])
+        ref_mech = catalog_mechanism(cat) if cat else Mechanism.define(f"6-{m.limbs[0].joints}", list(m.limbs))
         out[f] = (given, true_rank(ref_mech, configs=20))
     return out
 
@@ -248,10 +252,13 @@ def _bad_variants(head, limbs):
     out["no_closure"] = (prs, "limbs[1].rod_length (copy 1)", "the platform does not close at home")
     rps = (EXAMPLES / "tripod_rps.toml").read_text() + "base_axes = [[0, 1, 0], [1, 0, 0], [0.6, 0.8, 0]]\n"
     out["rps_axis_not_perp"] = (rps, "limbs[1] (copy 1, derived axis 2)", "'w1 ⊥ w2'")
+    rus = (EXAMPLES / "hexapod_rus.toml").read_text().replace("rod_length = 0.45", "rod_length = [0.45, 0.45, 0.449, 0.45, 0.45, 0.45]")
+    out["rus_no_closure"] = (rus, "limbs[1].rod_length[3] (copy 3)", "the platform does not close at home")
     return out
 
 
-BAD = ["u_miss", "s_miss", "leg_miss_u", "count", "zero", "perp", "parallel", "no_closure", "rps_axis_not_perp"]
+BAD = ["u_miss", "s_miss", "leg_miss_u", "count", "zero", "perp", "parallel", "no_closure", "rps_axis_not_perp",
+       "rus_no_closure"]
 
 
 @pytest.mark.parametrize("case", BAD)

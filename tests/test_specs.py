@@ -516,4 +516,5 @@ def test_fuzz_mutated_good_specs(text, edits):
 def test_limb_keys_documented():
     assert set(LIMB_KEYS) == {"joints", "catalog", "actuated", "conditions", "copies", "nominal", "name",
                               # the machine's geometry (general and compact form)
-                              "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length"}
+                              "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length",
+                              "crank_joints"}
