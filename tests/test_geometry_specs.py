@@ -172,9 +172,9 @@ def test_analyze_json_uses_the_given_geometry(machines):
 def test_random_instances_refit_exactly():
     """instance_from_axes inverts to_json on random instances of every catalog family
     (incl. UPU's non-adjacent condition and the passive UP limb)."""
-    for name in ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-UPU"]:
+    for name, seed in [(n, s) for n in ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-UPU"] for s in range(4)]:
         m = catalog_mechanism(name)
-        inst = build_instance(m, seed=3)
+        inst = build_instance(m, seed=seed)
         axes, platform, readings = axes_from_json(inst.to_json())
         fit = instance_from_axes(m, axes, platform, readings)
         assert closure_residual(fit, fit.home) < 1e-12
@@ -253,12 +253,17 @@ def _bad_variants(head, limbs):
     rps = (EXAMPLES / "tripod_rps.toml").read_text() + "base_axes = [[0, 1, 0], [1, 0, 0], [0.6, 0.8, 0]]\n"
     out["rps_axis_not_perp"] = (rps, "limbs[1] (copy 1, derived axis 2)", "'w1 ⊥ w2'")
     rus = (EXAMPLES / "hexapod_rus.toml").read_text().replace("rod_length = 0.45", "rod_length = [0.45, 0.45, 0.449, 0.45, 0.45, 0.45]")
+    platform_side = (EXAMPLES / "tripod_rps.toml").read_text().replace(
+        'catalog = "RPS"', 'joints = "RPS"\nactuated = 2\nnominal = {a1 = 0, a2 = 0, d3 = 0}\n'
+        'conditions = ["w1 perp w2", "w2 = w3", "w3 perp w4", "w4 perp w5", "w5 = w6"]')
+    out["platform_side"] = (platform_side, "platform.home (copy 1 of limbs[1])",
+                            "'w5 = w6': axis 5 and the platform z axis must be parallel in the same sense")
     out["rus_no_closure"] = (rus, "limbs[1].rod_length[3] (copy 3)", "the platform does not close at home")
     return out
 
 
 BAD = ["u_miss", "s_miss", "leg_miss_u", "count", "zero", "perp", "parallel", "no_closure", "rps_axis_not_perp",
-       "rus_no_closure"]
+       "rus_no_closure", "platform_side"]
 
 
 @pytest.mark.parametrize("case", BAD)
