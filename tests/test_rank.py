@@ -68,7 +68,7 @@ def test_dependency_is_an_exact_identity_with_closed_form_coefficients():
 
 def test_instance_schema(ranks):
     j = ranks["3-RPS"].instance.to_json()["instance"]
-    assert set(j) == {"platform", "limbs"}
+    assert set(j) == {"platform", "limbs", "geometry"} and j["geometry"] == "random"  # "geometry": added in issue 10
     assert np.allclose(np.array(j["platform"])[3], [0, 0, 0, 1])
     assert [l["name"] for l in j["limbs"]] == ["RPS"] * 3
     joints = j["limbs"][0]["joints"]
