@@ -738,8 +738,9 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
         if dev > tol_ang:
             what = "perpendicular" if c.kind == "perp" else "parallel in the same sense"
             ax = f"axes {c.i} and {c.k}" if c.k <= n else f"axis {c.i} and the platform z axis"
+            hint = "; reverse one of the two directions" if c.kind == "parallel" and math.pi - ang <= tol_ang else ""
             raise GivenGeometryError(
-                k, c.k, f"'{c}': {ax} must be {what}; they are at {_deg(ang)} (deviation {dev:.3e} rad)"
+                k, c.k, f"'{c}': {ax} must be {what}; they are at {_deg(ang)} (deviation {dev:.3e} rad){hint}"
             )
 
     def check(name, value, j_axis, describe):

@@ -528,6 +528,9 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
         t = has.index(True) + 1
         raise _error(source, f"limbs[{t}]", "geometry keys need the platform's home pose: add [platform] home = [[4x4]]")
     P = _platform_home(source, data)
+    if not any(has):
+        raise _error(source, "platform", "the platform's home pose is given but no limb's geometry: give axes "
+                     "(or base_joints and platform_joints) in every [[limbs]] table, or remove [platform]")
     if not all(has):
         t = has.index(False) + 1
         raise _error(source, f"limbs[{t}]", "the machine's geometry is given for the other limbs: give axes "

@@ -327,3 +327,17 @@ def test_geometry_needs_every_limb_and_the_platform():
         parse_spec(base)
     with pytest.raises(SpecError, match="give either axes"):
         parse_spec(base + 'axes = []\n[platform]\nposition = [0, 0, 0.5]\n')
+    with pytest.raises(SpecError, match=r"^<string>: platform: the platform's home pose is given but no limb's geometry"):
+        parse_spec('name = "x"\n[[limbs]]\ncatalog = "RPS"\ncopies = 3\n[platform]\nposition = [0, 0, 0.5]\n')
+    two = base.replace('copies = 3', 'copies = 2').replace(',[-0.2,-0.35,0]]', ']').replace(',[-0.1,-0.17,0]]', ']')
+    with pytest.raises(SpecError, match=r"limbs\[2\]: the machine's geometry is given for the other limbs"):
+        parse_spec(two + '[[limbs]]\ncatalog = "RPS"\n[platform]\nposition = [0, 0, 0.5]\n')
+
+
+def test_antiparallel_axes_are_named(hexapod_axes):
+    head, limbs = hexapod_axes
+    L = json.loads(json.dumps(limbs))
+    L[0]["joints"][3]["direction"] = [-x for x in L[0]["joints"][3]["direction"]]  # S first axis against the leg
+    with pytest.raises(SpecError, match=r"limbs\[1\]\.axes\[1\]\[4\] \(copy 1, joint 4\): 'w3 = w4'.*180\.000000 deg.*"
+                                        r"reverse one of the two directions$"):
+        parse_spec(head + _axes_toml(L))

@@ -1,0 +1,47 @@
+"""Given machine geometry: load each example spec, fit it, and measure its true rank.
+
+For every ``examples/*.toml`` prints the fit time (spec load: parse, compact-form
+expansion, MDH+β fit and validation), the closure residual at home, the counts
+(Eq. 9, Eq. 18, the true rank and the referee's rank) and the rank-check time;
+then the same counts on a random instance of the same limb definitions, to show
+whether the machine's geometry is generic.
+
+    cd /work/main && PYTHONPATH=. python3 benchmarks/bench_given_geometry.py
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from symcal.geometry import build_instance
+from symcal.identifiability import analyze_mechanism
+from symcal.kinematics import closure_residual
+from symcal.mechanisms import Mechanism
+from symcal.rank import true_rank
+from symcal.specs import load_spec
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def main():
+    print(f"{'spec':<24} {'form':<6} {'load s':>7} {'closure':>9} {'Eq9':>4} {'Eq18':>5} {'rank':>5} {'ref':>4} "
+          f"{'rank s':>7} {'random rank':>11}")
+    for path in sorted(EXAMPLES.glob("*.toml")):
+        t0 = time.perf_counter()
+        m = load_spec(path)
+        t_load = time.perf_counter() - t0
+        inst = build_instance(m)
+        res = closure_residual(inst, inst.home)
+        ma = analyze_mechanism(m)
+        t0 = time.perf_counter()
+        tr = true_rank(m, analysis=ma)
+        t_rank = time.perf_counter() - t0
+        rnd = true_rank(Mechanism.define(m.name, m.limbs), analysis=ma)  # same limbs, no geometry
+        assert rnd.instance.geometry == "random"
+        print(f"{path.name:<24} {m.geometry.form:<6} {t_load:7.3f} {res:9.1e} {ma.non_redundant:4d} {ma.eq18:5d} "
+              f"{tr.rank:5d} {tr.referee_rank:4d} {t_rank:7.2f} {rnd.rank:5d}/{rnd.referee_rank:<5d}")
+
+
+if __name__ == "__main__":
+    main()
