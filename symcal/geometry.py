@@ -779,7 +779,9 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
             foot, onext = o[j] + tj * zj, Pt[j + 1] + tk * zk
             gap = onext - foot
             dist = float(np.linalg.norm(gap))
-            xs = gap / dist if dist > tol_len else _unit(w)
+            # x ∥ z_j × z_{j+1} (better conditioned than the gap when the axes nearly meet),
+            # pointing towards axis j+1 when they do not meet
+            xs = _unit(w) * (-1.0 if dist > tol_len and float(gap @ w) < 0 else 1.0)
             cands = [xs, -xs]
         else:  # parallel: the common normal's position along the axes is a choice
             r = Pt[j + 1] - o[j]
@@ -869,8 +871,7 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
     return nominal, exact, home
 
 
-def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, seed: int = 0,
-                       form: str = "axes") -> Instance:
+def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, seed: int = 0) -> Instance:
     """The instance of a real machine from its joint axes at home (no random draw).
 
     For every limb the MDH+β values of Eq. (1) are fitted to the given axis lines:
@@ -905,8 +906,6 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
         0 for every actuated limb (a reading is the displacement from home).
     seed : int
         Recorded on the instance (it seeds configuration sampling, not the geometry).
-    form : str
-        Recorded in the error context only.
 
     Returns
     -------
@@ -968,7 +967,7 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
 
 def instance_from_geometry(mechanism: Mechanism, geometry: GivenGeometry, seed: int = 0) -> Instance:
     """:func:`instance_from_axes` of a :class:`GivenGeometry`."""
-    return instance_from_axes(mechanism, geometry.axes, geometry.platform, geometry.home_reading, seed, geometry.form)
+    return instance_from_axes(mechanism, geometry.axes, geometry.platform, geometry.home_reading, seed)
 
 
 #: Joint strings with a compact form (:func:`axes_from_joints`).

@@ -341,3 +341,61 @@ def test_antiparallel_axes_are_named(hexapod_axes):
     with pytest.raises(SpecError, match=r"limbs\[1\]\.axes\[1\]\[4\] \(copy 1, joint 4\): 'w3 = w4'.*180\.000000 deg.*"
                                         r"reverse one of the two directions$"):
         parse_spec(head + _axes_toml(L))
+
+
+# ---------------------------------------------------------------------------------------
+# property: any compact-form machine of sensible dimensions fits exactly
+# ---------------------------------------------------------------------------------------
+
+from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from symcal.errors import SingularError  # noqa: E402
+from symcal.geometry import axes_from_joints  # noqa: E402
+from symcal.limbs import catalog_limb  # noqa: E402
+
+COPIES = {"UPS": 6, "PUS": 6, "RUS": 6, "RPS": 3, "PRS": 3}
+
+
+def _random_machine(family, seed):
+    rng = np.random.default_rng(seed)
+    k = COPIES[family]
+    base_r, plat_r = rng.uniform(0.3, 0.6), rng.uniform(0.1, 0.3)
+    ang_b = np.sort(rng.uniform(0, 360, k))
+    ang_p = np.sort(rng.uniform(0, 360, k))
+    B = np.c_[base_r * np.cos(np.radians(ang_b)), base_r * np.sin(np.radians(ang_b)), rng.uniform(-0.02, 0.02, k)]
+    S = np.c_[plat_r * np.cos(np.radians(ang_p)), plat_r * np.sin(np.radians(ang_p)), np.zeros(k)]
+    R = np.linalg.qr(np.eye(3) + 0.05 * rng.normal(size=(3, 3)))[0]
+    R = R * np.sign(np.diag(R))  # close to the identity, det +1
+    P = np.eye(4)
+    P[:3, :3], P[:3, 3] = R, [rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), rng.uniform(0.4, 0.7)]
+    A, C = None, None
+    if family in ("PUS", "PRS"):
+        A = np.c_[rng.normal(scale=0.3, size=(k, 2)), np.ones(k)]  # inclined rails
+    if family == "RUS":
+        tang = np.cross([0.0, 0.0, 1.0], B)
+        tang /= np.linalg.norm(tang, axis=1)[:, None]
+        radial = np.cross(tang, [0.0, 0.0, 1.0])
+        phi = rng.uniform(0.3, 1.2, k)
+        C = B + 0.12 * (np.cos(phi)[:, None] * radial + np.sin(phi)[:, None] * np.array([0.0, 0.0, 1.0]))
+    return B, S, P, A, C
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(sorted(COPIES)), st.integers(0, 10_000))
+def test_compact_form_fits_exactly(family, seed):
+    B, S, P, A, C = _random_machine(family, seed)
+    limb = catalog_limb(family)
+    mech = Mechanism.define(f"{COPIES[family]}-{family}", [limb.renamed(f"L{i + 1}:{family}") for i in range(len(B))])
+    axes = axes_from_joints(family, B, S, P, A, None, C)
+    try:
+        inst = instance_from_axes(mech, axes, P)
+    except SingularError:
+        assume(False)  # a random design can be singular at home; that is reported, not fitted
+    assert closure_residual(inst, inst.home) < 1e-12
+    for given_axes, out in zip(axes, inst.to_json()["instance"]["limbs"]):
+        for (p, u), j in zip(given_axes, out["joints"]):
+            assert line_distance(p, u, j["point"], j["direction"]) < 1e-12
+    for li in inst.limbs:
+        for key, v in li.limb.fixed.items():
+            assert li.nominal[key] == float(v)
