@@ -920,9 +920,10 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
     SpecError
         A bad platform frame or home reading.
     SingularError
-        If the machine is singular at home (the closure Jacobian is rank deficient).
+        If the machine is singular at home (condition number of the closure
+        Jacobian above :data:`symcal.kinematics.SINGULAR_COND`).
     """
-    from .kinematics import closure_condition  # deferred: kinematics builds on this module
+    from .kinematics import SINGULAR_COND, closure_condition  # deferred: kinematics builds on this module
 
     seed = check_seed(seed)
     if not isinstance(mechanism, Mechanism):
@@ -958,10 +959,12 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
         T = limb_frames(li, h, {}, FLOAT)[-1]  # K_0 -> K_{n+2}
         lis.append(LimbInstance(limb, nominal, exact, P @ inverse_transform(T), h, measured))
     inst = Instance(mechanism.name, tuple(lis), P, seed, mechanism, np.array(readings, dtype=float), "given")
-    try:
-        closure_condition(inst, inst.home)
-    except SingularError as e:
-        raise SingularError(f"{mechanism.name}: the given geometry is singular at home ({e})") from None
+    cond = closure_condition(inst, inst.home)
+    if not cond <= SINGULAR_COND:
+        raise SingularError(
+            f"{mechanism.name}: the given geometry is singular at home (closure Jacobian condition number {cond:.1e} "
+            f"> {SINGULAR_COND:.0e}): the platform could move with every actuator locked"
+        )
     return inst
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from symcal.cli import main
-from symcal.errors import SpecError
+from symcal.errors import SingularError, SpecError
 from symcal.geometry import (
     GEOMETRY_RTOL,
     axes_from_json,
@@ -334,6 +334,20 @@ def test_geometry_needs_every_limb_and_the_platform():
         parse_spec(two + '[[limbs]]\ncatalog = "RPS"\n[platform]\nposition = [0, 0, 0.5]\n')
 
 
+def test_singular_home_is_an_error(tmp_path, capsys):
+    """Six vertical legs: the platform can turn about z and slide with every leg locked."""
+    pts = [[round(0.4 * math.cos(math.radians(a)), 6), round(0.4 * math.sin(math.radians(a)), 6), 0.0]
+           for a in (10, 110, 130, 230, 250, 350)]
+    text = (f'name = "flat"\n[platform]\nposition = [0, 0, 0.6]\n[[limbs]]\ncatalog = "UPS"\ncopies = 6\n'
+            f"base_joints = {pts}\nplatform_joints = {pts}\n")
+    with pytest.raises(SingularError, match=r"^flat\.toml: platform\.home: flat: the given geometry is singular at home"):
+        parse_spec(text, source="flat.toml")
+    path = tmp_path / "flat.toml"
+    path.write_text(text)
+    assert main(["analyze", str(path), "--no-rank"]) == 2
+    assert "singular at home" in capsys.readouterr().err
+
+
 def test_antiparallel_axes_are_named(hexapod_axes):
     head, limbs = hexapod_axes
     L = json.loads(json.dumps(limbs))
@@ -350,7 +364,6 @@ def test_antiparallel_axes_are_named(hexapod_axes):
 from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from symcal.errors import SingularError  # noqa: E402
 from symcal.geometry import axes_from_joints  # noqa: E402
 from symcal.limbs import catalog_limb  # noqa: E402
 
