@@ -412,3 +412,55 @@ def test_compact_form_fits_exactly(family, seed):
     for li in inst.limbs:
         for key, v in li.limb.fixed.items():
             assert li.nominal[key] == float(v)
+
+
+# ---------------------------------------------------------------------------------------
+# front door: any value under a geometry key is a one-line SymcalError, never a crash
+# ---------------------------------------------------------------------------------------
+
+from symcal.errors import SymcalError  # noqa: E402
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v) if not isinstance(v, float) or math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
+    return "[" + ", ".join(_toml(x) for x in v) + "]"
+
+
+_scalar = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st.integers(-3, 3), st.booleans(),
+                    st.text(max_size=3))
+_value = st.recursive(_scalar, lambda inner: st.one_of(
+    st.lists(inner, max_size=7), st.dictionaries(st.sampled_from(["point", "direction", "x"]), inner, max_size=3)),
+    max_leaves=40)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(["axes", "base_joints", "platform_joints", "base_axes", "rod_length", "home_reading",
+                        "crank_joints", "platform.home", "platform.position", "platform.rpy_deg"]), _value)
+def test_geometry_keys_never_crash(key, value):
+    base = (
+        'name = "fuzz"\n[platform]\nposition = [0.006, 0.004, 0.62]\n[[limbs]]\ncatalog = "PRS"\ncopies = 3\n'
+        "base_joints = [[0.3, 0.0, 0.3], [-0.15, 0.27, 0.3], [-0.15, -0.27, 0.3]]\n"
+        "platform_joints = [[0.14, 0.0, 0.0], [-0.07, 0.12, 0.0], [-0.07, -0.12, 0.0]]\n"
+    )
+    if key.startswith("platform."):
+        sub = key.split(".")[1]
+        spec = base.replace("position = [0.006, 0.004, 0.62]\n", "" if sub == "position" else "position = [0.006, 0.004, 0.62]\n")
+        spec = spec.replace("[platform]\n", f"[platform]\n{sub} = {_toml(value)}\n")
+    elif key in ("base_joints", "platform_joints"):
+        spec = "\n".join(l for l in base.splitlines() if not l.startswith(key)) + f"\n{key} = {_toml(value)}\n"
+    elif key == "axes":
+        spec = "\n".join(l for l in base.splitlines() if not l.startswith(("base_joints", "platform_joints"))) + \
+            f"\naxes = {_toml(value)}\n"
+    else:
+        spec = base + f"{key} = {_toml(value)}\n"
+    try:
+        parse_spec(spec, source="fuzz.toml")
+    except SymcalError as e:
+        assert "\n" not in str(e) and str(e).startswith("fuzz.toml: ")
