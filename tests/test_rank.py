@@ -5,6 +5,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from symcal.errors import SingularError
 from symcal.identification import stacked_rank
 from symcal.geometry import build_instance
 from symcal.sampling import sample_configurations
@@ -130,6 +131,10 @@ def test_random_serial_limbs_certified_rank_equals_referee(joints, seed):
     try:
         limb = Limb.define(joints)
     except SymcalError:
+        return
+    if limb.n_p > 3:  # four translations in space are always dependent: no well-conditioned home exists
+        with pytest.raises(SingularError, match="well-conditioned"):
+            build_instance(limb, seed=seed)
         return
     inst = build_instance(limb, seed=seed)
     samples = sample_configurations(inst, 8, seed=seed)
