@@ -7,6 +7,13 @@
   closure "all limbs' end frames equal one platform pose" solved for the passive
   joints and the platform pose by damped Newton, with continuation from a start
   configuration;
+* :func:`forward_kinematics` — :func:`parallel_fk` over a batch of actuated
+  *readings*, in blocks, each configuration warm-started from the nearest one
+  already solved; a configuration that does not close gets ``ok = False`` and
+  NaN rows instead of failing the batch;
+* :func:`inverse_kinematics` — platform poses to actuated readings and all joint
+  values, limb by limb: closed form (Paden–Kahan subproblems, :mod:`symcal.subproblems`)
+  for limbs ending in an S joint, then Gauss–Newton with a stated convergence test;
 * :func:`closure_jacobian`, :func:`closure_condition`, :func:`closure_residual`;
 * :func:`refine_configuration` — a closed configuration refined at mpmath precision.
 
@@ -24,6 +31,8 @@ from typing import Mapping
 import mpmath
 import numpy as np
 
+from scipy.spatial import cKDTree
+
 from .errors import SingularError, SpecError
 from .geometry import (
     FLOAT,
@@ -39,6 +48,8 @@ from .geometry import (
     mp_instance,
     rotation_from_vector,
 )
+from .limbs import Limb
+from .subproblems import limb_inverse_kinematics, poe_axes
 
 #: Newton treats the closure Jacobian as singular above this condition number.
 SINGULAR_COND = 1e10
@@ -396,8 +407,245 @@ def refine_configuration(instance: Instance, q, dps: int = 50, mp_inst: Instance
         qm, P, _ = _newton(mi, qm, P, [{} for _ in mi.limbs], bk, mpmath.mpf(10) ** (-(dps - 5)), max_iter=12)
         return qm, P
 
+# --------------------------------------------------------------------------------------
+# Batched forward kinematics and inverse kinematics (actuated readings <-> platform poses)
+# --------------------------------------------------------------------------------------
+
+#: Positioning joints before a final S joint for which :func:`inverse_kinematics`
+#: has a closed form (joint letters of the limb without its final ``S``).
+CLOSED_FORM_PATTERNS = ("UP", "PU", "RU", "RP", "PR")
+#: Convergence test of the inverse kinematics: pose residual norm and Gauss–Newton
+#: step norm both at most this.
+IK_TOL = 1e-12
+#: Configurations per block of :func:`forward_kinematics`.
+FK_BLOCK = 256
+
+
+def ik_pattern(limb: Limb) -> str | None:
+    """The closed-form pattern of a limb for :func:`inverse_kinematics`: its joint
+    letters before a final ``S`` if they are one of :data:`CLOSED_FORM_PATTERNS`
+    (UPS, PUS, RUS, RPS, PRS legs), else ``None`` (Gauss–Newton only)."""
+    j = limb.joints
+    return j[:-1] if j.endswith("S") and j[:-1] in CLOSED_FORM_PATTERNS else None
+
+
+def check_poses(poses) -> tuple:
+    """Validate platform poses: ``(B, 4, 4)`` or one ``4×4``, finite, last row
+    ``(0, 0, 0, 1)``, rotation orthonormal with det +1 to 1e-9.
+
+    Returns
+    -------
+    (ndarray (B, 4, 4), bool)
+        The poses as a float batch and whether a single pose was given.
+    """
+    try:
+        X = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        raise SpecError("poses: expected a numeric array of shape (B, 4, 4) or (4, 4)") from None
+    single = X.shape == (4, 4)
+    if single:
+        X = X[None]
+    if X.ndim != 3 or X.shape[1:] != (4, 4):
+        raise SpecError(f"poses: expected shape (B, 4, 4) or (4, 4), got {np.shape(poses)}")
+    if not np.all(np.isfinite(X)):
+        raise SpecError("poses: values must be finite")
+    if X.shape[0]:
+        bottom = np.max(np.abs(X[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])))
+        R = X[:, :3, :3]
+        orth = np.max(np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)))
+        det = np.min(np.linalg.det(R))
+        if bottom > 1e-12 or orth > 1e-9 or det < 0:
+            k = int(np.argmax(np.max(np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)), axis=(1, 2))))
+            raise SpecError(
+                f"poses: not homogeneous rigid transforms (|R R^T - I| = {orth:.1e}, det R min {det:.3g}, "
+                f"last row off by {bottom:.1e}; worst pose {k})"
+            )
+    return X, single
+
+
+def _reference_joints(instance: Instance, reference, batch: int) -> list:
+    """Reference configuration per limb as (B, n_i) arrays (None: one None per limb)."""
+    if reference is None:
+        return [None for _ in instance.limbs]
+    if isinstance(reference, Configuration):
+        reference = reference.q
+    if not isinstance(reference, (list, tuple)) or len(reference) != len(instance.limbs):
+        raise SpecError(f"reference: one joint array per limb ({len(instance.limbs)}), shape (n_i,) or (B, n_i)")
+    out = []
+    for li, r in zip(instance.limbs, reference):
+        a = np.asarray(r, dtype=float)
+        if a.shape == (li.n,):
+            a = np.repeat(a[None], batch, axis=0)
+        if a.shape != (batch, li.n) or not np.all(np.isfinite(a)):
+            raise SpecError(f"reference of limb {li.limb.name}: expected shape ({li.n},) or ({batch}, {li.n}) "
+                            f"of finite values, got {np.shape(r)}")
+        out.append(a)
+    return out
+
+
+def inverse_kinematics(instance: Instance, poses, errors=None, reference=None, tol: float = IK_TOL,
+                       return_ok: bool = False):
+    """Inverse kinematics: platform poses to actuated readings and all joint values.
+
+    Limb by limb, solves "the limb's end frame ``K_{n_i+2,i}`` equals the platform
+    pose" (§3.1) for its joint values, in the product-of-exponentials form of the
+    limb at its home joint values (:func:`~symcal.subproblems.poe_axes`, exact for
+    the nominal limb and for the limb with ``errors``):
+
+    * closed form for limbs ending in an S joint (:func:`ik_pattern`: UPS, PUS,
+      RUS, RPS, PRS): the positioning joints put the S centre, which is fixed in
+      the platform, where the pose puts it (Paden–Kahan subproblems 1–3 and a
+      quadratic for the prismatic joint), then the three S angles follow from the
+      orientation.  Branch: without ``reference`` the *home branch* (the signs of
+      the subproblems' square roots that the home configuration has; revolute
+      values within π of home), with ``reference`` the branch nearest it
+      (revolute differences wrapped to (−π, π]);
+    * then Gauss–Newton with step halving on the full pose residual
+      ``(p − p_X; vee(skew(R R_Xᵀ)))``, from the closed-form branch (or from the
+      reference where there is none, or for other limbs), until the stated test:
+      **residual norm ≤ tol and step norm ≤ tol** (at most 30 steps).  With
+      ``errors`` the S axes no longer meet exactly, and Newton corrects the
+      closed-form start.
+
+    A pose that fails the test for some limb — unreachable by a limb with fewer
+    than six joints (3-RPS, 3-PRS: the pose violates the mechanism's
+    constraints), outside the workspace, or singular — is reported with
+    ``ok = False`` and NaN rows, never approximated.
+
+    Parameters
+    ----------
+    instance : Instance
+    poses : array_like, shape (B, 4, 4) or (4, 4)
+        Platform frames ``P`` in the base frame.
+    errors : list of dict or dict, optional
+        Parameter deviations per limb, as in :func:`parallel_fk`.
+    reference : Configuration or sequence of arrays, optional
+        Per limb ``(n_i,)`` or ``(B, n_i)``: the branch nearest it is chosen,
+        and Gauss–Newton starts there for limbs without a closed form; default
+        the home branch (and home).
+    tol : float
+        Convergence tolerance (see above).
+    return_ok : bool
+        Also return the (B,) mask.
+
+    Returns
+    -------
+    actuated : ndarray, shape (B, n_measured) (or (n_measured,) for one pose)
+        Actuated *readings* in the instance's convention
+        (:meth:`~symcal.geometry.Instance.readings`: ``q − q(home) + home_reading``;
+        the MDH joint values when ``home_reading`` is None).
+    joints : list of ndarray, shape (B, n_i) (or (n_i,))
+        All joint values per limb (MDH variables).
+    ok : ndarray of bool, shape (B,) (or bool)
+        Only with ``return_ok=True``.
+
+    Raises
+    ------
+    SpecError
+        On malformed poses, errors or reference.
+    """
+    inst = instance
+    X, single = check_poses(poses)
+    if not (isinstance(tol, (int, float)) and not isinstance(tol, bool) and tol > 0):
+        raise SpecError(f"tol must be a positive number, got {tol!r}")
+    errs = errors_per_limb(inst, errors)
+    refs = _reference_joints(inst, reference, X.shape[0])
+    batch = X.shape[0]
+    ok = np.ones(batch, dtype=bool)
+    joints = []
+    for li, e, ref in zip(inst.limbs, errs, refs):
+        if batch == 0:
+            joints.append(np.zeros((0, li.n)))
+            continue
+        points, directions, end_home = poe_axes(limb_frames(li, li.home, e, FLOAT))
+        q, ok_i = limb_inverse_kinematics(li.limb.kinds, points, directions, end_home, li.home, X, ref,
+                                          pattern=ik_pattern(li.limb), tol=float(tol))
+        joints.append(q)
+        ok &= ok_i
+    for q in joints:
+        q[~ok] = np.nan
+    measured = np.stack([q[:, j - 1] for q, li in zip(joints, inst.limbs) for j in li.measured], axis=1) \
+        if batch else np.zeros((0, inst.n_measured))
+    actuated = measured - inst.measured_values(inst.home) + inst.home_readings
+    if single:
+        actuated, joints, ok = actuated[0], [q[0] for q in joints], bool(ok[0])
+    return (actuated, joints, ok) if return_ok else (actuated, joints)
+
+
+def forward_kinematics(instance: Instance, readings, errors=None, block: int = FK_BLOCK,
+                       max_step: float = MAX_STEP, tol: float = 1e-13):
+    """Forward kinematics of a batch of actuated readings, failures reported per row.
+
+    Readings are converted to MDH joint values
+    (:meth:`~symcal.geometry.Instance.measured_from_readings`).  Configurations are
+    processed in order of their distance from home (in the readings), in blocks
+    of ``block``; each is solved by :func:`parallel_fk` warm-started from the
+    nearest configuration solved in an earlier block (or home; a k-d tree over the
+    measured values).  A configuration whose closure fails
+    (:class:`~symcal.errors.SingularError`: a singularity or the workspace
+    boundary between its start and the target) does not fail the batch: its
+    ``ok`` is False and its rows are NaN.
+
+    Parameters
+    ----------
+    instance : Instance
+    readings : array_like, shape (B, n_measured) or (n_measured,)
+    errors : list of dict or dict, optional
+        Parameter deviations per limb, as in :func:`parallel_fk`.
+    block : int
+        Configurations per block (the warm-start pool is updated between blocks).
+    max_step, tol : float
+        As in :func:`parallel_fk`.
+
+    Returns
+    -------
+    poses : ndarray, shape (B, 4, 4) (or (4, 4))
+    joints : list of ndarray, shape (B, n_i) (or (n_i,))
+    ok : ndarray of bool, shape (B,) (or bool)
+    """
+    inst = instance
+    r = np.asarray(readings, dtype=float) if not isinstance(readings, str) else None
+    if r is None or r.ndim not in (1, 2) or r.shape[-1] != inst.n_measured or not np.all(np.isfinite(r)):
+        raise SpecError(f"{inst.name}: readings must be finite, shape (B, {inst.n_measured}) or ({inst.n_measured},), "
+                        f"got {np.shape(readings)}")
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise SpecError(f"block must be a positive integer, got {block!r}")
+    single = r.ndim == 1
+    targets = inst.measured_from_readings(np.atleast_2d(r))
+    errs = errors_per_limb(inst, errors)
+    batch = targets.shape[0]
+    poses = np.full((batch, 4, 4), np.nan)
+    joints = [np.full((batch, li.n), np.nan) for li in inst.limbs]
+    ok = np.zeros(batch, dtype=bool)
+    home = inst.home
+    a_home = inst.measured_values(home)
+    pool_a, pool_q = [a_home], [home]
+    order = np.argsort(np.linalg.norm(targets - a_home, axis=1), kind="stable")
+    for first in range(0, batch, block):
+        tree = cKDTree(np.array(pool_a))
+        rows = order[first:first + block]
+        _, nearest = tree.query(targets[rows])
+        solved = []
+        for k, s in zip(rows, np.atleast_1d(nearest)):
+            try:
+                conf = parallel_fk(inst, targets[k], start=pool_q[int(s)], errors=errors, max_step=max_step, tol=tol)
+            except SingularError:
+                continue
+            poses[k] = conf.platform
+            for i, q in enumerate(conf.q):
+                joints[i][k] = q
+            ok[k] = True
+            solved.append((targets[k], list(conf.q)))
+        for a, q in solved:
+            pool_a.append(a)
+            pool_q.append(q)
+    if single:
+        return poses[0], [q[0] for q in joints], bool(ok[0])
+    return poses, joints, ok
+
 
 __all__ = [
-    "MAX_STEP", "SINGULAR_COND", "closure_condition", "closure_jacobian", "closure_residual", "limb_fk",
+    "CLOSED_FORM_PATTERNS", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "check_poses", "closure_condition",
+    "closure_jacobian", "closure_residual", "forward_kinematics", "ik_pattern", "inverse_kinematics", "limb_fk",
     "parallel_fk", "refine_configuration",
 ]
