@@ -190,8 +190,14 @@ def test_bad_shapes_raise_value_error(generated):
     for errors in [np.zeros(npar + 1), np.zeros((1, npar)), np.full(npar, np.nan)]:
         with pytest.raises(ValueError):
             mod.forward_kinematics(mod.HOME_ACTUATED[None], errors)
-    with pytest.raises(ValueError, match="did not converge"):
-        mod.forward_kinematics(mod.HOME_ACTUATED[None] + 50.0)
+    # a configuration that cannot close does not fail the batch: NaN rows, ok False
+    batch = np.stack([mod.HOME_READING, mod.HOME_READING + 50.0, mod.HOME_READING])
+    poses, joints, ok = mod.forward_kinematics(batch, return_ok=True)
+    assert ok.tolist() == [True, False, True]
+    assert np.isnan(poses[1]).all() and np.isnan(joints[1]).all()
+    np.testing.assert_allclose(poses[[0, 2]], np.stack([mod.HOME_POSE] * 2), rtol=0, atol=1e-12)
+    plain_poses, plain_joints = mod.forward_kinematics(batch)
+    np.testing.assert_array_equal(plain_poses, poses)
     poses, joints = mod.forward_kinematics(np.zeros((0, na)))
     assert poses.shape == (0, 4, 4) and joints.shape == (0, nj)
     assert mod.identification_matrix(np.zeros((0, nj))).shape == (0, 6, npar)

@@ -7,15 +7,19 @@ of a mechanism that :func:`~symcal.rank.true_rank` measures at ``seed``:
   (``"L1.dd2"``: limb 1 of the mechanism, parameter ``δd_2``), the column order
   of everything else;
 * ``forward_kinematics(actuated, errors=None)`` — the nonlinear MDH+β model of
-  Eq. (1) with parameter deviations, closed by damped Newton with continuation
-  from home, vectorized over a batch;
+  Eq. (1) with parameter deviations, closed by damped Newton with continuation,
+  vectorized over blocks of a batch, failures as NaN rows (``return_ok=True``
+  adds the mask);
+* ``inverse_kinematics(poses, errors=None)`` — closed form for limbs ending in an
+  S joint and Gauss–Newton (:mod:`symcal.subproblems`, embedded verbatim);
 * ``identification_matrix(joints)`` — ``ξ = G η`` (Eq. 6–8) per configuration,
   from closed-form kernels printed from sympy.
 
-The pipeline keeps derivation and emission apart.  :func:`limb_twists` derives
-per limb the unit joint twists and the unit error twists of Eq. (2) as sympy
-expressions in the limb's joint values, with the instance's numeric nominal
-values and mounting substituted.  :func:`module_record` runs ``sympy.cse`` on
+The pipeline keeps derivation and emission apart.  :func:`local_limb_twists`
+derives per limb the unit joint twists and the unit error twists of Eq. (2) as
+sympy expressions in the limb's joint values and its nominal dimensions, in the
+limb's base frame ``K_0`` (the generated module binds the dimensions and the
+mounting from its ``NOMINAL``, so no number of the model is baked into code).  :func:`module_record` runs ``sympy.cse`` on
 them (or not), prints every expression with a numpy printer that writes floats
 with ``repr`` and hands a small typed record (:class:`ModuleRecord`: kernels with
 their CSE terms, outputs and op counts) to the template ``module.py.jinja``.
@@ -29,14 +33,16 @@ from __future__ import annotations
 import keyword
 import re
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
 from ..errors import SpecError
-from ..frames import joint_symbol, link_transforms
+from ..frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
 from ..geometry import Instance
+from ..kinematics import CLOSED_FORM_PATTERNS, ik_pattern
 from ..mechanisms import Mechanism
 from ..parameters import KINDS, Parameter
 from ..rank import true_rank
@@ -52,6 +58,7 @@ __all__ = [
     "ModuleRecord",
     "Term",
     "limb_twists",
+    "local_limb_twists",
     "module_record",
     "render_module",
 ]
@@ -61,7 +68,7 @@ TEMPLATE = "module.py.jinja"
 #: What an identifier in generated code must look like.
 IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: Names the kernel functions use themselves (CSE and joint symbols must not clash).
-_KERNEL_LOCALS = frozenset({"np", "cos", "sin", "batch", "joints", "passive", "errors"})
+_KERNEL_LOCALS = frozenset({"np", "cos", "sin", "batch", "joints", "passive", "errors", "values"})
 _VERSION = re.compile(r"[0-9A-Za-z.+!_-]+")
 
 
@@ -86,12 +93,16 @@ class LimbTwists:
     errors : sympy.Matrix, shape (6, len(parameters))
         Unit error twists of Eq. (2) of ``parameters``.
     parameters : tuple of Parameter
+    nominal : tuple of sympy.Symbol
+        Nominal dimensions left symbolic (:func:`local_limb_twists`; empty for
+        :func:`limb_twists`, whose nominal values are substituted).
     """
 
     joints: tuple
     passive: sp.Matrix
     errors: sp.Matrix
     parameters: tuple
+    nominal: tuple = ()
 
 
 def _numeric_nominal(li) -> dict:
@@ -110,32 +121,7 @@ def _frames(li) -> list:
     return F
 
 
-def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
-    """Passive joint twists and unit error twists (Eq. 2) of limb ``i`` in closed form.
-
-    Parameters
-    ----------
-    instance : Instance
-        Numeric instance (:func:`~symcal.geometry.build_instance`); its nominal
-        values and mounting transform are substituted as floats.
-    i : int
-        Limb index (0-based).
-    parameters : sequence of Parameter or str
-        Columns of ``errors``, e.g. ``TrueRank.limbs[i].minimal``.
-
-    Returns
-    -------
-    LimbTwists
-        Expressions in the joint values only: ``θ_j`` line(A_j, z_j), ``d_j``
-        free(z_j), ``a_j`` free(x_{j+1}), ``α_j`` line(A_{j+1}, x_{j+1}), ``β_j``
-        line(A_{j+1}, y_{j+1}); a line twist is ``((r − c) × s; s)`` and a free one
-        ``(s; 0)`` about the end point ``c = A_{n+2}``.
-    """
-    if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < len(instance.limbs):
-        raise SpecError(f"limb index must be an integer 0..{len(instance.limbs) - 1}, got {i!r}")
-    li = instance.limbs[i]
-    params = tuple(Parameter.parse(p) if isinstance(p, str) else p for p in parameters)
-    F = _frames(li)
+def _twists_from_frames(li, F, params, nominal=()) -> LimbTwists:
     c = F[-1][:3, 3]
 
     def origin(k):
@@ -167,7 +153,89 @@ def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
         passive=sp.Matrix.hstack(*passive) if passive else sp.zeros(6, 0),
         errors=sp.Matrix.hstack(*errors) if errors else sp.zeros(6, 0),
         parameters=params,
+        nominal=tuple(nominal),
     )
+
+
+def _check_limb(instance, i):
+    if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < len(instance.limbs):
+        raise SpecError(f"limb index must be an integer 0..{len(instance.limbs) - 1}, got {i!r}")
+    return instance.limbs[i]
+
+
+def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
+    """Passive joint twists and unit error twists (Eq. 2) of limb ``i`` in closed form.
+
+    Parameters
+    ----------
+    instance : Instance
+        Numeric instance (:func:`~symcal.geometry.build_instance`); its nominal
+        values and mounting transform are substituted as floats.
+    i : int
+        Limb index (0-based).
+    parameters : sequence of Parameter or str
+        Columns of ``errors``, e.g. ``TrueRank.limbs[i].minimal``.
+
+    Returns
+    -------
+    LimbTwists
+        Expressions in the joint values only: ``θ_j`` line(A_j, z_j), ``d_j``
+        free(z_j), ``a_j`` free(x_{j+1}), ``α_j`` line(A_{j+1}, x_{j+1}), ``β_j``
+        line(A_{j+1}, y_{j+1}); a line twist is ``((r − c) × s; s)`` and a free one
+        ``(s; 0)`` about the end point ``c = A_{n+2}``.
+    """
+    li = _check_limb(instance, i)
+    params = tuple(Parameter.parse(p) if isinstance(p, str) else p for p in parameters)
+    return _twists_from_frames(li, _frames(li), params)
+
+
+def structural_values(li) -> dict:
+    """The fixed nominal values of a limb instance that its kernels keep exact: every
+    value the limb type fixes (``Limb.fixed``, β = 0) whose float in the instance is
+    exactly the float of the exact value; name -> sympy number."""
+    out = {}
+    for j in range(li.n + 2):
+        for kind in KINDS if j <= li.n else ("theta", "d"):
+            p = Parameter(kind, j)
+            if li.limb.is_joint_variable(p):
+                continue
+            exact = li.limb.nominal_value(p)
+            if exact is not None and float(exact) == float(li.nominal[p.nominal_name]):
+                out[p.nominal_name] = exact
+    return out
+
+
+def local_limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
+    """Like :func:`limb_twists`, but in the coordinates of the limb's base frame
+    ``K_0`` and symbolic in its nominal dimensions.
+
+    The values the limb type fixes (:func:`structural_values`) stay exact, so
+    exact zeros stay zero; every other non-joint parameter of Eq. (1) is a sympy
+    symbol named after it (``d0``, ``alpha2`` ...), listed in ``nominal``.  The
+    twists in base coordinates are ``blockdiag(R, R)`` times these, ``R`` the
+    rotation of the mounting ``K_0`` (both the axis points and the end point move
+    with the mounting).  A generated module binds the symbols from its ``NOMINAL``.
+    """
+    li = _check_limb(instance, i)
+    params = tuple(Parameter.parse(p) if isinstance(p, str) else p for p in parameters)
+    fixed = structural_values(li)
+    symbols = []
+
+    def value(kind, j):
+        p = Parameter(kind, j)
+        if li.limb.is_joint_variable(p):
+            return joint_symbol(j)
+        if p.nominal_name in fixed:
+            return fixed[p.nominal_name]
+        sym = sp.Symbol(p.nominal_name, real=True)
+        symbols.append(sym)
+        return sym
+
+    F = [sp.eye(4)]
+    for j in range(li.n + 1):
+        F.append(F[-1] * mdh_transform(*(value(kind, j) for kind in KINDS)))
+    F.append(F[-1] * rot_z(value("theta", li.n + 1)) * trans(z=value("d", li.n + 1)))
+    return _twists_from_frames(li, F, params, symbols)
 
 
 # ---------------------------------------------------------------------------------------
@@ -200,6 +268,14 @@ class Input:
 
 
 @dataclass(frozen=True)
+class NominalInput:
+    """A nominal dimension the kernel reads: ``name = values[name]`` (``values`` the
+    limb's ``NOMINAL["Lk"]["parameters"]``, bound at import)."""
+
+    name: str
+
+
+@dataclass(frozen=True)
 class Kernel:
     """The twist kernel of one limb.
 
@@ -211,6 +287,8 @@ class Kernel:
         1-based limb number.
     inputs : tuple of Input
         Joint values used (those the expressions depend on).
+    nominal : tuple of NominalInput
+        Nominal dimensions used (read from ``NOMINAL``).
     terms : tuple of Term
         CSE assignments in evaluation order (empty without CSE).
     passive, errors : tuple of Entry
@@ -225,6 +303,7 @@ class Kernel:
     name: str
     limb: int
     inputs: tuple
+    nominal: tuple
     terms: tuple
     passive: tuple
     errors: tuple
@@ -247,8 +326,10 @@ class LimbData:
     actuated: tuple
     passive: tuple
     parameters: tuple  # of (name literal, value literal), Eq. (1) order
+    structural: tuple  # of (name literal, value literal): exact in the kernels
     mounting: tuple  # 4 rows of 4 float literals
     home: tuple  # float literals
+    ik_pattern_literal: str  # closed-form IK pattern or None
     joint_columns: tuple  # (start, stop) in JOINTS
     parameter_columns: tuple  # (start, stop) in PARAMETERS
 
@@ -270,14 +351,13 @@ class ModuleRecord:
     actuated_columns: tuple
     passive_columns: tuple
     error_slots: tuple  # (limb, link j, kind index) per parameter
-    home_actuated: tuple  # float literals
-    home_joints: tuple
-    home_pose: tuple  # 4 rows of 4 float literals
+    home_reading: tuple  # float literals
     limbs: tuple
     kernels: tuple
     numpy_functions: tuple
     ops: int
     ops_unsimplified: int
+    runtime_source: str  # symcal/subproblems.py, embedded verbatim
 
 
 class _KernelPrinter(NumPyPrinter):
@@ -341,8 +421,9 @@ def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter)
     for e in [e for _, e in replacements] + list(reduced):
         used |= e.free_symbols
     inputs = tuple(Input(_identifier(q.name), k) for k, q in enumerate(twists.joints) if q in used)
+    nominal = tuple(NominalInput(_identifier(x.name)) for x in twists.nominal if x in used)
     terms = tuple(Term(_identifier(s.name), printer.doprint(e)) for s, e in replacements)
-    names = [t.name for t in terms] + [x.name for x in inputs]
+    names = [t.name for t in terms] + [x.name for x in inputs] + [x.name for x in nominal]
     if len(set(names)) != len(names) or _KERNEL_LOCALS & set(names):
         raise SpecError(f"kernel {number}: clashing names in generated code")
     printed = {"passive": {}, "errors": {}}
@@ -352,6 +433,7 @@ def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter)
         name=_identifier(f"_limb{number}_twists"),
         limb=number,
         inputs=inputs,
+        nominal=nominal,
         terms=terms,
         passive=_entries(twists.passive, printed["passive"]),
         errors=_entries(twists.errors, printed["errors"]),
@@ -411,7 +493,10 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         for p in params:
             parameters.append(_literal(f"{key}.{p.name}"))
             slots.append((i, p.index, KINDS.index(p.kind)))
-        kernels.append(_kernel(number, limb_twists(inst, i, params), cse, printer))
+        kernels.append(_kernel(number, local_limb_twists(inst, i, params), cse, printer))
+        pattern = ik_pattern(li.limb)
+        if pattern is not None and pattern not in CLOSED_FORM_PATTERNS:
+            raise SpecError(f"unexpected inverse-kinematics pattern {pattern!r}")
         limbs.append(
             LimbData(
                 key=key,
@@ -423,8 +508,10 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
                 actuated=tuple(li.measured),
                 passive=tuple(li.passive),
                 parameters=_limb_parameters(li),
+                structural=tuple((_literal(k), _literal(float(v))) for k, v in structural_values(li).items()),
                 mounting=_matrix_literal(li.base),
                 home=tuple(_literal(x) for x in li.home),
+                ik_pattern_literal=_literal(pattern),
                 joint_columns=(j0, len(joints)),
                 parameter_columns=(c0, len(parameters)),
             )
@@ -432,7 +519,9 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     if sum(6 - k.n_passive for k in kernels) != 6:
         raise SpecError(f"{mechanism.name!r}: the limbs do not give 6 wrenches of actuation and constraint")
     functions = sorted(name for names in printer.module_imports.values() for name in names)
-    home_joints = np.concatenate([li.home for li in inst.limbs])
+    home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
+    if home_reading.shape != (len(actuated_columns),):
+        raise SpecError(f"home_reading: expected {len(actuated_columns)} values, got {home_reading.shape}")
     return ModuleRecord(
         version=version,
         version_literal=_literal(version),
@@ -447,18 +536,24 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         actuated_columns=tuple(actuated_columns),
         passive_columns=tuple(passive_columns),
         error_slots=tuple(slots),
-        home_actuated=tuple(_literal(home_joints[k]) for k in actuated_columns),
-        home_joints=tuple(_literal(x) for x in home_joints),
-        home_pose=_matrix_literal(inst.platform),
+        home_reading=tuple(_literal(x) for x in home_reading),
         limbs=tuple(limbs),
         kernels=tuple(kernels),
         numpy_functions=tuple(_identifier(f) for f in functions),
         ops=sum(k.ops for k in kernels),
         ops_unsimplified=sum(k.ops_unsimplified for k in kernels),
+        runtime_source=runtime_source(),
     )
 
 
-def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None) -> str:
+def runtime_source() -> str:
+    """The text of :mod:`symcal.subproblems` (numpy-only inverse kinematics), which
+    every generated module embeds verbatim."""
+    return resources.files("symcal").joinpath("subproblems.py").read_text(encoding="utf-8")
+
+
+def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
+                  rank=None) -> str:
     """Generate a standalone numpy module of the mechanism's identification model.
 
     Parameters
@@ -472,20 +567,25 @@ def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         printed as derived).
     source : str, optional
         Where the mechanism came from (catalog name, spec path), for the preamble.
+    rank : TrueRank, optional
+        A precomputed :func:`~symcal.rank.true_rank` result for the same
+        mechanism and seed (its ``instance`` is the one emitted).
 
     Returns
     -------
     str
         Python source, deterministic for equal inputs.  Its API:
         ``PARAMETERS``, ``JOINTS``, ``ACTUATED``, ``HOME_ACTUATED``,
-        ``HOME_JOINTS``, ``HOME_POSE``, ``NOMINAL``,
-        ``forward_kinematics(actuated, errors=None)``,
+        ``HOME_JOINTS``, ``HOME_POSE``, ``HOME_READING``, ``NOMINAL``,
+        ``forward_kinematics(actuated, errors=None, return_ok=False)``,
+        ``inverse_kinematics(poses, errors=None, reference=None, return_ok=False)``,
         ``identification_matrix(joints)``, ``pose_error(poses, reference)``.
+        Every number of the model is read from ``NOMINAL`` at import.
 
     Raises
     ------
     SpecError
         If ``mechanism`` is not a :class:`Mechanism` or an argument is malformed.
     """
-    record = module_record(mechanism, seed=seed, cse=cse, source=source)
+    record = module_record(mechanism, seed=seed, cse=cse, source=source, rank=rank)
     return python_environment().get_template(TEMPLATE).render(module=record)
