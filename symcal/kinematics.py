@@ -503,7 +503,12 @@ def inverse_kinematics(instance: Instance, poses, errors=None, reference=None, t
     * then Gauss–Newton with step halving on the full pose residual
       ``(p − p_X; vee(skew(R R_Xᵀ)))``, from the closed-form branch (or from the
       reference where there is none, or for other limbs), until the stated test:
-      **residual norm ≤ tol and step norm ≤ tol** (at most 30 steps).  With
+      **residual norm ≤ tol and step norm ≤ tol** (at most 30 steps; near a
+      limb singularity, where the least-squares step amplifies rounding, a
+      residual ≤ tol that no fraction of the step decreases also passes).  With
+      a ``reference``, Newton also starts from the reference itself and the
+      converged solution nearest it is kept (two branches can be close near a
+      limb singularity).  With
       ``errors`` the S axes no longer meet exactly, and Newton corrects the
       closed-form start.
 

@@ -21,7 +21,9 @@
 # branch is enumerated and the one nearest the reference configuration is kept
 # (revolute differences wrapped to (-pi, pi]).  The closed-form result, or the
 # reference where there is none, then goes through Gauss-Newton on the full pose
-# with the stated convergence test: residual norm <= tol AND step norm <= tol.
+# with the stated convergence test: residual norm <= tol AND step norm <= tol
+# (or, where rounding makes the step larger, residual norm <= tol at a point
+# that no fraction of the step improves).
 # A pose that fails it (unreachable by a limb with fewer than six joints, out of
 # the workspace, singular) is reported, never approximated: ok = False and a
 # NaN row.
@@ -120,12 +122,16 @@ def _ik_skew_batch(w):
 
 def _ik_newton(kinds, points, directions, end_home, targets, delta, tol, max_iter):
     """Gauss-Newton with step halving on the pose residual.  Returns the displacements
-    and a (B,) mask: residual norm <= tol and last step norm <= tol."""
+    and a (B,) mask: residual norm <= tol and last step norm <= tol -- or, near a
+    limb singularity where the least-squares step amplifies rounding, residual
+    norm <= tol and no fraction (down to 1/2048) of the step decreases it (the
+    residual is at its rounding floor)."""
     delta = delta.copy()
     end, twists = _ik_forward(kinds, points, directions, end_home, delta)
     residual, jac = _ik_residual(end, targets, twists)
     norm = np.linalg.norm(residual, axis=1)
     step_norm = np.full(delta.shape[0], np.inf)
+    floor = np.zeros(delta.shape[0], dtype=bool)
     active = np.isfinite(norm) & np.all(np.isfinite(delta), axis=1)
     for _ in range(max_iter):
         todo = np.flatnonzero(active)
@@ -149,7 +155,8 @@ def _ik_newton(kinds, points, directions, end_home, targets, delta, tol, max_ite
             delta[keep], residual[keep], jac[keep], norm[keep] = trial[better], t_res[better], t_jac[better], t_norm[better]
             todo, step, scale = todo[~better], step[~better], 0.5 * scale[~better]
         active[todo] = False  # no decrease along the step: stalled
-    return delta, (norm <= tol) & (step_norm <= tol)
+        floor[todo] = True
+    return delta, (norm <= tol) & ((step_norm <= tol) | floor)
 
 
 # --- Paden-Kahan subproblems (axes through the origin unless stated), batched ---
@@ -350,7 +357,8 @@ def limb_inverse_kinematics(kinds, points, directions, end_home, home, targets, 
         Positioning joints before a final S ("UP", "PU", "RU", "RP", "PR") for the
         closed form; None: Gauss-Newton from the reference only.
     tol : float
-        Convergence test: pose residual norm <= tol and Gauss-Newton step norm <= tol.
+        Convergence test: pose residual norm <= tol and Gauss-Newton step norm
+        <= tol (or no fraction of the step decreases a residual already <= tol).
 
     Returns
     -------
@@ -374,5 +382,13 @@ def limb_inverse_kinematics(kinds, points, directions, end_home, home, targets, 
         start[found] = closed[found]
     delta, ok = _ik_newton(kinds, points, directions, end_home, targets, start - home, tol, max_iter)
     q = home + delta
+    if reference is not None and pattern is not None:
+        # near a limb singularity two branches are close: also start from the
+        # reference itself and keep, per row, the solution nearest the reference
+        other, other_ok = _ik_newton(kinds, points, directions, end_home, targets, reference - home, tol, max_iter)
+        other = home + other
+        mine, _ = _ik_nearest(kinds, [np.where(ok[:, None], q, np.nan), np.where(other_ok[:, None], other, np.nan)],
+                              reference)
+        q, ok = mine, ok | other_ok
     q[~ok] = np.nan
     return q, ok
