@@ -232,3 +232,170 @@ def test_user_text_cannot_inject_code(tmp_path, monkeypatch):
     assert public == set(mod.__all__) | {"np", "cos", "sin"}
     assert not hasattr(mod, "os")
     assert all(line.startswith("#") for line in src.splitlines()[:4])
+
+
+# --------------------------------------------------------------------------------------
+# The model of one machine: numbers from NOMINAL, readings, IK, batched FK with ok mask
+# --------------------------------------------------------------------------------------
+
+from dataclasses import replace  # noqa: E402
+
+from machines import all_errors, mechanism, per_copy_instance  # noqa: E402
+from symcal.errors import SpecError  # noqa: E402
+from symcal.kinematics import forward_kinematics as symcal_forward_kinematics  # noqa: E402
+from symcal.kinematics import inverse_kinematics as symcal_inverse_kinematics  # noqa: E402
+from symcal.rank import true_rank  # noqa: E402
+
+FAMILIES = ["6-UPS", "3-RPS", "3-PRS", "6-PUS"]
+TOL = 1e-10
+
+
+@pytest.fixture(scope="module")
+def machine_modules(tmp_path_factory):
+    """(instance, samples, source, module) per (family, random | per-copy); the
+    per-copy module is emitted from the random instance's rank result with the
+    instance replaced (same minimal parameters: they are structural)."""
+    ranks, cache = {}, {}
+
+    def get(name: str, kind: str):
+        if (name, kind) not in cache:
+            mech = mechanism(name)
+            if name not in ranks:
+                ranks[name] = true_rank(mech, seed=SEED)
+            tr = ranks[name]
+            inst = tr.instance if kind == "random" else per_copy_instance(mech)
+            src = render_module(mech, seed=SEED, source=f"test:{name}", rank=replace(tr, instance=inst))
+            stem = re.sub(r"\W", "_", f"{name}_{kind}")
+            mod = _load(src, tmp_path_factory.mktemp("machine") / f"{stem}.py")
+            cache[name, kind] = inst, sample_configurations(inst, 8, seed=3), src, mod
+        return cache[name, kind]
+
+    return get
+
+
+def _module_errors(mod, inst, scale, seed):
+    """A random errors vector of the module and the same deviations as symcal's
+    per-limb dicts."""
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(-scale, scale, size=len(mod.PARAMETERS))
+    per_limb = [{} for _ in inst.limbs]
+    for label, v in zip(mod.PARAMETERS, values):
+        key, name = label.split(".")
+        per_limb[int(key[1:]) - 1][name] = float(v)
+    return values, per_limb
+
+
+@pytest.mark.parametrize("kind", ["random", "per-copy"])
+@pytest.mark.parametrize("name", FAMILIES)
+def test_machine_module_agrees_with_library(machine_modules, name, kind):
+    inst, samples, _, mod = machine_modules(name, kind)
+    joints = np.hstack(samples)
+    readings = np.array([inst.readings([s[k] for s in samples]) for k in range(joints.shape[0])])
+    np.testing.assert_array_equal(mod.HOME_READING, inst.home_readings)
+    np.testing.assert_allclose(mod.HOME_POSE, inst.platform, rtol=0, atol=1e-12)
+    # forward kinematics of readings
+    poses, fk_joints, ok = mod.forward_kinematics(readings, return_ok=True)
+    ref_poses, ref_joints, ref_ok = symcal_forward_kinematics(inst, readings)
+    assert ok.all() and ref_ok.all()
+    np.testing.assert_allclose(poses, ref_poses, rtol=0, atol=TOL)
+    np.testing.assert_allclose(fk_joints, np.hstack(ref_joints), rtol=0, atol=TOL)
+    np.testing.assert_allclose(fk_joints, joints, rtol=0, atol=TOL)
+    # inverse kinematics: home branch, and with the sampled configuration as reference
+    ik_readings, ik_joints, ik_ok = mod.inverse_kinematics(poses, return_ok=True)
+    ref_readings, ref_ik_joints = symcal_inverse_kinematics(inst, poses)
+    assert ik_ok.all()
+    np.testing.assert_allclose(ik_readings, ref_readings, rtol=0, atol=TOL)
+    np.testing.assert_allclose(ik_joints, np.hstack(ref_ik_joints), rtol=0, atol=TOL)
+    back, _ = mod.forward_kinematics(ik_readings)
+    np.testing.assert_allclose(back, poses, rtol=0, atol=TOL)  # FK(IK(X)) = X
+    near_readings, near_joints = mod.inverse_kinematics(poses, reference=joints)
+    np.testing.assert_allclose(near_joints, joints, rtol=0, atol=TOL)  # IK(FK(q)) = q
+    np.testing.assert_allclose(near_readings, readings, rtol=0, atol=TOL)
+    # identification matrix
+    params = _symcal_columns(mod, inst)
+    G = mod.identification_matrix(joints[:3])
+    for k in range(3):
+        ref = symcal_identification_matrix(inst, [s[k] for s in samples], params)
+        np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_machine_module_with_errors(machine_modules, name):
+    inst, samples, _, mod = machine_modules(name, "per-copy")
+    joints = np.hstack(samples)
+    readings = joints[:, mod._ACTUATED_COLUMNS] - mod.HOME_ACTUATED + mod.HOME_READING
+    values, per_limb = _module_errors(mod, inst, 2e-3, seed=7)
+    poses, fk_joints, ok = mod.forward_kinematics(readings, values, return_ok=True)
+    ref_poses, ref_joints, ref_ok = symcal_forward_kinematics(inst, readings, errors=per_limb)
+    assert ok.all() and ref_ok.all()
+    np.testing.assert_allclose(poses, ref_poses, rtol=0, atol=TOL)
+    ik_readings, ik_joints, ik_ok = mod.inverse_kinematics(poses, values, reference=fk_joints, return_ok=True)
+    assert ik_ok.all()
+    np.testing.assert_allclose(ik_readings, readings, rtol=0, atol=TOL)
+    np.testing.assert_allclose(ik_joints, fk_joints, rtol=0, atol=TOL)
+    ref_readings, _ = symcal_inverse_kinematics(inst, poses, errors=per_limb, reference=ref_joints)
+    np.testing.assert_allclose(ik_readings, ref_readings, rtol=0, atol=TOL)
+
+
+def _outside_nominal(src: str) -> list:
+    """The lines of a module outside its NOMINAL dict and the HOME_READING line."""
+    out, inside = [], False
+    for line in src.splitlines():
+        if line.startswith("NOMINAL = {"):
+            inside = True
+        if not inside and not line.startswith("HOME_READING = np.array(") and not line.startswith("# source:"):
+            out.append(line)
+        if inside and line == "}":
+            inside = False
+    return out
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-PUS"])
+def test_numbers_come_from_nominal(machine_modules, name):
+    """Two machines of one family (other dimensions per copy, other mountings, other
+    home readings): their modules differ only inside NOMINAL and HOME_READING --
+    no number of the model is baked anywhere else."""
+    _, _, src_a, mod_a = machine_modules(name, "random")
+    _, _, src_b, mod_b = machine_modules(name, "per-copy")
+    assert mod_a.NOMINAL != mod_b.NOMINAL
+    assert _outside_nominal(src_a) == _outside_nominal(src_b)
+
+
+def test_stale_nominal_is_refused(machine_modules, tmp_path):
+    _, _, src, mod = machine_modules("3-RPS", "per-copy")
+    name, value = next(iter(mod._STRUCTURAL[0].items()))
+    line = f"            {name!r}: {value!r},"
+    assert line in src
+    edited = src.replace(line, f"            {name!r}: {value + 0.1!r},", 1)
+    with pytest.raises(ValueError, match="fixes it to"):
+        _load(edited, tmp_path / "stale.py")
+    free = next(k for k in mod.NOMINAL["L2"]["parameters"] if k not in mod.NOMINAL["L2"]["structural"])
+    old = f"            {free!r}: {mod.NOMINAL['L2']['parameters'][free]!r},"
+    start = src.index('    "L2": {')
+    assert old in src[start:]
+    edited = src[:start] + src[start:].replace(old, f"            {free!r}: {mod.NOMINAL['L2']['parameters'][free] + 0.01!r},", 1)
+    with pytest.raises(ValueError, match="does not meet limb L1 at home"):
+        _load(edited, tmp_path / "open.py")
+
+
+def test_machine_module_failures_are_rows(machine_modules):
+    inst, samples, _, mod = machine_modules("3-PRS", "per-copy")
+    joints = np.hstack(samples)
+    poses, _ = mod.forward_kinematics(joints[:, mod._ACTUATED_COLUMNS] - mod.HOME_ACTUATED + mod.HOME_READING)
+    moved = poses.copy()
+    moved[1::2, :3, 3] += np.array([0.004, -0.003, 0.002])
+    readings, ik_joints, ok = mod.inverse_kinematics(moved, return_ok=True)
+    assert ok.tolist() == [True, False] * 4
+    assert np.isnan(readings[1::2]).all() and np.isnan(ik_joints[1::2]).all() and np.isfinite(readings[::2]).all()
+    for bad in [poses[0], np.zeros((1, 4, 4)), np.full((1, 4, 4), np.nan), [[["x"] * 4] * 4]]:
+        with pytest.raises(ValueError) as info:
+            mod.inverse_kinematics(bad)
+        assert "\n" not in str(info.value)
+    with pytest.raises(ValueError):
+        mod.inverse_kinematics(poses, reference=np.zeros(3))
+    with pytest.raises(ValueError):
+        mod.inverse_kinematics(poses, np.zeros(len(mod.PARAMETERS) + 1))
+    empty_readings, empty_joints = mod.inverse_kinematics(np.zeros((0, 4, 4)))
+    assert empty_readings.shape == (0, len(mod.ACTUATED)) and empty_joints.shape == (0, len(mod.JOINTS))
+    with pytest.raises(SpecError):
+        render_module(mechanism("3-PRS"), seed=SEED, rank=object())

@@ -45,7 +45,7 @@ from ..geometry import Instance
 from ..kinematics import CLOSED_FORM_PATTERNS, ik_pattern
 from ..mechanisms import Mechanism
 from ..parameters import KINDS, Parameter
-from ..rank import true_rank
+from ..rank import TrueRank, true_rank
 from .environment import python_environment, symcal_version
 
 __all__ = [
@@ -470,9 +470,13 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     if source is not None and not isinstance(source, str):
         raise SpecError(f"source must be a string or None, got {type(source).__name__}")
     tr = true_rank(mechanism, seed=seed) if rank is None else rank
+    if not isinstance(tr, TrueRank) or not isinstance(tr.instance, Instance):
+        raise SpecError(f"rank must be a true_rank result (TrueRank), got {type(tr).__name__}")
     inst = tr.instance
     if inst.seed != seed or len(tr.limbs) != len(inst.limbs):
         raise SpecError("the rank result does not belong to this seed")
+    if inst.mechanism is None or tuple(inst.mechanism.limbs) != tuple(mechanism.limbs):
+        raise SpecError("the rank result's instance is not an instance of this mechanism")
     version = symcal_version()
     if not _VERSION.fullmatch(version):
         raise SpecError(f"unexpected symcal version string {version!r}")
