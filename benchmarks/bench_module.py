@@ -11,12 +11,20 @@ For each mechanism (instance seed 0):
   configurations (1e6 only when the estimated memory fits, and with CSE only);
 * the baseline: ``sympy.lambdify`` of the unsimplified per-limb expressions,
   evaluated per configuration in a Python loop with the same elimination done
-  per configuration in numpy (``~200`` configurations timed, extrapolated).
+  per configuration in numpy (``~200`` configurations timed, extrapolated);
+* kinematics of the generated module: batched ``forward_kinematics`` throughput
+  on *distinct* readings (64 sampled configurations, each repeated with ±0.02
+  noise on every reading, in random order), with the number of failed rows, and
+  ``inverse_kinematics`` throughput on the poses it returned, with the round-trip
+  error max |IK(FK(r)) − r| on the home branch; plus the library's
+  :func:`~symcal.kinematics.inverse_kinematics` and
+  :func:`~symcal.kinematics.forward_kinematics` for comparison.
 
 Batches are closed configurations from ``sample_configurations`` tiled to the
 batch size (the throughput does not depend on the values).
 
 Run:  cd /work/main && PYTHONPATH=. python3 benchmarks/bench_module.py [--mechanisms 3-RPS 3-UPS&UP] [--loop 200]
+      [--fk-batches 1000 10000] [--ik-batches 1000 10000 100000] [--kinematics-only]
 """
 
 from __future__ import annotations
@@ -39,6 +47,8 @@ import sympy as sp
 
 from symcal.emit.environment import python_environment
 from symcal.emit.module import TEMPLATE, limb_twists, module_record, render_module
+from symcal.kinematics import forward_kinematics as library_fk
+from symcal.kinematics import inverse_kinematics as library_ik
 from symcal.sampling import sample_configurations
 from symcal.mechanisms import catalog_mechanism
 from symcal.parameters import Parameter
@@ -140,12 +150,65 @@ def _lambdify_baseline(instance, tr, joints: np.ndarray, count: int):
     return (time.perf_counter() - t) / count, t_eval / count, first
 
 
+def _random_readings(module, instance, count: int, seed: int) -> np.ndarray:
+    """Distinct readings near the workspace: the readings of 64 sampled closed
+    configurations, each repeated with uniform noise of ±0.02 (rad or length) on
+    every actuated reading (a few may fall outside the workspace: reported)."""
+    samples = sample_configurations(instance, 64, seed=seed)
+    joints = np.hstack(samples)
+    base = joints[:, module._ACTUATED_COLUMNS] - module.HOME_ACTUATED + module.HOME_READING
+    rng = np.random.default_rng(seed)
+    picks = base[rng.integers(0, base.shape[0], size=count)]
+    return picks + rng.uniform(-0.02, 0.02, size=picks.shape)
+
+
+def _kinematics(module, instance, fk_batches, ik_batches, seed: int) -> None:
+    """Throughput of the module's forward_kinematics and inverse_kinematics, and of the library's."""
+    print("   kinematics of the generated module (cse):")
+    poses = None
+    for batch in fk_batches:
+        readings = _random_readings(module, instance, batch, seed)
+        t = time.perf_counter()
+        poses, joints, ok = module.forward_kinematics(readings, return_ok=True)
+        dt = time.perf_counter() - t
+        print(f"     forward_kinematics  B = {batch:>9,d}: {batch / dt:12,.0f} /s  ({dt:7.3f} s; {int((~ok).sum())} rows "
+              f"did not close)")
+    good = poses[np.all(np.isfinite(poses.reshape(poses.shape[0], -1)), axis=1)]
+    first_readings = _random_readings(module, instance, poses.shape[0], seed)[np.all(np.isfinite(
+        poses.reshape(poses.shape[0], -1)), axis=1)]
+    for batch in ik_batches:
+        X = np.tile(good, (batch // good.shape[0] + 1, 1, 1))[:batch]
+        t = time.perf_counter()
+        readings, _, ok = module.inverse_kinematics(X, return_ok=True)
+        dt = time.perf_counter() - t
+        print(f"     inverse_kinematics  B = {batch:>9,d}: {batch / dt:12,.0f} /s  ({dt:7.3f} s; {int((~ok).sum())} poses "
+              f"not reached)")
+    readings, _, ok = module.inverse_kinematics(good, return_ok=True)
+    err = np.max(np.abs(readings[ok] - first_readings[ok]), initial=0.0)
+    print(f"     round trip on {good.shape[0]:,d} poses: max |IK(FK(r)) - r| = {err:.1e} on the home branch "
+          f"({int((~ok).sum())} not reached, {int(np.sum(np.max(np.abs(readings[ok] - first_readings[ok]), axis=1) > 1e-9))} "
+          f"on another branch)")
+    n = min(1000, good.shape[0])
+    t = time.perf_counter()
+    library_ik(instance, good[:n])
+    dt = time.perf_counter() - t
+    print(f"     [library] inverse_kinematics B = {n:,d}: {n / dt:10,.0f} /s")
+    n = min(100, good.shape[0])
+    t = time.perf_counter()
+    library_fk(instance, first_readings[:n])
+    dt = time.perf_counter() - t
+    print(f"     [library] forward_kinematics B = {n:,d}: {n / dt:10,.0f} /s (parallel_fk per configuration)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mechanisms", nargs="*", default=MECHANISMS)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--loop", type=int, default=200, help="configurations timed in the lambdify loop")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs per batch (B <= 1e5, CSE)")
+    ap.add_argument("--fk-batches", type=int, nargs="*", default=[1_000, 10_000])
+    ap.add_argument("--ik-batches", type=int, nargs="*", default=[1_000, 10_000, 100_000])
+    ap.add_argument("--kinematics-only", action="store_true", help="skip the identification-matrix figures")
     args = ap.parse_args(argv)
 
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, sympy {sp.__version__}, "
@@ -176,6 +239,10 @@ def main(argv=None) -> None:
             rec = records[True]
             print(f"     total {rec.ops_unsimplified} -> {rec.ops}")
 
+            if args.fk_batches:
+                _kinematics(modules[True], inst, args.fk_batches, args.ik_batches, args.seed + 2)
+            if args.kinematics_only:
+                continue
             samples = sample_configurations(inst, 64, seed=args.seed + 1)
             joints = np.hstack(samples)
             available = _available_bytes()
