@@ -505,7 +505,9 @@ def inverse_kinematics(instance: Instance, poses, errors=None, reference=None, t
       reference where there is none, or for other limbs), until the stated test:
       **residual norm ≤ tol and step norm ≤ tol** (at most 30 steps; near a
       limb singularity, where the least-squares step amplifies rounding, a
-      residual ≤ tol that no fraction of the step decreases also passes).  With
+      residual ≤ tol that no fraction of the step decreases also passes), and
+      the limb's end frame must equal X entrywise to tol (the rotation residual
+      alone also vanishes at a half turn).  With
       a ``reference``, Newton also starts from the reference itself and the
       converged solution nearest it is kept (two branches can be close near a
       limb singularity).  With

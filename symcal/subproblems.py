@@ -23,7 +23,8 @@
 # reference where there is none, then goes through Gauss-Newton on the full pose
 # with the stated convergence test: residual norm <= tol AND step norm <= tol
 # (or, where rounding makes the step larger, residual norm <= tol at a point
-# that no fraction of the step improves).
+# that no fraction of the step improves) AND the end frame equal to the target
+# entrywise to tol (the rotation residual also vanishes at a half turn).
 # A pose that fails it (unreachable by a limb with fewer than six joints, out of
 # the workspace, singular) is reported, never approximated: ok = False and a
 # NaN row.
@@ -122,7 +123,9 @@ def _ik_skew_batch(w):
 
 def _ik_newton(kinds, points, directions, end_home, targets, delta, tol, max_iter):
     """Gauss-Newton with step halving on the pose residual.  Returns the displacements
-    and a (B,) mask: residual norm <= tol and last step norm <= tol -- or, near a
+    and a (B,) mask: end frame equal to the target entrywise to tol (the rotation
+    residual alone also vanishes at a half turn), residual norm <= tol and last
+    step norm <= tol -- or, near a
     limb singularity where the least-squares step amplifies rounding, residual
     norm <= tol and no fraction (down to 1/2048) of the step decreases it (the
     residual is at its rounding floor)."""
@@ -156,7 +159,10 @@ def _ik_newton(kinds, points, directions, end_home, targets, delta, tol, max_ite
             todo, step, scale = todo[~better], step[~better], 0.5 * scale[~better]
         active[todo] = False  # no decrease along the step: stalled
         floor[todo] = True
-    return delta, (norm <= tol) & ((step_norm <= tol) | floor)
+    # vee(skew(R R_X^T)) also vanishes at a half turn: require the frames to agree entrywise
+    end, _ = _ik_forward(kinds, points, directions, end_home, np.where(np.isfinite(delta), delta, 0.0))
+    agree = np.max(np.abs(end - targets), axis=(1, 2)) <= tol
+    return delta, (norm <= tol) & ((step_norm <= tol) | floor) & agree
 
 
 # --- Paden-Kahan subproblems (axes through the origin unless stated), batched ---

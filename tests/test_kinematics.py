@@ -168,3 +168,59 @@ def test_bad_input_one_line_errors(machine):
         assert "\n" not in str(info.value)
     with pytest.raises(SpecError):
         forward_kinematics(inst, np.zeros((1, 3)), block=0)
+
+
+def _least_squares_residual(inst, i, pose, starts):
+    """Independent referee: the smallest pose residual that scipy's least_squares
+    reaches on limb ``i``'s MDH forward kinematics from the given starts."""
+    from scipy.optimize import least_squares
+
+    def residual(q):
+        return (limb_fk(inst, i, q) - pose)[:3].ravel()  # all 12 entries: no half-turn ambiguity
+
+    return min(float(np.linalg.norm(least_squares(residual, q0, xtol=1e-15, ftol=1e-15, gtol=1e-15).fun)) for q0 in starts)
+
+
+@pytest.mark.parametrize("name", ["6-UPS", "6-PUS"])
+def test_random_poses_of_six_dof_machines(machine, name):
+    """Random poses near home (scipy rotation vectors up to 3°, translations up to
+    1 cm): the reached ones round-trip through IK and FK; for the others (a PUS leg
+    near the boundary of its reach) scipy's least_squares on the MDH model of some
+    limb, from home and from random starts, confirms that no joint values reach them."""
+    from scipy.spatial.transform import Rotation
+
+    inst, _, _ = machine(name, "per-copy")
+    rng = np.random.default_rng(11)
+    poses = np.repeat(inst.platform[None], 10, axis=0)
+    poses[:, :3, :3] = Rotation.from_rotvec(rng.uniform(-1.0, 1.0, (10, 3)) * np.deg2rad(3.0)).as_matrix() \
+        @ inst.platform[:3, :3]
+    poses[:, :3, 3] += rng.uniform(-0.01, 0.01, (10, 3))
+    readings, joints, ok = inverse_kinematics(inst, poses, return_ok=True)
+    assert ok.sum() >= 5
+    for ends in _limb_poses(inst, [q[ok] for q in joints]):
+        np.testing.assert_allclose(ends, poses[ok], rtol=0, atol=TOL)
+    got, _, closed = forward_kinematics(inst, readings[ok])
+    assert closed.all()
+    np.testing.assert_allclose(got, poses[ok], rtol=0, atol=TOL)
+    for k in np.flatnonzero(~ok):
+        starts = [li.home + rng.uniform(-0.5, 0.5, li.n) for li in inst.limbs for _ in range(4)]
+        worst = max(
+            _least_squares_residual(inst, i, poses[k], [li.home] + [s for s in starts if s.shape == li.home.shape])
+            for i, li in enumerate(inst.limbs)
+        )
+        assert worst > 1e-6, f"pose {k} reported unreachable, but least_squares reaches it ({worst:.1e})"
+    if name == "6-UPS":
+        assert ok.all()
+
+
+def test_limb_without_closed_form_uses_newton():
+    """3-UPS&UP: the passive UP limb has no closed form (Gauss-Newton from home)."""
+    inst = build_instance(mechanism("3-UPS&UP"), seed=0)
+    samples = sample_configurations(inst, 6, seed=4)
+    poses = np.array([limb_fk(inst, 0, samples[0][k]) for k in range(6)])
+    readings, joints, ok = inverse_kinematics(inst, poses, reference=samples, return_ok=True)
+    assert ok.all()
+    for q, s in zip(joints, samples):
+        np.testing.assert_allclose(q, s, rtol=0, atol=TOL)
+    for ends in _limb_poses(inst, joints):
+        np.testing.assert_allclose(ends, poses, rtol=0, atol=TOL)

@@ -121,6 +121,18 @@ def test_forward_kinematics_reaches_sampled_configurations(generated, instances,
 
 
 @pytest.mark.parametrize("name", MECHANISMS)
+def test_inverse_kinematics_returns_sampled_configurations(generated, instances, name):
+    _, mod = generated(name, True)
+    _, samples = instances(name)
+    joints = np.hstack(samples)
+    poses, _ = mod.forward_kinematics(joints[:, mod._ACTUATED_COLUMNS])
+    readings, got, ok = mod.inverse_kinematics(poses, reference=joints, return_ok=True)
+    assert ok.all()
+    np.testing.assert_allclose(got, joints, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(readings, joints[:, mod._ACTUATED_COLUMNS], rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", MECHANISMS)
 def test_full_column_rank_over_sampled_configurations(generated, instances, name):
     _, mod = generated(name, True)
     _, samples = instances(name)
