@@ -31,6 +31,9 @@
 
 import numpy as np
 
+#: Poses per block of limb_inverse_kinematics (bounds the temporaries).
+_IK_BLOCK = 4096
+
 
 def poe_axes(frames):
     """Joint axes at home from the frames ``K_0 .. K_{n+2}`` (4x4, base coordinates)
@@ -121,6 +124,16 @@ def _ik_skew_batch(w):
     return out
 
 
+def _ik_least_squares(jac, residual):
+    """Gauss-Newton steps ``-argmin |J x + r|`` for (B, 6, n) and (B, 6): normal
+    equations, or the pseudo-inverse where they are singular."""
+    jt = np.swapaxes(jac, 1, 2)
+    try:
+        return -np.linalg.solve(jt @ jac, (jt @ residual[..., None]))[..., 0]
+    except np.linalg.LinAlgError:
+        return -(np.linalg.pinv(jac, rcond=1e-12) @ residual[..., None])[..., 0]
+
+
 def _ik_newton(kinds, points, directions, end_home, targets, delta, tol, max_iter):
     """Gauss-Newton with step halving on the pose residual.  Returns the displacements
     and a (B,) mask: end frame equal to the target entrywise to tol (the rotation
@@ -140,7 +153,7 @@ def _ik_newton(kinds, points, directions, end_home, targets, delta, tol, max_ite
         todo = np.flatnonzero(active)
         if todo.size == 0:
             break
-        step = -(np.linalg.pinv(jac[todo], rcond=1e-12) @ residual[todo][..., None])[..., 0]
+        step = _ik_least_squares(jac[todo], residual[todo])
         step_norm[todo] = np.linalg.norm(step, axis=1)
         small = (step_norm[todo] <= tol) & (norm[todo] <= tol)
         active[todo[small]] = False
@@ -369,11 +382,20 @@ def limb_inverse_kinematics(kinds, points, directions, end_home, home, targets, 
     Returns
     -------
     q : ndarray (B, n)
-        Joint values; NaN rows where the test failed.
+        Joint values; NaN rows where the test failed.  Large batches are solved
+        in blocks of ``_IK_BLOCK`` poses.
     ok : ndarray (B,) of bool
     """
     home = np.asarray(home, dtype=float)
     targets = np.asarray(targets, dtype=float)
+    if targets.shape[0] > _IK_BLOCK:
+        parts = [
+            limb_inverse_kinematics(kinds, points, directions, end_home, home, targets[k:k + _IK_BLOCK],
+                                    None if reference is None else np.asarray(reference)[k:k + _IK_BLOCK],
+                                    pattern, tol, max_iter)
+            for k in range(0, targets.shape[0], _IK_BLOCK)
+        ]
+        return np.concatenate([q for q, _ in parts]), np.concatenate([ok for _, ok in parts])
     home_rows = np.broadcast_to(home, (targets.shape[0], home.shape[0])).copy()
     start = home_rows if reference is None else np.asarray(reference, dtype=float).copy()
     if pattern is not None:
