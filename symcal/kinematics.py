@@ -611,7 +611,10 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
     ok : ndarray of bool, shape (B,) (or bool)
     """
     inst = instance
-    r = np.asarray(readings, dtype=float) if not isinstance(readings, str) else None
+    try:
+        r = np.asarray(readings, dtype=float) if not isinstance(readings, str) else None
+    except (TypeError, ValueError):
+        r = None
     if r is None or r.ndim not in (1, 2) or r.shape[-1] != inst.n_measured or not np.all(np.isfinite(r)):
         raise SpecError(f"{inst.name}: readings must be finite, shape (B, {inst.n_measured}) or ({inst.n_measured},), "
                         f"got {np.shape(readings)}")
@@ -619,7 +622,9 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
         raise SpecError(f"block must be a positive integer, got {block!r}")
     single = r.ndim == 1
     targets = inst.measured_from_readings(np.atleast_2d(r))
-    errs = errors_per_limb(inst, errors)
+    errors_per_limb(inst, errors)  # validated once, before the loop
+    if isinstance(max_step, bool) or not (isinstance(max_step, (int, float)) and max_step > 0):
+        raise SpecError(f"max_step must be a positive number, got {max_step!r}")
     batch = targets.shape[0]
     poses = np.full((batch, 4, 4), np.nan)
     joints = [np.full((batch, li.n), np.nan) for li in inst.limbs]

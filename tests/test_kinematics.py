@@ -162,12 +162,16 @@ def test_bad_input_one_line_errors(machine):
         inverse_kinematics(inst, poses, tol=0)
     with pytest.raises(SpecError):
         inverse_kinematics(inst, poses, errors=[{"dfoo1": 1.0}] * 3)
-    for bad in [np.zeros((2, 4)), np.full((1, 3), np.inf), "abc"]:
+    for bad in [np.zeros((2, 4)), np.full((1, 3), np.inf), "abc", [["a", "b", "c"]]]:
         with pytest.raises(SpecError) as info:
             forward_kinematics(inst, bad)
         assert "\n" not in str(info.value)
     with pytest.raises(SpecError):
         forward_kinematics(inst, np.zeros((1, 3)), block=0)
+    with pytest.raises(SpecError):
+        forward_kinematics(inst, np.zeros((1, 3)), max_step=-1.0)
+    with pytest.raises(SpecError):
+        forward_kinematics(inst, np.zeros((1, 3)), errors=[{"dd9": 1.0}] * 3)
 
 
 def _least_squares_residual(inst, i, pose, starts):

@@ -252,7 +252,7 @@ def test_user_text_cannot_inject_code(tmp_path, monkeypatch):
 
 from dataclasses import replace  # noqa: E402
 
-from machines import all_errors, mechanism, per_copy_instance  # noqa: E402
+from machines import mechanism, per_copy_instance  # noqa: E402
 from symcal.errors import SpecError  # noqa: E402
 from symcal.kinematics import forward_kinematics as symcal_forward_kinematics  # noqa: E402
 from symcal.kinematics import inverse_kinematics as symcal_inverse_kinematics  # noqa: E402
