@@ -19,8 +19,8 @@ The pipeline keeps derivation and emission apart.  :func:`local_limb_twists`
 derives per limb the unit joint twists and the unit error twists of Eq. (2) as
 sympy expressions in the limb's joint values and its nominal dimensions, in the
 limb's base frame ``K_0`` (the generated module binds the dimensions and the
-mounting from its ``NOMINAL``, so no number of the model is baked into code).  :func:`module_record` runs ``sympy.cse`` on
-them (or not), prints every expression with a numpy printer that writes floats
+mounting from its ``NOMINAL``, so no number of the model is baked into code).
+:func:`module_record` runs ``sympy.cse`` on them (or not), prints every expression with a numpy printer that writes floats
 with ``repr`` and hands a small typed record (:class:`ModuleRecord`: kernels with
 their CSE terms, outputs and op counts) to the template ``module.py.jinja``.
 Every piece of user text (mechanism, limb and source names) reaches the output
@@ -61,6 +61,8 @@ __all__ = [
     "local_limb_twists",
     "module_record",
     "render_module",
+    "runtime_source",
+    "structural_values",
 ]
 
 #: The template every generated module comes from.
