@@ -388,16 +388,21 @@ def limb_inverse_kinematics(kinds, points, directions, end_home, home, targets, 
     """
     home = np.asarray(home, dtype=float)
     targets = np.asarray(targets, dtype=float)
-    if targets.shape[0] > _IK_BLOCK:
-        parts = [
-            limb_inverse_kinematics(kinds, points, directions, end_home, home, targets[k:k + _IK_BLOCK],
-                                    None if reference is None else np.asarray(reference)[k:k + _IK_BLOCK],
-                                    pattern, tol, max_iter)
-            for k in range(0, targets.shape[0], _IK_BLOCK)
-        ]
-        return np.concatenate([q for q, _ in parts]), np.concatenate([ok for _, ok in parts])
+    reference = None if reference is None else np.asarray(reference, dtype=float)
+    parts = [
+        _ik_block(kinds, points, directions, end_home, home, targets[k:k + _IK_BLOCK],
+                  None if reference is None else reference[k:k + _IK_BLOCK], pattern, tol, max_iter)
+        for k in range(0, targets.shape[0], _IK_BLOCK)
+    ]
+    if not parts:
+        return np.zeros((0, home.shape[0])), np.zeros(0, dtype=bool)
+    return np.concatenate([q for q, _ in parts]), np.concatenate([ok for _, ok in parts])
+
+
+def _ik_block(kinds, points, directions, end_home, home, targets, reference, pattern, tol, max_iter):
+    """limb_inverse_kinematics of one block of poses."""
     home_rows = np.broadcast_to(home, (targets.shape[0], home.shape[0])).copy()
-    start = home_rows if reference is None else np.asarray(reference, dtype=float).copy()
+    start = home_rows if reference is None else reference.copy()
     if pattern is not None:
         candidates = [home + c for c in _ik_closed_form(pattern, kinds, points, directions, end_home, targets)]
         if reference is None:

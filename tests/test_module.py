@@ -411,3 +411,23 @@ def test_machine_module_failures_are_rows(machine_modules):
     assert empty_readings.shape == (0, len(mod.ACTUATED)) and empty_joints.shape == (0, len(mod.JOINTS))
     with pytest.raises(SpecError):
         render_module(mechanism("3-PRS"), seed=SEED, rank=object())
+
+
+def test_large_batches_in_blocks(machine_modules):
+    """More poses than one IK block (4096) and more readings than the first FK blocks:
+    the same rows as one at a time."""
+    inst, samples, _, mod = machine_modules("3-RPS", "random")
+    joints = np.hstack(samples)
+    readings = joints[:, mod._ACTUATED_COLUMNS] - mod.HOME_ACTUATED + mod.HOME_READING
+    poses, _ = mod.forward_kinematics(readings)
+    many = np.tile(poses, (520, 1, 1))  # 4160 poses
+    got, got_joints, ok = mod.inverse_kinematics(many, return_ok=True)
+    assert ok.all() and got.shape == (4160, len(mod.ACTUATED))
+    np.testing.assert_allclose(got, np.tile(readings, (520, 1)), rtol=0, atol=1e-10)
+    lib, _ = symcal_inverse_kinematics(inst, many[-10:])
+    np.testing.assert_allclose(got[-10:], lib, rtol=0, atol=1e-10)
+    spread = np.tile(readings, (20, 1)) + np.random.default_rng(1).uniform(-0.005, 0.005, (160, len(mod.ACTUATED)))
+    fk_poses, _, fk_ok = mod.forward_kinematics(spread, return_ok=True)
+    assert fk_ok.all()
+    back = mod.inverse_kinematics(fk_poses)[0]
+    np.testing.assert_allclose(back, spread, rtol=0, atol=1e-10)
