@@ -173,6 +173,11 @@ def _kinematics(module, instance, fk_batches, ik_batches, seed: int) -> None:
         dt = time.perf_counter() - t
         print(f"     forward_kinematics  B = {batch:>9,d}: {batch / dt:12,.0f} /s  ({dt:7.3f} s; {int((~ok).sum())} rows "
               f"did not close)")
+        if not ok.all():
+            t = time.perf_counter()
+            module.forward_kinematics(readings[ok])
+            dt = time.perf_counter() - t
+            print(f"       the {int(ok.sum()):,d} rows that close, alone: {ok.sum() / dt:12,.0f} /s  ({dt:7.3f} s)")
     good = poses[np.all(np.isfinite(poses.reshape(poses.shape[0], -1)), axis=1)]
     first_readings = _random_readings(module, instance, poses.shape[0], seed)[np.all(np.isfinite(
         poses.reshape(poses.shape[0], -1)), axis=1)]

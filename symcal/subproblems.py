@@ -298,11 +298,11 @@ def _ik_position(pattern, kinds, points, directions, centre_home, centre):
     return out
 
 
-def _ik_closed_form(pattern, kinds, points, directions, end_home, targets):
+def _ik_closed_form(pattern, kinds, points, directions, end_home, targets, only=None):
     """All closed-form candidates (list of (B, n) displacement arrays, a fixed order of
     the branches) for a limb ending in an S joint; where a branch does not exist
     exactly (an unreachable pose, or S axes that miss each other under errors) its
-    nearest approximation."""
+    nearest approximation.  ``only``: compute just the candidate of that index."""
     n = len(kinds)
     m = n - 3
     centre_home = _ik_meet(points[m:], directions[m:])
@@ -314,7 +314,11 @@ def _ik_closed_form(pattern, kinds, points, directions, end_home, targets):
     xc = xc / np.linalg.norm(xc)
     rot_home_t = end_home[:3, :3].T
     out = []
-    for position in _ik_position(pattern, kinds, points, directions, centre_home, centre):
+    positions = _ik_position(pattern, kinds, points, directions, centre_home, centre)
+    for p_index, position in enumerate(positions):
+        if only is not None and p_index != only // 2:
+            out += [None, None]
+            continue
         g = np.broadcast_to(np.eye(4), (targets.shape[0], 4, 4)).copy()
         for j in range(m):
             g = g @ _ik_motion(kinds[j], points[j], directions[j], position[:, j])
@@ -324,7 +328,7 @@ def _ik_closed_form(pattern, kinds, points, directions, end_home, targets):
             y = _ik_rotate(wb, -tb, _ik_rotate(wa, -ta, rs @ xc))
             tc = _ik_angle(wc, x, y)
             out.append(np.concatenate([position, np.stack([ta, tb, tc], axis=1)], axis=1))
-    return out
+    return out if only is None else [out[only]]
 
 
 def _ik_wrapped(kinds, candidate, reference):
@@ -404,12 +408,13 @@ def _ik_block(kinds, points, directions, end_home, home, targets, reference, pat
     home_rows = np.broadcast_to(home, (targets.shape[0], home.shape[0])).copy()
     start = home_rows if reference is None else reference.copy()
     if pattern is not None:
-        candidates = [home + c for c in _ik_closed_form(pattern, kinds, points, directions, end_home, targets)]
         if reference is None:
             at_home = [home + c for c in _ik_closed_form(pattern, kinds, points, directions, end_home, end_home[None])]
             _, branch = _ik_nearest(kinds, at_home, home[None])
-            closed, _ = _ik_wrapped(kinds, candidates[int(branch[0])], home_rows)
+            [candidate] = _ik_closed_form(pattern, kinds, points, directions, end_home, targets, only=int(branch[0]))
+            closed, _ = _ik_wrapped(kinds, home + candidate, home_rows)
         else:
+            candidates = [home + c for c in _ik_closed_form(pattern, kinds, points, directions, end_home, targets)]
             closed, _ = _ik_nearest(kinds, candidates, start)
         found = np.all(np.isfinite(closed), axis=1)
         start[found] = closed[found]
