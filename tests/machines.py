@@ -13,16 +13,20 @@ import numpy as np
 
 from symcal.geometry import FLOAT, Instance, LimbInstance, build_instance, inverse_transform, limb_frames
 from symcal.kinematics import closure_condition
-from symcal.limbs import catalog_limb
+from symcal.limbs import Limb, catalog_limb
 from symcal.mechanisms import Mechanism, catalog_mechanism
 from symcal.parameters import Parameter
 
 
 def mechanism(name: str) -> Mechanism:
-    """A catalog mechanism, or ``6-PUS`` (six actuated PUS legs, actuated slider)."""
+    """A catalog mechanism, ``6-PUS`` (six actuated PUS legs, actuated slider) or
+    ``6-RUS`` (six RUS legs, actuated crank, no condition beyond the U and the S)."""
     if name == "6-PUS":
         limb = catalog_limb("PUS")
         return Mechanism.define("6-PUS", [limb.renamed(f"L{k + 1}:PUS") for k in range(6)])
+    if name == "6-RUS":
+        limb = Limb.define("RUS", actuated=1)
+        return Mechanism.define("6-RUS", [limb.renamed(f"L{k + 1}:RUS") for k in range(6)])
     return catalog_mechanism(name)
 
 

@@ -50,7 +50,7 @@ def _limb_poses(inst, joints):
 
 
 def test_closed_form_patterns():
-    assert [ik_pattern(mechanism(n).limbs[0]) for n in FAMILIES] == ["UP", "RP", "PR", "PU"]
+    assert [ik_pattern(mechanism(n).limbs[0]) for n in FAMILIES + ["6-RUS"]] == ["UP", "RP", "PR", "PU", "RU"]
     assert ik_pattern(mechanism("3-UPS&UP").limbs[3]) is None
 
 
@@ -228,3 +228,23 @@ def test_limb_without_closed_form_uses_newton():
         np.testing.assert_allclose(q, s, rtol=0, atol=TOL)
     for ends in _limb_poses(inst, joints):
         np.testing.assert_allclose(ends, poses, rtol=0, atol=TOL)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_rus_legs(machine, kind):
+    """6-RUS (crank, U, S; the closed form's subproblem 3): both round trips."""
+    inst, samples, poses = machine("6-RUS", kind)
+    actuated, joints, ok = inverse_kinematics(inst, poses, reference=samples, return_ok=True)
+    assert ok.all()
+    for q, s in zip(joints, samples):
+        np.testing.assert_allclose(q, s, rtol=0, atol=TOL)
+    home_branch, home_joints, ok2 = inverse_kinematics(inst, poses, return_ok=True)
+    assert ok2.all()
+    for ends in _limb_poses(inst, home_joints):
+        np.testing.assert_allclose(ends, poses, rtol=0, atol=TOL)
+    errors = all_errors(inst, 1e-3, seed=9)
+    got, got_joints, closed = forward_kinematics(inst, actuated, errors=errors)
+    assert closed.all()
+    back, _, ok3 = inverse_kinematics(inst, got, errors=errors, reference=got_joints, return_ok=True)
+    assert ok3.all()
+    np.testing.assert_allclose(back, actuated, rtol=0, atol=TOL)
