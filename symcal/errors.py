@@ -6,6 +6,8 @@ code 2; API users catch the specific subclass.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 
 class SymcalError(Exception):
     """Base class of every error symcal raises on purpose."""
@@ -27,3 +29,48 @@ class GeometryError(SymcalError):
 class SingularError(GeometryError):
     """A limb or mechanism is singular at every configuration, or a numeric
     configuration is singular."""
+
+
+def escape_text(text: str) -> str:
+    """Make text safe for a one-line message: every non-printable character
+    (control characters, line breaks, ...) is written as an escape
+    (``\\n``, ``\\t``, ``\\x1b``, ``\\u2028``)."""
+    out = []
+    for ch in str(text):
+        if ch.isprintable():
+            out.append(ch)
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif ch == "\r":
+            out.append("\\r")
+        else:
+            code = ord(ch)
+            out.append(f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}")
+    return "".join(out)
+
+
+@contextmanager
+def located(where: str):
+    """Prefix the message of a :class:`SymcalError` raised inside the block with
+    ``where`` (e.g. ``"robot.toml: limbs[2]"``), keeping its class.
+
+    >>> try:
+    ...     with located("m.toml: limbs[1]"):
+    ...         raise GeometryError("L1:P: redundant joints")
+    ... except GeometryError as e:
+    ...     print(e)
+    m.toml: limbs[1]: L1:P: redundant joints
+    """
+    try:
+        yield
+    except SymcalError as exc:
+        msg = str(exc)
+        if not where or msg.startswith(where):
+            raise
+        try:
+            located_exc = type(exc)(f"{where}: {msg}")
+        except Exception:  # a subclass with another constructor: keep it as it is
+            raise exc from None
+        raise located_exc from exc

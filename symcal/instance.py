@@ -867,38 +867,76 @@ def sample_configurations(instance: Instance, count: int, seed: int = 0, max_tri
     seed = _check_seed(seed)
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
         raise SpecError(f"count must be a positive integer, got {count!r}")
-    rng = np.random.default_rng(seed)
-    mode = "serial" if instance.serial else "mechanism"
-    ranges = np.array(
-        [TARGET_RANGE[mode][li.limb.kinds[j - 1]] for li in instance.limbs for j in li.measured], dtype=float
-    )
-    home = instance.home
-    a_home = instance.measured_values(home)
-    tries = max_tries if max_tries is not None else 20 * count + 20
-    out: list[list] = [[] for _ in instance.limbs]
-    got = 0
-    for _ in range(tries):
-        if got == count:
-            break
-        target = a_home + rng.uniform(-1.0, 1.0, size=a_home.shape) * ranges
-        if instance.serial:
-            qs = [target.copy()]
-        else:
+    return ConfigurationSampler(instance, seed, max_tries).take(int(count))
+
+
+class ConfigurationSampler:
+    """The configurations of :func:`sample_configurations`, drawn on demand.
+
+    ``take(k)`` returns the first ``k`` configurations of the seeded sequence;
+    asking for more continues the same sequence, so ``take(k)`` is always a
+    prefix of ``take(k')`` for ``k < k'`` and equals
+    ``sample_configurations(instance, k, seed)``.
+
+    Parameters
+    ----------
+    instance : Instance
+    seed : int
+    max_tries : int, optional
+        Give up after this many draws in total (default ``20 * count + 20`` for
+        the largest ``count`` asked).
+    """
+
+    def __init__(self, instance: Instance, seed: int = 0, max_tries: int | None = None):
+        self.instance = instance
+        self.seed = _check_seed(seed)
+        self.max_tries = max_tries
+        self._rng = np.random.default_rng(self.seed)
+        mode = "serial" if instance.serial else "mechanism"
+        self._ranges = np.array(
+            [TARGET_RANGE[mode][li.limb.kinds[j - 1]] for li in instance.limbs for j in li.measured], dtype=float
+        )
+        self._a_home = instance.measured_values(instance.home)
+        self._out: list[list] = [[] for _ in instance.limbs]
+        self._tries = 0
+
+    @property
+    def count(self) -> int:
+        """Configurations drawn so far."""
+        return len(self._out[0]) if self._out else 0
+
+    def take(self, count: int) -> list:
+        """The first ``count`` configurations: one array ``(count, n_i)`` per limb.
+
+        Raises
+        ------
+        SingularError
+            If too few acceptable configurations were found.
+        """
+        instance = self.instance
+        tries = self.max_tries if self.max_tries is not None else 20 * count + 20
+        while self.count < count and self._tries < tries:
+            self._tries += 1
+            target = self._a_home + self._rng.uniform(-1.0, 1.0, size=self._a_home.shape) * self._ranges
+            if instance.serial:
+                qs = [target.copy()]
+            else:
+                try:
+                    qs = list(parallel_fk(instance, target).q)
+                except SingularError:
+                    continue
             try:
-                qs = list(parallel_fk(instance, target).q)
+                if closure_condition(instance, qs) > COND_MAX:
+                    continue
             except SingularError:
                 continue
-        try:
-            if closure_condition(instance, qs) > COND_MAX:
-                continue
-        except SingularError:
-            continue
-        for k, q in enumerate(qs):
-            out[k].append(q)
-        got += 1
-    if got < count:
-        raise SingularError(f"{instance.name}: only {got} of {count} well-conditioned configurations in {tries} draws")
-    return [np.array(rows) for rows in out]
+            for k, q in enumerate(qs):
+                self._out[k].append(q)
+        if self.count < count:
+            raise SingularError(
+                f"{instance.name}: only {self.count} of {count} well-conditioned configurations in {self._tries} draws"
+            )
+        return [np.array(rows[:count]) for rows in self._out]
 
 
 def configuration(samples: Sequence, k: int) -> list:
