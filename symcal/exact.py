@@ -70,8 +70,10 @@ class TrigRing:
         return self._gens[name]
 
     def const(self, value):
-        """An exact constant (sympy Rational/Integer, int)."""
-        v = sp.nsimplify(value)
+        """An exact constant (sympy Rational/Integer, int), never rounded."""
+        v = sp.sympify(value)
+        if not v.is_Rational:  # e.g. an unevaluated exact constant; floats are not accepted
+            v = sp.nsimplify(v) if not v.has(sp.Float) else v
         if not v.is_Rational:
             raise ValueError(f"not a rational constant: {value!r}")
         return self.ring(QQ(int(v.p), int(v.q)))

@@ -25,8 +25,11 @@ rationals.
 from __future__ import annotations
 
 import itertools
+import math
 import re
 from dataclasses import dataclass, field
+from decimal import Decimal
+from fractions import Fraction
 from functools import cached_property
 from typing import Iterable, Mapping
 
@@ -71,10 +74,42 @@ class Condition:
         return cls(min(i, k), max(i, k), kind)
 
 
+def spherical_joint_of(joints: str, j: int) -> tuple[int, int] | None:
+    """The expanded axes ``(first, last)`` of the S joint that 1-DOF joint ``j``
+    belongs to, or None when joint ``j`` is not part of an S."""
+    k = 1
+    for letter in joints:
+        width = len(JOINT_LETTERS.get(letter, ("R",)))
+        if letter == "S" and k <= j < k + width:
+            return k, k + width - 1
+        k += width
+    return None
+
+
+def implied_conditions(joints: str) -> tuple:
+    """The conditions a joint string implies by itself (U: ``w_j ⊥ w_{j+1}``;
+    S: ``w_j ⊥ w_{j+1}``, ``w_{j+1} ⊥ w_{j+2}``), sorted."""
+    expand_joints(joints)
+    out, j = set(), 1
+    for letter in joints:
+        if letter == "U":
+            out.add(Condition(j, j + 1, "perp"))
+        elif letter == "S":
+            out |= {Condition(j, j + 1, "perp"), Condition(j + 1, j + 2, "perp")}
+        j += len(JOINT_LETTERS[letter])
+    return tuple(sorted(out))
+
+
 def expand_joints(joints: str) -> tuple[str, ...]:
     """Expand a joint string into 1-DOF joints: ``"UPS" -> R R P R R R``."""
     if not isinstance(joints, str) or not joints:
         raise SpecError(f"joints must be a non-empty string of R, P, U, S, got {joints!r}")
+    if len(joints) > MAX_JOINTS:  # more letters than joints allowed: no need to look further
+        shown = repr(joints) if len(joints) <= 20 else repr(joints[:20]) + "..."
+        raise SpecError(
+            f"limb {shown} has {len(joints)} letters, so at least {len(joints)} one-DOF joints; "
+            f"at most {MAX_JOINTS} are allowed"
+        )
     kinds: list[str] = []
     for pos, letter in enumerate(joints, 1):
         if letter not in JOINT_LETTERS:
@@ -85,25 +120,51 @@ def expand_joints(joints: str) -> tuple[str, ...]:
     return tuple(kinds)
 
 
+def exact_number(value, name: str) -> sp.Rational:
+    """The exact rational a nominal value stands for.
+
+    Integers are exact; a float is taken by its shortest decimal representation
+    (``repr``: ``0.1`` is ``1/10``, ``1e-35`` is ``10**-35``, ``0.333333333333333``
+    is ``333333333333333/10**15``), never rounded to a "nicer" number.  TOML floats
+    arrive as Python floats and are converted this way.  ``Fraction``,
+    ``Decimal`` and sympy rationals are exact already.
+
+    Raises
+    ------
+    SpecError
+        For anything that is not a finite real number.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, Fraction, Decimal, sp.Rational)):
+        raise SpecError(f"nominal {name} must be a number, got {value!r}")
+    if isinstance(value, sp.Rational):
+        return value
+    if isinstance(value, int):
+        return sp.Integer(value)
+    if isinstance(value, Fraction):
+        return sp.Rational(value.numerator, value.denominator)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SpecError(f"nominal {name} must be finite, got {value!r}")
+    if isinstance(value, Decimal) and not value.is_finite():
+        raise SpecError(f"nominal {name} must be finite, got {value!r}")
+    return sp.Rational(repr(value) if isinstance(value, float) else str(value))
+
+
 def _quarter_turns(value, name: str) -> sp.Expr:
     """Exact angle in radians from a value in degrees (multiples of 90° only)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, sp.Rational)):
+    if isinstance(value, bool) or not isinstance(value, (int, float, Fraction, Decimal, sp.Rational)):
         raise SpecError(f"nominal {name} must be a number of degrees, got {value!r}")
-    deg = sp.nsimplify(value, rational=True)
+    deg = exact_number(value, name)
     if deg % 90 != 0:
         raise SpecError(
-            f"nominal {name} = {value} deg: fixed angles must be multiples of 90 deg so that identities stay exact; "
-            f"leave a generic angle out (it stays symbolic)"
+            f"nominal {name} = {value} deg: fixed angles must be multiples of 90 deg so that identities stay exact "
+            f"(the value is taken exactly as written); leave a generic angle out (it stays symbolic)"
         )
-    return sp.pi * ((deg / 90) % 4) / 2 if (deg / 90) % 4 != 3 else -sp.pi / 2
+    turns = int((deg / 90) % 4)
+    return (sp.Integer(0), sp.pi / 2, sp.pi, -sp.pi / 2)[turns]
 
 
 def _length(value, name: str) -> sp.Rational:
-    if isinstance(value, bool) or not isinstance(value, (int, float, sp.Rational)):
-        raise SpecError(f"nominal {name} must be a number, got {value!r}")
-    if isinstance(value, float) and (value != value or value in (float("inf"), float("-inf"))):
-        raise SpecError(f"nominal {name} must be finite, got {value!r}")
-    return sp.Rational(str(value)) if isinstance(value, float) else sp.Rational(value)
+    return exact_number(value, name)
 
 
 @dataclass(frozen=True)
@@ -126,7 +187,13 @@ class Limb:
         Nominal values fixed by conditions, joint types or the definition,
         by nominal name (``alpha1``, ``a2`` ...).
     fixed_by : dict
-        For each fixed value, what fixed it.
+        For each fixed value, what fixed it (provenance: not part of equality).
+    origin : str
+        Where the definition came from, for messages (e.g. ``"robot.toml:
+        limbs[2]"``); empty for the catalog and the API.  Not part of equality.
+    notes : tuple of str
+        Remarks about the definition that a report should show (e.g. that the
+        nominal coincidences differ from a catalog limb's).  Not part of equality.
     """
 
     joints: str
@@ -134,8 +201,10 @@ class Limb:
     actuated: int | None
     conditions: tuple
     fixed_items: tuple
-    fixed_by_items: tuple
+    fixed_by_items: tuple = field(compare=False)
     name: str = field(default="", compare=False)
+    origin: str = field(default="", compare=False)
+    notes: tuple = field(default=(), compare=False)
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -146,6 +215,10 @@ class Limb:
         conditions: Iterable[str | Condition] = (),
         nominal: Mapping[str, object] | None = None,
         name: str | None = None,
+        *,
+        nominal_by: Mapping[str, str] | None = None,
+        origin: str = "",
+        notes: Iterable[str] = (),
     ) -> "Limb":
         """Define a limb and resolve its nominal geometry.
 
@@ -160,6 +233,12 @@ class Limb:
         nominal
             Fixed nominal values by the paper's names: lengths ``a_j``, ``d_j``
             and angles ``alpha_j``, ``theta_j`` in degrees (multiples of 90°).
+            Every number is taken exactly (:func:`exact_number`).
+        nominal_by
+            What fixed each nominal value (default ``"given"``), e.g. a
+            catalog's coincidence; reported as ``fixed_by``.
+        origin, notes
+            See the class attributes.
 
         Raises
         ------
@@ -173,6 +252,12 @@ class Limb:
                 raise SpecError(f"actuated must be a joint index (integer), got {actuated!r}")
             if not 1 <= actuated <= n:
                 raise SpecError(f"actuated joint {actuated} is out of range 1..{n} for {joints!r}")
+            inside = spherical_joint_of(joints, actuated)
+            if inside is not None:
+                raise SpecError(
+                    f"actuated joint {actuated} is one of the axes {inside[0]}-{inside[1]} of the S joint of {joints!r}; "
+                    f"a spherical joint is passive: actuate an R, P or U axis"
+                )
         conds: dict[Condition, str] = {}
         for c in conditions:
             cond = c if isinstance(c, Condition) else Condition.parse(c)
@@ -207,6 +292,7 @@ class Limb:
             j += len(JOINT_LETTERS[letter])
 
         # user / catalog nominal values
+        given: set[str] = set()
         for key, value in (nominal or {}).items():
             if not isinstance(key, str):
                 raise SpecError(f"nominal keys must be names like 'a1', got {key!r}")
@@ -223,7 +309,8 @@ class Limb:
                     raise SpecError(f"nominal {key} must be 0: Hayati's beta is zero nominally (Eq. 1)")
                 continue
             v = _quarter_turns(value, key) if p.kind in ("alpha", "theta") else _length(value, key)
-            fix(key, v, "given")
+            fix(key, v, (nominal_by or {}).get(key, "given"))
+            given.add(key)
 
         # adjacent direction conditions fix alpha
         by_alpha: dict[int, Condition] = {}
@@ -233,7 +320,7 @@ class Limb:
                 if cond.i in by_alpha and by_alpha[cond.i].kind != cond.kind:
                     raise ContradictionError(f"conditions '{by_alpha[cond.i]}' and '{cond}' contradict each other")
                 by_alpha[cond.i] = cond
-                if f"alpha{cond.i}" in fixed and fixed_by[f"alpha{cond.i}"] == "given":
+                if f"alpha{cond.i}" in given:
                     ok = sp.cos(fixed[f"alpha{cond.i}"]) == 0 if cond.kind == "perp" else sp.cos(fixed[f"alpha{cond.i}"]) == 1
                     if not ok:
                         raise ContradictionError(
@@ -258,10 +345,13 @@ class Limb:
             fixed_items=fixed_items,
             fixed_by_items=fixed_by_items,
             name=name or joints,
+            origin=origin,
+            notes=tuple(notes),
         )
 
     def renamed(self, name: str) -> "Limb":
-        return Limb(self.joints, self.kinds, self.actuated, self.conditions, self.fixed_items, self.fixed_by_items, name)
+        return Limb(self.joints, self.kinds, self.actuated, self.conditions, self.fixed_items, self.fixed_by_items, name,
+                    self.origin, self.notes)
 
     # -- derived facts ---------------------------------------------------------------------
     @property
@@ -337,7 +427,7 @@ def _nominal_parameters(n: int) -> list[Parameter]:
 def show_value(v) -> str:
     """A nominal value as people read it: angles in degrees (``90 deg``), lengths as numbers."""
     if isinstance(v, sp.Expr) and v.has(sp.pi):
-        return f"{sp.nsimplify(v * 180 / sp.pi)} deg"
+        return f"{sp.simplify(v * 180 / sp.pi)} deg"
     return str(v)
 
 
@@ -497,4 +587,9 @@ def catalog_limb(name: str, actuated: int | None | str = "default") -> Limb:
         raise SpecError(f"unknown limb {name!r}; catalog limbs: {', '.join(CATALOG)}")
     e = CATALOG[key]
     act = e.actuated if actuated == "default" else actuated
-    return Limb.define(e.joints, act, e.conditions, dict(e.nominal), name=key)
+    return Limb.define(e.joints, act, e.conditions, dict(e.nominal), name=key, nominal_by=catalog_nominal_by(key))
+
+
+def catalog_nominal_by(key: str) -> dict:
+    """``fixed_by`` of a catalog limb's nominal coincidences: ``{"a1": "catalog RPS coincidence", ...}``."""
+    return {k: f"catalog {key} coincidence" for k, _ in CATALOG[key].nominal}

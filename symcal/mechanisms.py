@@ -16,7 +16,7 @@ equal the number of actuated limbs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import SpecError
 from .limbs import CATALOG, Limb, catalog_limb
@@ -24,14 +24,20 @@ from .limbs import CATALOG, Limb, catalog_limb
 
 @dataclass(frozen=True)
 class Mechanism:
-    """An immutable parallel mechanism: a name and its limbs in report order."""
+    """An immutable parallel mechanism: a name and its limbs in report order.
+
+    ``origin`` names where the definition came from (a spec file) for messages;
+    it is not part of equality."""
 
     name: str
     limbs: tuple
+    origin: str = field(default="", compare=False)
 
     @classmethod
-    def define(cls, name: str, limbs, *, source: str = "") -> "Mechanism":
+    def define(cls, name: str, limbs, *, source: str = "", origin: str = "") -> "Mechanism":
         """Build and validate a mechanism from limbs (copies already expanded).
+
+        ``source`` prefixes the messages; ``origin`` is kept on the mechanism.
 
         Raises
         ------
@@ -55,11 +61,18 @@ class Mechanism:
                 f"(limb joint counts {', '.join(str(l.n) for l in limbs)})"
             )
         passive = [l for l in limbs if not l.actuated]
+        for l in passive:
+            if l.n >= 6:
+                raise SpecError(
+                    f"{where}passive limb {l.name} has {l.n} one-DOF joints: a passive limb with 6 joints imposes no "
+                    f"constraint wrench on the platform, so it contributes nothing to the motion or the identification "
+                    f"(its errors are all invisible); remove it, or give it fewer joints (paper family 2)"
+                )
         if len(passive) > 1:
             raise SpecError(f"{where}at most one passive limb is supported (paper family 2), got {len(passive)}")
         if passive and any(l.n < 6 for l in limbs if l.actuated):
             raise SpecError(f"{where}a passive limb goes with unconstrained (6-joint) active limbs only (paper family 2)")
-        return cls(name, limbs)
+        return cls(name, limbs, origin)
 
     @property
     def dof(self) -> int:

@@ -52,12 +52,15 @@ import difflib
 import math
 import os
 import re
+import stat
 import tomllib
 import unicodedata
 from pathlib import Path
 
 from .errors import SpecError
-from .limbs import CATALOG, MAX_JOINTS, Condition, Limb, catalog_limb, expand_joints
+from .errors import escape_text
+from .limbs import (CATALOG, MAX_JOINTS, Condition, Limb, catalog_limb, catalog_nominal_by, exact_number, expand_joints,
+                    implied_conditions, spherical_joint_of)
 from .mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catalog_names
 
 __all__ = ["load_spec", "parse_spec", "resolve", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
@@ -78,21 +81,8 @@ _BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+")
 # ---------------------------------------------------------------------------------------
 
 def _escape(text: str) -> str:
-    """Make text safe for a one-line message: escape every non-printable character."""
-    out = []
-    for ch in text:
-        if ch.isprintable():
-            out.append(ch)
-        elif ch == "\n":
-            out.append("\\n")
-        elif ch == "\t":
-            out.append("\\t")
-        elif ch == "\r":
-            out.append("\\r")
-        else:
-            code = ord(ch)
-            out.append(f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}")
-    return "".join(out)
+    """Make text safe for a one-line message (:func:`symcal.errors.escape_text`)."""
+    return escape_text(text)
 
 
 def _quote(text: str, limit: int = 40) -> str:
@@ -188,8 +178,12 @@ def load_spec(path) -> Mechanism:
     source = _clean_source(os.fspath(path))
     p = Path(path)
     try:
-        if p.is_dir():
+        # stat first: opening a FIFO or a device could block or never end
+        st = os.stat(p)
+        if stat.S_ISDIR(st.st_mode):
             raise _error(source, "", "is a directory, expected a .toml spec file")
+        if not stat.S_ISREG(st.st_mode):
+            raise _error(source, "", f"is not a regular file ({_file_kind(st.st_mode)}), expected a .toml spec file")
         with open(p, "rb") as fh:
             data = fh.read(MAX_FILE_BYTES + 1)
     except SpecError:
@@ -214,6 +208,14 @@ def load_spec(path) -> Mechanism:
     if text.startswith("\ufeff"):
         text = text[1:]
     return _parse(text, source)
+
+
+def _file_kind(mode: int) -> str:
+    for test, what in ((stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return what
+    return "not a plain file"
 
 
 def parse_spec(text: str, source: str = "<string>") -> Mechanism:
@@ -264,7 +266,7 @@ def _build(data: dict, source: str) -> Mechanism:
         k = len(limbs) + 1
         limbs += [limb.renamed(f"L{k + c}:{limb.name}") for c in range(copies)]
     try:
-        return Mechanism.define(name, limbs)
+        return Mechanism.define(name, limbs, origin=source)
     except SpecError as e:
         raise _error(source, "limbs", str(e), type(e)) from e
 
@@ -322,12 +324,20 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
                 source, f"{where}.actuated",
                 f"joint {actuated} is out of range 1..{n} for {_quote(joints)} ({' '.join(kinds)})",
             )
+        inside = spherical_joint_of(joints, actuated)
+        if inside is not None:
+            raise _error(
+                source, f"{where}.actuated",
+                f"joint {actuated} is one of the axes {inside[0]}-{inside[1]} of the S joint of {_quote(joints)}; "
+                f"a spherical joint is passive: actuate an R, P or U axis",
+            )
     else:
         actuated = entry.actuated if "catalog" in table else None
 
     # conditions; catalog defaults
     base_nominal: dict = {}
-    if "conditions" in table:
+    conditions_given = "conditions" in table
+    if conditions_given:
         raw = table["conditions"]
         if not isinstance(raw, list):
             raise _error(source, f"{where}.conditions", f"expected an array of strings such as [\"w1 perp w2\"], got {_describe(raw)}")
@@ -347,9 +357,12 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
             conditions.append(cond)
     elif entry is not None:
         conditions = list(entry.conditions)
-        base_nominal = dict(entry.nominal)
     else:
         conditions = []
+    # the catalog's conditions (written, or omitted) -> the catalog's coincidences too
+    matches_catalog = entry is not None and (
+        not conditions_given or _same_conditions(joints, conditions, entry.conditions)
+    )
 
     # nominal values: each key checked on its own first, for a precise location
     user_nominal: dict = {}
@@ -370,7 +383,27 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
             except SpecError as e:
                 raise _error(source, w, str(e), type(e)) from e
             user_nominal[key] = value
+    notes: list[str] = []
+    if matches_catalog and (not conditions_given or "nominal" not in table):
+        # the catalog's coincidences, with the user's values merged on top
+        base_nominal = dict(entry.nominal)
+        if conditions_given:
+            notes.append(
+                f"the conditions are catalog limb {entry_key}'s, so its nominal coincidences "
+                f"{_show_nominal(entry.nominal)} are used (give nominal = {{ ... }} to choose them yourself)"
+            )
+    elif matches_catalog:
+        theirs = {k: exact_number(v, k) for k, v in entry.nominal}
+        mine = {k: exact_number(v, k) for k, v in user_nominal.items()}
+        missing = [(k, v) for k, v in theirs.items() if mine.get(k) != v]
+        if missing:
+            notes.append(
+                f"the conditions are catalog limb {entry_key}'s, but its nominal coincidences "
+                f"{_show_nominal(entry.nominal)} are not all fixed here ({_show_nominal(missing)} are not): "
+                f"the limb is analysed without them"
+            )
     nominal = {**base_nominal, **user_nominal}
+    nominal_by = {**(catalog_nominal_by(entry_key) if base_nominal else {}), **{k: "given" for k in user_nominal}}
 
     # copies and name
     copies = 1
@@ -384,10 +417,21 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
         name = entry_key if "catalog" in table else joints
 
     try:
-        limb = Limb.define(joints, actuated, conditions, nominal, name=name)
+        limb = Limb.define(joints, actuated, conditions, nominal, name=name, nominal_by=nominal_by,
+                           origin=f"{source}: {where}", notes=notes)
     except SpecError as e:
         raise _error(source, where, str(e), type(e)) from e
     return limb, copies
+
+
+def _same_conditions(joints: str, given, catalog) -> bool:
+    """Do two condition lists say the same, counting what the joint types imply?"""
+    implied = set(implied_conditions(joints))
+    return set(given) | implied == {Condition.parse(c) for c in catalog} | implied
+
+
+def _show_nominal(items) -> str:
+    return "{" + ", ".join(f"{k}={v}" for k, v in items) + "}"
 
 
 # ---------------------------------------------------------------------------------------
@@ -421,9 +465,18 @@ def resolve(target) -> Mechanism | Limb:
         exists = False
     if exists:
         return load_spec(target)
-    if re.fullmatch(r"[A-Z]{1,10}", target) and not target.startswith("L"):
+    if re.fullmatch(r"[A-Z]+", target) and not target.startswith("L"):
         # an ad-hoc joint string such as "RRPR": a generic passive limb (no conditions)
-        return Limb.define(target, name=target)
+        try:
+            return Limb.define(target, name=target)
+        except SpecError as e:
+            raise SpecError(
+                _escape(
+                    f"{_quote(target, 80)}: not a built-in mechanism or limb, no such spec file, and not a joint "
+                    f"string: {e} (an ad-hoc limb is a string of R, P, U, S of at most {MAX_JOINTS} one-DOF joints; "
+                    f"U counts 2, S counts 3)"
+                )
+            ) from None
     raise SpecError(
         _escape(
             f"{_quote(target, 80)}: not a built-in mechanism or limb (built-in: {', '.join(catalog_names())}), "

@@ -30,7 +30,7 @@ def test_conditions_fix_alpha_and_joint_types_fix_intersections():
     assert l.fixed["alpha1"] == sp.pi / 2 and l.fixed["alpha2"] == 0
     assert l.fixed["a3"] == 0 and l.fixed["a4"] == 0 and l.fixed["d4"] == 0  # S concurrent
     assert "S joint" in l.fixed_by["a3"]
-    assert l.fixed_by["a1"] == "given"  # the catalog's: P axis meets the R axis
+    assert l.fixed_by["a1"] == "catalog RPS coincidence"  # the catalog's: P axis meets the R axis
     assert "alpha0" in l.free_nominal and "d1" in l.free_nominal
 
 

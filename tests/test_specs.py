@@ -72,9 +72,12 @@ def test_3prs_explicit_conditions():
     limb = m.limbs[0]
     assert limb.kinds == ("P", "R", "R", "R", "R") and limb.actuated == 1
     assert limb.fixed["alpha1"] == sp.pi / 2 and limb.fixed["alpha2"] == 0
-    # explicit conditions: the catalog's nominal coincidences are NOT added
-    assert "a1" not in limb.fixed and "d3" not in limb.fixed
-    assert limb != catalog_limb("PRS")
+    # explicit conditions equal to the catalog's and no nominal: the catalog's coincidences, and a note saying so
+    assert limb.fixed["a1"] == 0 and limb.fixed["d2"] == 0 and limb.fixed["d3"] == 0
+    assert limb.fixed_by["a1"] == "catalog PRS coincidence"
+    assert limb == catalog_limb("PRS")
+    assert m == catalog_mechanism("3-PRS")
+    assert len(limb.notes) == 1 and "catalog limb PRS's" in limb.notes[0] and "are used" in limb.notes[0]
 
 
 def test_3prs_catalog_conditions_when_omitted_equals_builtin():
