@@ -28,17 +28,20 @@ mechanism can make.  This module measures the truth on a numeric instance:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
 import sympy as sp
 
 from .exact import nullspace
 from .frames import local_frames
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from .identification import minimal_selection, stacked_matrix, stacked_rank
-from .instance import build_instance, sample_configurations
+from .errors import GeometryError, SpecError, SymcalError
+from .instance import ConfigurationSampler, build_instance
 from .limbs import Limb
 from .mechanisms import Mechanism
 from .parameters import Parameter
@@ -75,12 +78,19 @@ class LimbRank:
 
 @dataclass(frozen=True)
 class TrueRank:
-    """The true number of identifiable parameters of an instance."""
+    """The true number of identifiable parameters of an instance.
+
+    ``gap`` is ``σ_r / σ_{r+1}`` of the reported stacked matrix, or None when it
+    does not exist: then the matrix has full column rank (``full_column_rank``)
+    and ``sigma_min_ratio = σ_min / σ_max`` is the evidence instead.
+    ``configs`` configurations were used; the rank is the same on
+    ``configs_compared`` configurations (fewer when the number was raised
+    automatically, more when it was fixed)."""
 
     rank: int
     referee_rank: int
-    gap: float
-    referee_gap: float
+    gap: float | None
+    referee_gap: float | None
     threshold: float
     singular_values: tuple
     limbs: tuple
@@ -89,10 +99,98 @@ class TrueRank:
     precision: str
     gap_mp: float | None = None
     seconds: float = 0.0
+    configs_compared: int = 0
+    configs_requested: int | None = None
+    automatic: bool = True
+    full_column_rank: bool = False
+    sigma_min_ratio: float | None = None
+    columns: int = 0
+    rows: int = 0
 
     @property
     def agree(self) -> bool:
         return self.rank == self.referee_rank
+
+
+#: One more configuration's worth of rows than the rank, at least, for every limb
+#: and for the whole stacked matrix (6 rows per configuration).
+RANK_MARGIN_CONFIGS = 1
+#: The number of configurations is never raised beyond this.
+MAX_CONFIGS = 200
+#: Smallest number of configurations used.
+MIN_CONFIGS = 3
+
+
+def _growth(k: int) -> int:
+    """Configurations added to check that the rank no longer grows."""
+    return max(2, -(-k // 4))
+
+
+def _check_configs(value, what: str) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise SpecError(f"{what} must be an integer number of configurations, got {value!r}")
+    if not MIN_CONFIGS <= value <= MAX_CONFIGS:
+        raise SpecError(f"{what} must be between {MIN_CONFIGS} and {MAX_CONFIGS}, got {value}")
+    return value
+
+
+class SampleSizeError(SymcalError):
+    """Too few sampled configurations: the sample size, not the mechanism, caps the rank."""
+
+
+class _Stack:
+    """Both stacked matrices over the first ``count`` configurations of a sampler,
+    extended on demand (the configurations of a prefix are shared)."""
+
+    def __init__(self, inst, sampler, params, say):
+        self.inst, self.sampler, self.params, self.say = inst, sampler, params, say
+        self.count = 0
+        self.A = self.B = None
+        self.lams = None
+        self.slices_a = self.slices_b = None
+        self.labels_a = self.labels_b = None
+
+    def extend(self, count: int):
+        if count <= self.count:
+            return
+        self.say(f"sampling configurations {self.count + 1}..{count}")
+        samples = self.sampler.take(count)
+        part = [s[self.count:count] for s in samples]
+        A, la, sa, lams = stacked_matrix(self.inst, part, self.params, model="mdh")
+        B, lb, sb, _ = stacked_matrix(self.inst, part, None, model="referee")
+        if self.A is None:
+            self.A, self.B, self.lams = A, B, list(lams)
+            self.labels_a, self.slices_a, self.labels_b, self.slices_b = la, sa, lb, sb
+        else:
+            self.A, self.B = np.vstack([self.A, A]), np.vstack([self.B, B])
+            self.lams = [np.vstack([x, y]) for x, y in zip(self.lams, lams)]
+        self.count = count
+
+    def prefix(self, k: int):
+        """``(stacked_a, stacked_b)`` of the first ``k`` configurations, in the
+        form :func:`~symcal.identification.stacked_rank` reuses."""
+        rows_i = [L.shape[0] // self.count for L in self.lams]
+        a = (self.A[: 6 * k], self.labels_a, self.slices_a, [L[: r * k] for L, r in zip(self.lams, rows_i)])
+        b = (self.B[: 6 * k], self.labels_b, self.slices_b, None)
+        return a, b, rows_i
+
+    def ranks(self, k: int):
+        a, b, rows_i = self.prefix(k)
+        rep_a = stacked_rank(self.inst, None, self.params, model="mdh", stacked=a)
+        rep_b = stacked_rank(self.inst, None, None, model="referee", stacked=b)
+        return rep_a, rep_b, a, rows_i
+
+
+def _signature(rep_a, rep_b) -> tuple:
+    return (rep_a.rank, rep_b.rank, tuple(rep_a.per_limb), tuple(rep_b.per_limb))
+
+
+def _uncapped(rep_a, k: int, rows_i) -> bool:
+    """Rows to spare: at least one configuration's worth beyond every rank."""
+    m = RANK_MARGIN_CONFIGS
+    return 6 * k >= rep_a.rank + 6 * m and all(r * k >= ri + r * m for r, ri in zip(rows_i, rep_a.per_limb))
 
 
 def model_columns(analysis: LimbAnalysis) -> tuple:
@@ -189,13 +287,30 @@ def _exact_relation(limb: Limb, kept: list, p: Parameter):
 def true_rank(
     mechanism: Mechanism,
     seed: int = 0,
-    configs: int = 20,
+    configs: int | None = None,
     precision: str = "double",
     analysis: MechanismAnalysis | None = None,
     exact_dependencies: bool = True,
     progress=None,
+    grow: bool = True,
 ) -> TrueRank:
     """Measure the true identifiable set of ``mechanism`` on a seeded instance.
+
+    The rank of a stacked matrix can be capped by the sample: ``K``
+    configurations give at most ``6K`` rows (and limb ``i`` at most ``r_i K``,
+    ``r_i`` its wrench rows per configuration).  symcal therefore never reports a
+    rank that the sample size can cap.  The rank is accepted at ``K``
+    configurations only when
+
+    * adding ``max(2, ⌈K/4⌉)`` further configurations changes neither rank (model
+      (a), the referee, nor any limb's), and
+    * every limb and the whole matrix have at least one configuration's worth of
+      rows beyond their rank.
+
+    The first condition is decisive: the rows of one generic configuration lie in
+    the span of the first ``K`` only if that span already holds the rows of every
+    configuration (they depend analytically on the configuration), i.e. the rank
+    is saturated.
 
     Parameters
     ----------
@@ -203,32 +318,86 @@ def true_rank(
     seed : int
         Picks the numeric instance (:func:`~symcal.instance.build_instance`) and
         the sampled configurations.
-    configs : int
-        Number of sampled configurations (each contributes 6 rows).
+    configs : int, optional
+        Number of sampled configurations (each contributes 6 rows), between
+        :data:`MIN_CONFIGS` and :data:`MAX_CONFIGS`.  Default: enough rows for
+        every column plus the margin, ``⌈(C + 6) / 6⌉``.
     precision : {"double", "mp"}
         ``"mp"`` recomputes the singular values at 50 digits (slow, decisive gap).
     exact_dependencies : bool
         Decide limb-level dependencies exactly (symbolic in the dimensions).
     progress : callable, optional
         Called with a short message at each stage.
+    grow : bool
+        True: start at ``configs`` and raise the number until the conditions
+        hold (up to :data:`MAX_CONFIGS`); the result is measured on all the
+        configurations drawn.  False: use exactly ``configs`` and check it.
+
+    Raises
+    ------
+    SampleSizeError
+        ``grow=False`` and ``configs`` is too few (the message says how many are
+        needed), or the rank still grows at :data:`MAX_CONFIGS`.
     """
     t0 = time.perf_counter()
     say = progress or (lambda msg: None)
+    configs = _check_configs(configs, "configs")
+    if not grow and configs is None:
+        raise SpecError("grow=False needs a number of configurations")
     analysis = analysis or analyze_mechanism(mechanism)
+    check_numeric_scale(mechanism)
     say("building the numeric instance")
     inst = build_instance(mechanism, seed=seed)
-    say(f"sampling {configs} configurations")
-    samples = sample_configurations(inst, configs, seed=seed)
     params = [list(model_columns(a)) for a in analysis.limbs]
-    say("model (a): symcal's minimal model")
-    stacked = stacked_matrix(inst, samples, params, model="mdh")
-    rep_a = stacked_rank(inst, samples, params, model="mdh", stacked=stacked)
-    say("model (b): complete POE referee")
-    rep_b = stacked_rank(inst, samples, None, model="referee")
+    n_cols = sum(len(p) for p in params)
+    start = configs if configs is not None else min(MAX_CONFIGS, max(MIN_CONFIGS, -(-(n_cols + 6) // 6)))
+    stack = _Stack(inst, ConfigurationSampler(inst, seed), params, say)
+
+    k = start
+    history = []
+    while True:
+        k2 = k + _growth(k)
+        if k2 > MAX_CONFIGS and (grow or history):  # a fixed count is checked even at the limit
+            k2 = MAX_CONFIGS
+            if k2 <= k:
+                raise SampleSizeError(
+                    f"{mechanism.name}: the rank still grows with the number of configurations "
+                    f"({history[-1][1]} at {history[-1][0]}, {history[-1][3]} at {history[-1][2]}); "
+                    f"at most {MAX_CONFIGS} are sampled"
+                )
+        stack.extend(k2)
+        say(f"rank over {k} and {k2} configurations: model (a), symcal's minimal model, and (b), the complete POE referee")
+        rep_a, rep_b, stacked, rows_i = stack.ranks(k)
+        rep_a2, rep_b2, stacked2, _ = stack.ranks(k2)
+        same = _signature(rep_a, rep_b) == _signature(rep_a2, rep_b2)
+        history.append((k, rep_a.rank, k2, rep_a2.rank, same))
+        stable = same and _uncapped(rep_a, k, rows_i)
+        if stable:
+            break
+        k = min(k2, MAX_CONFIGS)
+    if not grow and k != configs:
+        needed = _fewest(stack, rep_a, rep_b, k)
+        first = history[0]
+        why = (f"the sample caps the rank ({first[1]} with {first[0]} configurations, {first[3]} with {first[2]})"
+               if not first[4] else
+               f"they leave no configuration's worth of rows beyond the rank {first[1]} (for the whole matrix "
+               f"or a limb), so a cap cannot be ruled out")
+        raise SampleSizeError(
+            f"{configs} configurations are too few for {mechanism.name}: {why}; the rank stops growing at "
+            f"{rep_a.rank}, which {needed} configurations reach with that margin: use at least {needed} "
+            f"(--configs {needed}), or let symcal choose (omit --configs)"
+        )
+    if grow:  # measure on everything drawn; the rank is the same
+        rep_a, rep_b, stacked = rep_a2, rep_b2, stacked2
+        used, compared = k2, k
+    else:
+        used, compared = k, k2
+    samples = stack.sampler.take(used)
     gap_mp = None
     if precision == "mp":
         say("high-precision singular values (mpmath, 50 digits)")
         gap_mp = stacked_rank(inst, samples, params, model="mdh", precision="mp").gap
+        gap_mp = None if not math.isfinite(gap_mp) else gap_mp
     projections = stacked[3]
     limbs = []
     for i, a in enumerate(analysis.limbs):
@@ -254,7 +423,7 @@ def true_rank(
                 deps.append(Dependency(p.name, combo, "exact", "identity at every limb configuration, exact in the dimensions"))
             else:
                 coeffs = {k.name: f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
-                deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, gap {rep_a.gap:.1e}"))
+                deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, {gap_text(rep_a.gap)}"))
         limbs.append(
             LimbRank(
                 name=limb_name,
@@ -267,17 +436,75 @@ def true_rank(
                 dependencies=tuple(deps),
             )
         )
+    s = rep_a.singular_values
+    full = rep_a.rank == n_cols
     return TrueRank(
         rank=rep_a.rank,
         referee_rank=rep_b.rank,
-        gap=rep_a.gap,
-        referee_gap=rep_b.gap,
+        gap=rep_a.gap if math.isfinite(rep_a.gap) else None,
+        referee_gap=rep_b.gap if math.isfinite(rep_b.gap) else None,
         threshold=rep_a.threshold,
-        singular_values=tuple(float(s) for s in rep_a.singular_values),
+        singular_values=tuple(float(x) for x in s),
         limbs=tuple(limbs),
         instance=inst,
-        configs=configs,
+        configs=used,
         precision=precision,
         gap_mp=gap_mp,
         seconds=time.perf_counter() - t0,
+        configs_compared=compared,
+        configs_requested=configs,
+        automatic=grow,
+        full_column_rank=full,
+        sigma_min_ratio=float(s[-1] / s[0]) if full and len(s) and s[0] > 0 else None,
+        columns=n_cols,
+        rows=6 * used,
     )
+
+
+def _fewest(stack: _Stack, rep_a, rep_b, upto: int) -> int:
+    """The fewest configurations (of the drawn prefix) that reach the saturated
+    ranks with the row margin: what a fixed ``configs`` needs."""
+    target = _signature(rep_a, rep_b)
+    lo = MIN_CONFIGS
+    for k in range(lo, upto + 1):
+        ra, rb, _, rows_i = stack.ranks(k)
+        if _signature(ra, rb) == target and _uncapped(ra, k, rows_i):
+            return k
+    return upto
+
+
+def gap_text(gap: float | None) -> str:
+    """The singular-value gap as evidence, or what stands in for it."""
+    if gap is None or not math.isfinite(gap):
+        return "full column rank (no singular-value gap)"
+    return f"gap {gap:.1e}"
+
+
+def check_numeric_scale(mechanism: Mechanism) -> None:
+    """Refuse fixed nominal lengths that a double-precision instance cannot
+    represent faithfully next to its drawn lengths (:data:`NUMERIC_LENGTHS`).
+
+    The exact analysis takes any length; the numeric rank check draws free
+    lengths of order 0.2–0.8, so a fixed length of 1e-35 would be numerically
+    zero there (a wrong rank) and one of 1e3 leaves no well-conditioned
+    configuration.
+
+    Raises
+    ------
+    GeometryError
+        Naming the spec file and the key.
+    """
+    lo, hi = NUMERIC_LENGTHS
+    for l in mechanism.distinct_limbs():
+        for key, v in l.fixed_items:
+            if key[0] in "ad" and not key.startswith("alpha") and v != 0 and not lo <= abs(v) <= hi:
+                where = f"{l.origin}.nominal.{key}" if l.origin else f"{l.name}: nominal {key}"
+                raise GeometryError(
+                    f"{where} = {float(v):.6g}: the numeric rank check needs non-zero fixed lengths between "
+                    f"{lo:g} and {hi:g} in magnitude (its drawn lengths are 0.2-0.8); rescale the lengths, "
+                    f"or skip the rank check (--no-rank: the exact analysis takes any value)"
+                )
+
+
+#: Magnitudes a non-zero fixed nominal length may have for the numeric rank check.
+NUMERIC_LENGTHS = (1e-4, 20.0)
