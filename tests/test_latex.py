@@ -97,7 +97,9 @@ def test_record_marks_dependent_parameters(rps, rps_rank):
     assert len(limb.relations) == len(rps_rank.limbs[0].dependencies)
     tex = render_table(rps, rps_rank)
     assert r"\symcaldep{" in tex and r"^{\dagger}" in tex and "Blue$^{\\dagger}$" in tex
-    assert tex.count(r"\symcalunid{") == 5 + sum(e.status == "unidentifiable" for e in limb.added)
+    # the table shows the certified set: dtheta2 (removed, = dtheta3) only in the note, da1 (added) as an entry
+    assert tex.count(r"\symcalunid{") == sum(e.status == "unidentifiable" for e in limb.shown)
+    assert "dtheta2" not in [e.name for e in limb.shown] and "da1" in [e.name for e in limb.shown]
 
 
 def test_error_parameter_latex_is_valid_tex(rps):

@@ -36,6 +36,7 @@ import sympy as sp
 from ..identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb
 from ..limbs import JOINT_LETTERS, Limb
 from ..parameters import Parameter
+from ..report import parameter_verdicts
 from .environment import Latex, latex_environment, symcal_version
 
 __all__ = ["render_table", "table_record", "TableRecord", "LimbRecord", "ErrorEntry", "TEMPLATE"]
@@ -147,7 +148,12 @@ class LimbRecord:
     """One distinct limb definition (its copies share the row).
 
     ``names`` are the user's limb names (plain text); ``show_names`` is False
-    when the only name is the joint string itself."""
+    when the only name is the joint string itself.  ``structural`` is the
+    paper's §2.2 set (as its Table 1 lists it); the table shows ``lines``: the
+    certified set (:func:`symcal.report.parameter_verdicts`, the same set and
+    verdicts as the readable report and the JSON), where a ``removed`` §2.2
+    column appears only in the note below the row and an ``added`` one carries +.
+    ``shown`` holds the offset and every entry of ``lines``."""
 
     names: tuple
     show_names: bool
@@ -169,6 +175,7 @@ class LimbRecord:
     eq18: int
     rank: int | None
     relations: tuple
+    shown: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -178,10 +185,11 @@ class RankRecord:
     rank: int
     referee_rank: int
     agree: bool
-    gap: Latex
+    gap: Latex | None  # None: full column rank (no gap exists)
     configs: int
     precision: str
     dependent: int
+    sigma_min_ratio: Latex | None = None
 
 
 @dataclass(frozen=True)
@@ -242,15 +250,21 @@ def _wrenches(a: LimbAnalysis) -> tuple:
     return tuple(out)
 
 
-def _entry(a: LimbAnalysis, p: Parameter, dependent: set) -> ErrorEntry:
+#: Verdict status (:func:`symcal.report.parameter_verdicts`) -> table status.
+_TABLE_STATUS = {"unidentifiable": "unidentifiable", "dependent": "dependent", "identifiable": "identifiable",
+                 "not_minimal": "identifiable", "passes": "identifiable"}
+
+
+def _entry(a: LimbAnalysis, p: Parameter, dependent: set, status: str | None = None) -> ErrorEntry:
     removed = p in a.check.removed
     added = p in a.check.added
-    if not any(a.products[p]):
-        status = "unidentifiable"
-    elif p.name in dependent:
-        status = "dependent"
-    else:
-        status = "identifiable"
+    if status is None:
+        if not any(a.products[p]):
+            status = "unidentifiable"
+        elif p.name in dependent:
+            status = "dependent"
+        else:
+            status = "identifiable"
     marks = ((MARK_DEPENDENT,) if status == "dependent" else ()) + ((MARK_REMOVED,) if removed else ()) + (
         (MARK_ADDED,) if added else ()
     )
@@ -288,14 +302,17 @@ def _relations(limb: Limb, lr) -> tuple:
 
 def _limb_record(a: LimbAnalysis, names: list, lr) -> LimbRecord:
     dependent = set(lr.dependent) if lr is not None else set()
+    # the paper's §2.2 set, as its Table 1 lists it (removed columns included)
     structural = tuple(_entry(a, p, dependent) for p in a.model.structural)
-    added = tuple(_entry(a, p, dependent) for p in a.check.added if p not in a.model.structural)
+    # what the table shows: the certified set with the same verdicts as the readable report and the JSON
+    verdicts = parameter_verdicts(a, lr)
+    shown = {v.parameter: _entry(a, v.parameter, dependent, _TABLE_STATUS[v.status]) for v in verdicts}
+    added = tuple(shown[p] for p in a.check.added if p in shown and p not in a.model.structural)
     by_index: dict[int, list] = {}
-    order = sorted(zip(a.model.structural + tuple(a.check.added), structural + added), key=lambda pe: pe[0].sort_key)
-    for p, e in order:
-        by_index.setdefault(p.index, []).append(e)
+    for p in sorted((v.parameter for v in verdicts if v.role == "structural"), key=lambda p: p.sort_key):
+        by_index.setdefault(p.index, []).append(shown[p])
     lines = tuple(ErrorLine(j, tuple(es)) for j, es in sorted(by_index.items()))
-    offset = _entry(a, a.model.actuated_offset, dependent) if a.limb.actuated else None
+    offset = shown[a.model.actuated_offset] if a.limb.actuated else None
     limb = a.limb
     return LimbRecord(
         names=tuple(names),
@@ -318,6 +335,7 @@ def _limb_record(a: LimbAnalysis, names: list, lr) -> LimbRecord:
         eq18=a.eq18,
         rank=lr.rank if lr is not None else None,
         relations=_relations(limb, lr),
+        shown=tuple(shown.values()),
     )
 
 
@@ -364,15 +382,17 @@ def table_record(analysis, true_rank=None, title: str | None = None) -> TableRec
             raise ValueError("true_rank was measured on another mechanism (limb names differ)")
     groups = _groups(analyses, names, ranks)
     limbs = tuple(_limb_record(a, names, lr) for a, lr, names in groups)
-    entries = [e for l in limbs for e in l.structural + l.added + ((l.offset,) if l.offset else ())]
+    entries = [e for l in limbs for e in l.shown]
     if true_rank is not None:
         rank_record = RankRecord(
             rank=true_rank.rank,
             referee_rank=true_rank.referee_rank,
             agree=true_rank.rank == true_rank.referee_rank,
-            gap=Latex(sp.latex(sp.Float(true_rank.gap, 2))),
+            gap=Latex(sp.latex(sp.Float(true_rank.gap, 2))) if true_rank.gap is not None else None,
             configs=true_rank.configs,
             precision=true_rank.precision,
+            sigma_min_ratio=Latex(sp.latex(sp.Float(true_rank.sigma_min_ratio, 2)))
+            if getattr(true_rank, "sigma_min_ratio", None) is not None else None,
             dependent=sum(len(r.dependent) for r in ranks),
         )
     return TableRecord(
@@ -388,12 +408,29 @@ def table_record(analysis, true_rank=None, title: str | None = None) -> TableRec
         true_rank=rank_record,
         has_unidentifiable=any(e.status == "unidentifiable" for e in entries),
         has_dependent=any(e.status == "dependent" for e in entries),
-        has_removed=any(e.removed for e in entries),
+        has_removed=any(l.removed for l in limbs),
         has_added=any(e.added for e in entries),
     )
 
 
-def render_table(analysis, true_rank=None, body_only: bool = False, title: str | None = None) -> str:
+#: Column widths (per cent of the text width) of the main table per layout:
+#: limb, conditions, wrenches, encoder offset, structural errors.
+LAYOUTS = {
+    "landscape": (8, 17, 36, 7, 32),
+    "portrait": (8, 14, 34, 12, 32),
+}
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The page a table is made for (``name`` in :data:`LAYOUTS`) and its column widths."""
+
+    name: str
+    widths: tuple
+
+
+def render_table(analysis, true_rank=None, body_only: bool = False, title: str | None = None,
+                 layout: str | None = None) -> str:
     """Render the paper's Table 1 for a mechanism or for limbs.
 
     Parameters
@@ -414,11 +451,23 @@ def render_table(analysis, true_rank=None, body_only: bool = False, title: str |
         pdflatex document.
     title : str, optional
         Caption text (escaped); default names the mechanism or the limbs.
+    layout : {"portrait", "landscape"}, optional
+        The page the table must fit: ``"portrait"`` fits the text width of a
+        portrait article (default with ``body_only``), ``"landscape"`` gives the
+        wrenches more room (default for the standalone document, an A4
+        landscape page).  Either fits its page (checked with pdflatex by the
+        tests: no overfull box).
 
     Returns
     -------
     str
         LaTeX source, deterministic (same input, same bytes).
     """
+    if layout is None:
+        layout = "portrait" if body_only else "landscape"
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
     record = table_record(analysis, true_rank, title)
-    return latex_environment().get_template(TEMPLATE).render(t=record, body_only=body_only)
+    return latex_environment().get_template(TEMPLATE).render(
+        t=record, body_only=body_only, layout=Layout(layout, LAYOUTS[layout])
+    )
