@@ -1,17 +1,47 @@
 """Command line: argument parsing and printing only.
 
 Every :class:`~symcal.errors.SymcalError` becomes one line on stderr and exit
-code 2 (``--debug`` shows the traceback).
+code 2 (``--debug`` shows the traceback).  Output a closed pipe no longer reads
+(``symcal ... | head``) ends the run quietly (exit 141, as coreutils); a
+terminal or pipe that cannot encode Unicode gets ASCII.  Files are written
+atomically (a temporary file in the same directory, then a rename), never over
+an input.
+
+Progress goes to stderr: always on a terminal or with ``--progress``; when
+stderr is not a terminal, only once the run has taken longer than
+:data:`PROGRESS_AFTER` seconds (environment ``SYMCAL_PROGRESS_AFTER``);
+never with ``--quiet``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import stat
 import sys
+import tempfile
+import threading
 import time
 
-from .errors import SymcalError
+from .errors import SymcalError, escape_text
+
+#: Seconds after which a run whose stderr is not a terminal starts to print progress.
+PROGRESS_AFTER = 2.0
+#: Seconds between "still working" lines while one stage runs long.
+PROGRESS_EVERY = 10.0
+#: Upper bounds of ``calibrate --poses`` and ``--validation`` (each pose is a
+#: forward-kinematics solve; the pool holds 3 candidates per measurement pose).
+MAX_POSES = 200
+MAX_VALIDATION = 200
+#: Bounds of ``analyze --configs`` (the same as :data:`symcal.rank.MIN_CONFIGS` / ``MAX_CONFIGS``;
+#: repeated here so that the parser does not import the numeric stack).
+MIN_CONFIGS = 3
+MAX_CONFIGS = 200
+#: Text for streams that cannot encode the report's symbols.
+ASCII_FALLBACK = {"⊥": "perp", "§": "sec. ", "–": "-", "—": "-", "×": "x", "≡": "==", "≤": "<=", "≥": ">=",
+                  "‖": "||", "·": "*", "δ": "d", "θ": "theta", "α": "alpha", "β": "beta", "σ": "sigma",
+                  "ξ": "xi", "η": "eta", "λ": "lambda", "Λ": "Lambda", "Σ": "Sum", "∑": "Sum", "→": "->", "…": "..."}
 
 EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP/tricept, 6-UPS, 3-PRS, 3-UPU), a catalog limb (RPS, UPS, UP, SPR, PRS, PUS, UPR, UPU) or a path to a TOML spec."
 
@@ -22,20 +52,104 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _Progress:
-    """Stage messages on stderr when it is a terminal (or with --progress)."""
+    """Stage messages on stderr, with a heartbeat for long stages.
 
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
+    ``mode``: ``"always"`` (a terminal, or ``--progress``), ``"late"`` (not a
+    terminal: silent for the first ``after`` seconds, then every stage, and the
+    stage running at that moment) or ``"off"`` (``--quiet``).  While one stage
+    runs longer than ``every`` seconds, :meth:`tick` repeats it with "still
+    working"."""
+
+    def __init__(self, mode: str, after: float = PROGRESS_AFTER, every: float = PROGRESS_EVERY,
+                 clock=time.perf_counter, stream=None):
+        self.mode, self.after, self.every, self.clock = mode, after, every, clock
+        self.stream = stream
+        self.t0 = clock()
+        self.last = None
+        self.printed_at = None
+        self.lock = threading.Lock()
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode != "off"
+
+    def _emit(self, msg: str, now: float):
+        stream = self.stream or sys.stderr
+        try:
+            print(f"[{now - self.t0:6.1f}s] {msg}", file=stream, flush=True)
+        except (BrokenPipeError, ValueError, OSError):
+            self.mode = "off"
+        self.printed_at = now
 
     def __call__(self, msg: str):
-        if self.enabled:
-            print(f"[{time.perf_counter() - self.t0:6.1f}s] {msg}", file=sys.stderr, flush=True)
+        with self.lock:
+            now = self.clock()
+            self.last = msg
+            if self.mode == "always" or (self.mode == "late" and now - self.t0 >= self.after):
+                self._emit(msg, now)
+
+    def tick(self):
+        """Called about twice a second by the heartbeat thread."""
+        with self.lock:
+            if self.mode == "off" or self.last is None:
+                return
+            now = self.clock()
+            if self.printed_at is None:
+                if self.mode == "always" or now - self.t0 >= self.after:
+                    self._emit(self.last, now)
+            elif now - self.printed_at >= self.every:
+                self._emit(f"{self.last} (still working)", now)
+
+
+class _Heartbeat:
+    """A daemon thread calling ``progress.tick()`` until stopped."""
+
+    def __init__(self, progress: _Progress, period: float = 0.5):
+        self.progress, self.period = progress, period
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="symcal-progress", daemon=True)
+
+    def _run(self):
+        while not self.stop.wait(self.period):
+            self.progress.tick()
+
+    def __enter__(self):
+        if self.progress.enabled:
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        if self.thread.is_alive():
+            self.thread.join(timeout=1.0)
+        return False
+
+
+def _progress_mode(args) -> str:
+    if getattr(args, "quiet", False):
+        return "off"
+    if getattr(args, "progress", False):
+        return "always"
+    try:
+        return "always" if sys.stderr.isatty() else "late"
+    except (AttributeError, ValueError):
+        return "late"
+
+
+def _progress_after() -> float:
+    try:
+        v = float(os.environ.get("SYMCAL_PROGRESS_AFTER", PROGRESS_AFTER))
+    except ValueError:
+        return PROGRESS_AFTER
+    return v if v >= 0 else PROGRESS_AFTER
 
 
 def _add_common(p):
     p.add_argument("--debug", action="store_true", help="show tracebacks")
-    p.add_argument("--progress", action="store_true", help="print progress on stderr even when it is not a terminal")
+    p.add_argument("--progress", action="store_true",
+                   help="print every progress message on stderr, even when it is not a terminal")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (by default a run that is not on a terminal reports progress after 2 s)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,7 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("target")
     a.add_argument("--json", action="store_true", help="print the JSON report")
     a.add_argument("--seed", type=int, default=0, help="numeric instance for the rank check (default 0)")
-    a.add_argument("--configs", type=int, default=20, help="sampled configurations for the rank (default 20)")
+    a.add_argument("--configs", type=int, default=None,
+                   help=f"sampled configurations for the rank, used exactly (refused when too few to rule out a cap "
+                        "by the sample; {MIN_CONFIGS}..{MAX_CONFIGS}); default: chosen automatically, raised until the rank stops growing")
     a.add_argument("--precise", action="store_true", help="also compute the singular-value gap in 50-digit arithmetic")
     a.add_argument("--no-rank", action="store_true", help="skip the rank over the motion (paper's analysis only)")
     a.add_argument("--algorithm", choices=["forward", "backward"], default="forward", help="§2.2 redundancy pass")
@@ -57,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("targets", nargs="+")
     t.add_argument("-o", "--output", required=True)
     t.add_argument("--body-only", action="store_true", help="only the table, for \\input")
+    t.add_argument("--layout", choices=["portrait", "landscape"], default=None,
+                   help="page the table is made for: portrait (fits a portrait article's text width; default with "
+                        "--body-only) or landscape (wide wrench column; default for the standalone document)")
     t.add_argument("--no-rank", action="store_true", help="do not mark dependent parameters (no rank check)")
     t.add_argument("--seed", type=int, default=0)
     _add_common(t)
@@ -75,8 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--model", choices=["minimal", "eq18"], default="minimal", help="truly minimal set or the paper's Eq. 18 set")
     c.add_argument("--position-only", action="store_true", help="measure the platform point only (no orientation)")
-    c.add_argument("--poses", type=int, default=40, help="measurement poses (default 40)")
-    c.add_argument("--validation", type=int, default=20, help="held-out poses (default 20)")
+    c.add_argument("--poses", type=int, default=40, help=f"measurement poses (default 40, at most {MAX_POSES})")
+    c.add_argument("--validation", type=int, default=20, help=f"held-out poses (default 20, at most {MAX_VALIDATION})")
     _add_common(c)
 
     lst = sub.add_parser("list", help="list the built-in limbs and mechanisms")
@@ -88,49 +207,62 @@ def _cmd_analyze(args, say):
     from .report import build_report, format_report
     from .specs import resolve
 
-    if args.configs < 3 or args.configs > 500:
-        raise SymcalError(f"--configs must be between 3 and 500, got {args.configs}")
+    if args.configs is not None and not MIN_CONFIGS <= args.configs <= MAX_CONFIGS:
+        raise SymcalError(f"--configs must be between {MIN_CONFIGS} and {MAX_CONFIGS}, got {args.configs}")
     target = resolve(args.target)
     rep = build_report(target, rank=not args.no_rank, seed=args.seed, configs=args.configs,
                        precision="mp" if args.precise else "double", algorithm=args.algorithm, progress=say,
-                       timing=not args.json)
+                       timing=not args.json, grow=args.configs is None)
     sys.stderr.flush()
-    print(json.dumps(rep, indent=2, ensure_ascii=False) if args.json else format_report(rep), flush=True)
+    if args.json:
+        _print(json.dumps(rep, indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")))
+    else:
+        _print(format_report(rep))
 
 
 def _cmd_table(args, say):
     from .emit.latex import render_table
-    from .identifiability import analyze_limb, analyze_mechanism
+    from .errors import located
     from .limbs import Limb
+    from .report import analyze_located
     from .specs import resolve
 
+    out = _check_output(args.output, args.targets)
     targets = [resolve(t) for t in args.targets]
     if len(targets) == 1 and not isinstance(targets[0], Limb):
         mech = targets[0]
         say(f"deriving {mech.name}")
+        ma = analyze_located(mech)
         tr = None
         if not args.no_rank:
             from .rank import true_rank
 
-            tr = true_rank(mech, seed=args.seed, progress=say)
-        text = render_table(analyze_mechanism(mech), tr, body_only=args.body_only)
+            with located(f"{mech.origin}: limbs" if mech.origin else ""):
+                tr = true_rank(mech, seed=args.seed, analysis=ma, progress=say)
+        text = render_table(ma, tr, body_only=args.body_only, layout=args.layout)
     else:
         if not all(isinstance(t, Limb) for t in targets):
             raise SymcalError("give one mechanism, or one or more limbs")
-        text = render_table([analyze_limb(t) for t in targets], None, body_only=args.body_only)
-    _write(args.output, text)
+        text = render_table([analyze_located(t) for t in targets], None, body_only=args.body_only, layout=args.layout)
+    _write(out, text, args.output)
 
 
 def _cmd_emit(args, say):
     from .emit.module import render_module
+    from .errors import located
     from .limbs import Limb
+    from .report import analyze_located
     from .specs import resolve
 
+    out = _check_output(args.output, [args.target])
     target = resolve(args.target)
     if isinstance(target, Limb):
-        raise SymcalError(f"{args.target} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
+        raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
+    analyze_located(target)
     say(f"generating the module for {target.name}")
-    _write(args.output, render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target))
+    with located(f"{target.origin}: limbs" if target.origin else ""):
+        text = render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target)
+    _write(out, text, args.output)
 
 
 def _cmd_calibrate(args, say):
@@ -140,60 +272,187 @@ def _cmd_calibrate(args, say):
 
     if not args.simulate:
         raise SymcalError("only --simulate is supported (no measurement import yet)")
+    for flag, value, top in (("--poses", args.poses, MAX_POSES), ("--validation", args.validation, MAX_VALIDATION)):
+        if not 1 <= value <= top:
+            raise SymcalError(f"{flag} must be between 1 and {top}, got {value} (each pose is a forward-kinematics solve)")
     target = resolve(args.target)
     if isinstance(target, Limb):
-        raise SymcalError(f"{args.target} is a limb; calibrate needs a mechanism (e.g. 3-RPS or a spec file)")
+        raise SymcalError(f"{escape_text(args.target)} is a limb; calibrate needs a mechanism (e.g. 3-RPS or a spec file)")
     res = calibrate(target, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
                     position_only=args.position_only, model=args.model, progress=say)
     sys.stderr.flush()
-    print(json.dumps(res.to_json(), indent=2, ensure_ascii=False) if args.json else format_result(res), flush=True)
+    if args.json:
+        _print(json.dumps(res.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")))
+    else:
+        _print(format_result(res))
 
 
 def _cmd_list(args, say):
     from .limbs import CATALOG
     from .mechanisms import ALIASES, MECHANISMS
 
-    print("limbs:")
+    lines = ["limbs:"]
     for k, e in CATALOG.items():
         act = f"actuated {e.actuated}" if e.actuated else "passive"
-        print(f"  {k:<4} {act:<11} {', '.join(e.conditions)}  [{e.source}]")
-    print("mechanisms:")
+        lines.append(f"  {k:<4} {act:<11} {', '.join(e.conditions)}  [{e.source}]")
+    lines.append("mechanisms:")
     for k, parts in MECHANISMS.items():
         alias = [a.lower() for a, v in ALIASES.items() if v == k]
-        print(f"  {k:<9} " + " + ".join(f"{c}x{n}" for n, c, _ in parts) + (f"  (alias {', '.join(alias)})" if alias else ""))
+        lines.append(f"  {k:<9} " + " + ".join(f"{c}x{n}" for n, c, _ in parts) + (f"  (alias {', '.join(alias)})" if alias else ""))
+    _print("\n".join(lines))
 
 
-def _write(path: str, text: str):
+# ---------------------------------------------------------------------------------------
+# output
+# ---------------------------------------------------------------------------------------
+
+def _can_encode(stream, text: str) -> bool:
+    enc = getattr(stream, "encoding", None) or "ascii"
     try:
-        with open(path, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-    except OSError as exc:
-        raise SymcalError(f"cannot write {path}: {exc.strerror}") from None
-    print(f"wrote {path}", file=sys.stderr)
+        text.encode(enc)
+    except (UnicodeEncodeError, LookupError):
+        return False
+    return True
+
+
+def _ascii(text: str) -> str:
+    """``text`` for a stream that cannot encode it: symbols spelled in ASCII,
+    anything else backslash-escaped."""
+    for k, v in ASCII_FALLBACK.items():
+        text = text.replace(k, v)
+    return text.encode("ascii", "backslashreplace").decode("ascii")
+
+
+def _print(text: str, stream=None):
+    stream = stream or sys.stdout
+    if not _can_encode(stream, text):
+        text = _ascii(text)
+    print(text, file=stream, flush=True)
+
+
+def _say_error(msg: str):
+    _print(f"symcal: error: {msg}", sys.stderr)
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)  # also hard links and symlinks
+        return os.path.realpath(a) == os.path.realpath(b)
+    except (OSError, ValueError):
+        return False
+
+
+def _check_output(path: str, inputs) -> str:
+    """Refuse an output path that is one of the inputs (or a directory); return
+    the path to write (symbolic links resolved, so that the link is kept)."""
+    shown = escape_text(path)
+    if not path:
+        raise SymcalError("the output path is empty")
+    for t in inputs:
+        if isinstance(t, str) and t and _same_file(path, t):
+            raise SymcalError(f"output {shown} is the input {escape_text(t)}; choose another output file")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except (OSError, ValueError) as exc:
+        raise SymcalError(f"cannot write {shown}: {getattr(exc, 'strerror', None) or exc}") from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise SymcalError(f"cannot write {shown}: it is a directory")
+    return os.path.realpath(path) if st is not None and stat.S_ISREG(st.st_mode) else path
+
+
+def _write(path: str, text: str, shown_path: str | None = None):
+    """Write ``text`` to ``path`` atomically: a temporary file in the same
+    directory, then :func:`os.replace` (a reader never sees half a file; a
+    failed run leaves the old file).  A FIFO or device is written directly."""
+    shown = escape_text(shown_path if shown_path is not None else path)
+    data = text.encode("utf-8")
+    try:
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            st = None
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            with open(path, "wb") as fh:
+                fh.write(data)
+        else:
+            directory = os.path.dirname(os.path.abspath(path))
+            fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=directory)
+            try:
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(data)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                if st is not None:
+                    mode = stat.S_IMODE(st.st_mode)
+                else:
+                    umask = os.umask(0)
+                    os.umask(umask)
+                    mode = 0o666 & ~umask
+                os.chmod(tmp, mode)
+                os.replace(tmp, path)
+            except BaseException:
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass
+                raise
+    except (OSError, ValueError) as exc:
+        raise SymcalError(f"cannot write {shown}: {getattr(exc, 'strerror', None) or exc}") from None
+    _print(f"wrote {shown}", sys.stderr)
+
+
+def _quiet_exit_on_broken_pipe() -> int:
+    """stdout's reader went away: send further output to /dev/null and exit
+    quietly with 128 + SIGPIPE, as coreutils do."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+    return 141
 
 
 COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "calibrate": _cmd_calibrate, "list": _cmd_list}
 
 
 def main(argv=None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # never fail on a character the stream cannot encode
+        try:
+            if not _can_encode(stream, "⊥§δ"):
+                stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError):
+            pass
     ap = build_parser()
-    args = ap.parse_args(argv)
-    if args.version:
-        from .report import symcal_version
-
-        print(symcal_version())
-        return 0
-    if not args.command:
-        ap.print_help()
-        return 2
-    say = _Progress(args.progress or sys.stderr.isatty())
     try:
-        COMMANDS[args.command](args, say)
+        args = ap.parse_args(argv)
+    except BrokenPipeError:
+        return _quiet_exit_on_broken_pipe()
+    try:
+        if args.version:
+            from .report import symcal_version
+
+            _print(symcal_version())
+            return 0
+        if not args.command:
+            ap.print_help()
+            return 2
+    except BrokenPipeError:
+        return _quiet_exit_on_broken_pipe()
+    say = _Progress(_progress_mode(args), after=_progress_after())
+    try:
+        with _Heartbeat(say):
+            COMMANDS[args.command](args, say)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        return _quiet_exit_on_broken_pipe()
     except SymcalError as exc:
         if args.debug:
             raise
-        msg = " ".join(str(exc).split())
-        print(f"symcal: error: {msg}", file=sys.stderr)
+        _say_error(escape_text(" ".join(str(exc).split())))
         return 2
     except KeyboardInterrupt:
         print("symcal: interrupted", file=sys.stderr)
@@ -201,8 +460,8 @@ def main(argv=None) -> int:
     except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
         if args.debug:
             raise
-        print(f"symcal: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug and report it)",
-              file=sys.stderr)
+        _print(f"symcal: internal error: {type(exc).__name__}: {escape_text(' '.join(str(exc).split()))} "
+               f"(rerun with --debug and report it)", sys.stderr)
         return 1
     return 0
 
