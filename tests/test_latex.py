@@ -319,3 +319,63 @@ def test_body_only_compiles_when_input(rps, rps_rank, tmp_path):
     ])
     log, _ = _compile(doc, wd)
     assert "Undefined control sequence" not in log
+
+
+# ---------------------------------------------------------------------------------------
+# issue 12: the table fits its page (measured with pdflatex: no "Overfull \hbox")
+# ---------------------------------------------------------------------------------------
+
+def _overfull(log: str) -> list[str]:
+    return re.findall(r"Overfull \\hbox \(([0-9.]+)pt too wide\)", log)
+
+
+PORTRAIT_ARTICLE = "\n".join([
+    r"\documentclass{article}",  # the default portrait letter/A4 text width, no geometry package
+    r"\usepackage{amsmath,amssymb,array,booktabs,longtable,xcolor}",
+    r"\begin{document}", r"\input{body}", r"\end{document}", "",
+])
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-UPU"])
+def test_body_only_fits_a_portrait_article(name, tmp_path):
+    mech = catalog_mechanism(name)
+    ma = analyze_mechanism(mech)
+    tr = true_rank(mech, exact_dependencies=False) if name == "3-RPS" else None  # the rank line was the widest
+    wd = tmp_path / "portrait"
+    wd.mkdir()
+    (wd / "body.tex").write_text(render_table(ma, tr, body_only=True), encoding="utf-8")
+    log, _ = _compile(PORTRAIT_ARTICLE, wd)
+    assert "Undefined control sequence" not in log
+    assert _overfull(log) == [], f"{name}: overfull boxes {_overfull(log)} pt in a portrait article"
+
+
+def test_body_only_of_all_catalog_limbs_fits_a_portrait_article(tmp_path):
+    limbs = [catalog_limb(n) for n in ("RPS", "UPS", "UP", "SPR", "PRS", "PUS", "UPR", "UPU")]
+    wd = tmp_path / "limbs"
+    wd.mkdir()
+    (wd / "body.tex").write_text(render_table(limbs, body_only=True), encoding="utf-8")
+    log, _ = _compile(PORTRAIT_ARTICLE, wd)
+    assert _overfull(log) == [], _overfull(log)
+
+
+@pytest.mark.parametrize("layout", ["portrait", "landscape"])
+def test_standalone_layouts_fit_their_page(rps, rps_rank, layout, tmp_path):
+    log, _ = _compile(render_table(rps, rps_rank, layout=layout), tmp_path / layout)
+    assert _overfull(log) == []
+
+
+def test_layout_argument_is_checked(rps):
+    with pytest.raises(ValueError, match="layout"):
+        render_table(rps, layout="a5")
+    assert "landscape" in render_table(rps) and "landscape" not in render_table(rps, body_only=True)
+
+
+def test_table_shows_the_certified_set(rps):
+    """RPS: the certificate removes dtheta2 (= dtheta3) and adds da1: the table's
+    entries are the certified set, dtheta2 only in the note below the row."""
+    limb = table_record(rps).limbs[0]
+    shown = [e.name for e in limb.shown]
+    assert "da1" in shown and "dtheta2" not in shown
+    assert [e.name for e in limb.removed] == ["dtheta2"]
+    tex = render_table(rps)
+    assert r"Removed from the \S\,2.2 set: $\delta\theta_{2}$" in tex
