@@ -32,8 +32,8 @@ PROGRESS_AFTER = 2.0
 PROGRESS_EVERY = 10.0
 #: Upper bounds of ``calibrate --poses`` and ``--validation`` (each pose is a
 #: forward-kinematics solve; the pool holds 3 candidates per measurement pose).
-MAX_POSES = 200
-MAX_VALIDATION = 200
+MAX_POSES = 100
+MAX_VALIDATION = 100
 #: Bounds of ``analyze --configs`` (the same as :data:`symcal.rank.MIN_CONFIGS` / ``MAX_CONFIGS``;
 #: repeated here so that the parser does not import the numeric stack).
 MIN_CONFIGS = 3
@@ -43,7 +43,7 @@ ASCII_FALLBACK = {"⊥": "perp", "§": "sec. ", "–": "-", "—": "-", "×": "x
                   "‖": "||", "·": "*", "δ": "d", "θ": "theta", "α": "alpha", "β": "beta", "σ": "sigma",
                   "ξ": "xi", "η": "eta", "λ": "lambda", "Λ": "Lambda", "Σ": "Sum", "∑": "Sum", "→": "->", "…": "..."}
 
-EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP/tricept, 6-UPS, 3-PRS, 3-UPU), a catalog limb (RPS, UPS, UP, SPR, PRS, PUS, UPR, UPU) or a path to a TOML spec."
+EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP alias tricept, 6-UPS alias gough-stewart or hexapod, 3-PRS, 3-UPU; quote 3-UPS&UP in a shell), a catalog limb (RPS, UPS, UP, SPR, PRS, PUS, UPR, UPU) or a path to a TOML spec."
 
 
 class _Parser(argparse.ArgumentParser):

@@ -635,3 +635,36 @@ def test_cli_config_bounds_match_the_library():
     from symcal import cli, rank
 
     assert (cli.MIN_CONFIGS, cli.MAX_CONFIGS) == (rank.MIN_CONFIGS, rank.MAX_CONFIGS)
+
+
+# ---- 8. README ------------------------------------------------------------------------
+
+def test_readme_shell_examples_and_documentation():
+    import re
+    import tomllib
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    shell = [l for l in text.splitlines() if l.lstrip().startswith(("$ symcal", "symcal ", "pip install"))]
+    for line in shell:
+        assert not re.search(r"(?<!')3-UPS&UP(?!')", line), line  # an unquoted & backgrounds the command
+    assert "    pip install . && symcal analyze 3-RPS" in text  # the two set-up commands, unchanged
+    assert "    pip install -e '.[test]' && pytest" in text
+    for needed in ("symcal calibrate", "--simulate", "3-UPU", "tricept", "gough-stewart", "hexapod",
+                   "jupyter nbconvert --to notebook --execute", "--body-only", "--layout", "--quiet"):
+        assert needed in text, needed
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["optional-dependencies"]
+    names = {re.split(r"[<>=\[ ]", d)[0] for d in extras["notebooks"]}
+    assert {"nbconvert", "ipykernel", "matplotlib", "nbclient"} <= names
+
+
+def test_notebooks_are_stored_without_outputs():
+    for path in (ROOT / "notebooks").glob("*.ipynb"):
+        nb = json.loads(path.read_text(encoding="utf-8"))
+        for cell in nb["cells"]:
+            if cell["cell_type"] == "code":
+                assert cell.get("outputs") == [] and cell.get("execution_count") is None, path.name
+    # the derivations notebook's figure must reach the reader: no Agg backend followed by plt.show()
+    nb = json.loads((ROOT / "notebooks" / "paper_derivations.ipynb").read_text(encoding="utf-8"))
+    src = "".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
+    assert "matplotlib.use('Agg')" not in src and "plt.show()" not in src
+    assert "plot_instance(" in src and "display(Image(" in src
