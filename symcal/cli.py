@@ -37,7 +37,7 @@ MAX_VALIDATION = 100
 #: Bounds of ``analyze --configs`` (the same as :data:`symcal.rank.MIN_CONFIGS` / ``MAX_CONFIGS``;
 #: repeated here so that the parser does not import the numeric stack).
 MIN_CONFIGS = 3
-MAX_CONFIGS = 200
+MAX_CONFIGS = 100
 #: Text for streams that cannot encode the report's symbols.
 ASCII_FALLBACK = {"⊥": "perp", "§": "sec. ", "–": "-", "—": "-", "×": "x", "≡": "==", "≤": "<=", "≥": ">=",
                   "‖": "||", "·": "*", "δ": "d", "θ": "theta", "α": "alpha", "β": "beta", "σ": "sigma",

@@ -115,8 +115,11 @@ class TrueRank:
 #: One more configuration's worth of rows than the rank, at least, for every limb
 #: and for the whole stacked matrix (6 rows per configuration).
 RANK_MARGIN_CONFIGS = 1
-#: The number of configurations is never raised beyond this.
-MAX_CONFIGS = 200
+#: The number of configurations is never raised beyond this.  Enough for every
+#: supported mechanism: at most 7 limbs (G-K families), each of rank at most
+#: 4 n_r + 2 n_p + 6 <= 30 with at least one row per configuration, so fewer than
+#: 40 configurations saturate the rank with the margin.
+MAX_CONFIGS = 100
 #: Smallest number of configurations used.
 MIN_CONFIGS = 3
 
@@ -140,6 +143,10 @@ class SampleSizeError(SymcalError):
     """Too few sampled configurations: the sample size, not the mechanism, caps the rank."""
 
 
+#: Configurations drawn between two progress messages.
+_CHUNK = 20
+
+
 class _Stack:
     """Both stacked matrices over the first ``count`` configurations of a sampler,
     extended on demand (the configurations of a prefix are shared)."""
@@ -155,7 +162,13 @@ class _Stack:
     def extend(self, count: int):
         if count <= self.count:
             return
-        self.say(f"sampling configurations {self.count + 1}..{count}")
+        for k in range(min(self.sampler.count + _CHUNK, count), count + _CHUNK, _CHUNK):  # progress during a long draw
+            k = min(k, count)
+            self.say(f"sampling configurations {self.sampler.count + 1}..{k} of {count}")
+            self.sampler.take(k)
+            if k == count:
+                break
+        self.say(f"stacking the identification matrices over {count} configurations")
         samples = self.sampler.take(count)
         part = [s[self.count:count] for s in samples]
         A, la, sa, lams = stacked_matrix(self.inst, part, self.params, model="mdh")
