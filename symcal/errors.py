@@ -31,6 +31,11 @@ class SingularError(GeometryError):
     configuration is singular."""
 
 
+class SampleSizeError(SymcalError):
+    """Too few sampled configurations: the sample size, not the mechanism, would
+    cap the rank (:func:`symcal.rank.true_rank`)."""
+
+
 def escape_text(text: str) -> str:
     """Make text safe for a one-line message: every non-printable character
     (control characters, line breaks, ...) is written as an escape

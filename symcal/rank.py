@@ -40,7 +40,7 @@ from .exact import nullspace
 from .frames import local_frames
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from .identification import minimal_selection, stacked_matrix, stacked_rank
-from .errors import GeometryError, SpecError, SymcalError
+from .errors import GeometryError, SampleSizeError, SpecError
 from .instance import ConfigurationSampler, build_instance
 from .limbs import Limb
 from .mechanisms import Mechanism
@@ -137,10 +137,6 @@ def _check_configs(value, what: str) -> int | None:
     if not MIN_CONFIGS <= value <= MAX_CONFIGS:
         raise SpecError(f"{what} must be between {MIN_CONFIGS} and {MAX_CONFIGS}, got {value}")
     return value
-
-
-class SampleSizeError(SymcalError):
-    """Too few sampled configurations: the sample size, not the mechanism, caps the rank."""
 
 
 #: Configurations drawn between two progress messages.
