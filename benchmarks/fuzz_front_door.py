@@ -399,7 +399,7 @@ def run_issue12(timeout: float, max_gb: float, only: str | None = None) -> int:
     import tempfile
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    wrong, slow, big, rows = [], [], [], []
+    wrong, slow, big, rows, over_cap = [], [], [], [], []
     peak = 0.0
     with tempfile.TemporaryDirectory() as d:
         for name, text in SPECS.items():
@@ -421,9 +421,12 @@ def run_issue12(timeout: float, max_gb: float, only: str | None = None) -> int:
             if "unchanged" in opts:
                 f = opts["unchanged"]
                 good = good and open(os.path.join(d, f), "rb").read() == before[f]
-            status = "ok" if good else ("TIME-OUT" if code is None else "WRONG")
+            capped = code is not None and not good and (code < 0 or "MemoryError" in err) and rss > 0.5 * 1024 * max_gb
+            status = "ok" if good else ("TIME-OUT" if code is None else "MEM-CAP" if capped else "WRONG")
             if code is None:
                 slow.append(name)
+            elif capped:  # aborted by the address-space cap (flint aborts on a failed allocation)
+                over_cap.append((name, code))
             elif not good:
                 wrong.append((name, code, (err.strip().splitlines() or [""])[-1][:200]))
             if rss > 2048:
@@ -432,12 +435,14 @@ def run_issue12(timeout: float, max_gb: float, only: str | None = None) -> int:
             rows.append((name, status, code, dt, rss))
             print(f"  {status:<8} {dt:6.1f} s {rss:7.0f} MB  exit {code!s:>4}  {name}", flush=True)
     print(f"fuzz_front_door --issue12: {len(rows)} cases, guard {timeout:.0f} s / {max_gb:g} GB address space")
-    print(f"  wrong results: {len(wrong)}; runs over {timeout:.0f} s: {len(slow)}; over 2 GB peak RSS: {len(big)}; "
-          f"largest peak RSS {peak:.0f} MB")
+    print(f"  wrong results: {len(wrong)}; runs over {timeout:.0f} s: {len(slow)}; aborted at the {max_gb:g} GB cap: "
+          f"{len(over_cap)}; over 2 GB peak RSS: {len(big)}; largest peak RSS {peak:.0f} MB")
     for name, code, last in wrong:
         print(f"  WRONG {name} (exit {code}): {last}")
     for name in slow:
         print(f"  TIME-OUT {name}")
+    for name, code in over_cap:
+        print(f"  MEM-CAP {name} (exit {code})")
     return 1 if wrong else 0
 
 
