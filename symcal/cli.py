@@ -163,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--seed", type=int, default=0, help="numeric instance for the rank check (default 0)")
     a.add_argument("--configs", type=int, default=None,
                    help=f"sampled configurations for the rank, used exactly (refused when too few to rule out a cap "
-                        "by the sample; {MIN_CONFIGS}..{MAX_CONFIGS}); default: chosen automatically, raised until the rank stops growing")
+                        f"by the sample; {MIN_CONFIGS}..{MAX_CONFIGS}); default: chosen automatically, raised until the rank stops growing")
     a.add_argument("--precise", action="store_true", help="also compute the singular-value gap in 50-digit arithmetic")
     a.add_argument("--no-rank", action="store_true", help="skip the rank over the motion (paper's analysis only)")
     a.add_argument("--algorithm", choices=["forward", "backward"], default="forward", help="§2.2 redundancy pass")

@@ -668,3 +668,12 @@ def test_notebooks_are_stored_without_outputs():
     src = "".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
     assert "matplotlib.use('Agg')" not in src and "plt.show()" not in src
     assert "plot_instance(" in src and "display(Image(" in src
+
+
+def test_help_states_the_limits(tmp_path):
+    from symcal.cli import MAX_CONFIGS, MAX_POSES, MIN_CONFIGS
+
+    code, out, err = _run(["analyze", "--help"], tmp_path)
+    assert code == 0 and f"{MIN_CONFIGS}..{MAX_CONFIGS}" in " ".join(out.split()) and "{MIN_CONFIGS}" not in out
+    code, out, err = _run(["calibrate", "--help"], tmp_path)
+    assert code == 0 and f"at most {MAX_POSES}" in out
