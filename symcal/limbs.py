@@ -125,9 +125,10 @@ def exact_number(value, name: str) -> sp.Rational:
 
     Integers are exact; a float is taken by its shortest decimal representation
     (``repr``: ``0.1`` is ``1/10``, ``1e-35`` is ``10**-35``, ``0.333333333333333``
-    is ``333333333333333/10**15``), never rounded to a "nicer" number.  TOML floats
-    arrive as Python floats and are converted this way.  ``Fraction``,
-    ``Decimal`` and sympy rationals are exact already.
+    is ``333333333333333/10**15``), never rounded to a "nicer" number.  Specs read
+    TOML floats as ``Decimal`` (:mod:`symcal.specs`), so a value is the decimal
+    exactly as written, even with more digits than a double holds.
+    ``Fraction``, ``Decimal`` and sympy rationals are exact already.
 
     Raises
     ------

@@ -55,6 +55,7 @@ import re
 import stat
 import tomllib
 import unicodedata
+from decimal import Decimal
 from pathlib import Path
 
 from .errors import SpecError
@@ -100,6 +101,8 @@ def _describe(value) -> str:
         return str(value)
     if isinstance(value, float):
         return repr(value)
+    if isinstance(value, Decimal):  # TOML floats are read as Decimal: exactly as written
+        return str(value)
     if isinstance(value, list):
         return "an array"
     if isinstance(value, dict):
@@ -148,9 +151,11 @@ def _check_int(source: str, where: str, value, what: str) -> int:
     return value
 
 
-def _check_number(source: str, where: str, value) -> int | float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+def _check_number(source: str, where: str, value) -> int | float | Decimal:
+    if isinstance(value, bool) or not isinstance(value, (int, float, Decimal)):
         raise _error(source, where, f"expected a number, got {_describe(value)}")
+    if isinstance(value, Decimal) and not value.is_finite():
+        raise _error(source, where, f"expected a finite number, got {_describe(value)}")
     if isinstance(value, float) and not math.isfinite(value):
         raise _error(source, where, f"expected a finite number, got {_describe(value)}")
     return value
@@ -228,7 +233,7 @@ def parse_spec(text: str, source: str = "<string>") -> Mechanism:
 
 def _parse(text: str, source: str) -> Mechanism:
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text, parse_float=Decimal)  # every float exactly as written (limbs.exact_number)
     except tomllib.TOMLDecodeError as e:
         raise _error(source, "", f"TOML syntax error: {e}") from None
     except RecursionError:

@@ -305,9 +305,12 @@ def test_tiny_and_long_decimals_stay_exact():
 def test_spec_floats_are_taken_exactly(tmp_path):
     from symcal.specs import load_spec
 
-    path = _spec_file(tmp_path, '[[limbs]]\ncatalog = "RPS"\ncopies = 3\nnominal = { d1 = 0.333333333333333, d0 = 1e-35 }\n')
+    path = _spec_file(tmp_path, '[[limbs]]\ncatalog = "RPS"\ncopies = 3\n'
+                      'nominal = { d1 = 0.333333333333333, d0 = 1e-35, a0 = 0.10000000000000000555 }\n')
     limb = load_spec(path).limbs[0]
     assert limb.fixed["d1"] == sp.Rational("0.333333333333333") and limb.fixed["d0"] == sp.Rational(1, 10**35)
+    # more digits than a double holds: still exactly as written (TOML floats are read as decimals)
+    assert limb.fixed["a0"] == sp.Rational("0.10000000000000000555") != sp.Rational(1, 10)
     bad = _spec_file(tmp_path, '[[limbs]]\ncatalog = "RPS"\ncopies = 3\nnominal = { alpha0 = 90.00000000000001 }\n', "b.toml")
     with pytest.raises(SpecError) as info:
         load_spec(bad)
