@@ -278,8 +278,13 @@ def _cmd_calibrate(args, say):
     target = resolve(args.target)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(args.target)} is a limb; calibrate needs a mechanism (e.g. 3-RPS or a spec file)")
-    res = calibrate(target, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
-                    position_only=args.position_only, model=args.model, progress=say)
+    from .errors import located
+    from .report import analyze_located
+
+    analyze_located(target)  # limb errors name the spec file and key
+    with located(f"{target.origin}: limbs" if target.origin else ""):
+        res = calibrate(target, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
+                        position_only=args.position_only, model=args.model, progress=say)
     sys.stderr.flush()
     if args.json:
         _print(json.dumps(res.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")))
