@@ -4,6 +4,11 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+# a piped run prints progress once it has taken 2 s; on a loaded test machine that
+# would make stderr depend on timing, so tests only see progress where they ask for it
+# (test_trust.py sets SYMCAL_PROGRESS_AFTER=0 and tests the default with a fake clock)
+os.environ.setdefault("SYMCAL_PROGRESS_AFTER", "3600")
+
 # CI runs are reproducible: hypothesis draws the same examples every time there
 # (local runs keep exploring new ones).
 if os.environ.get("CI"):
