@@ -31,15 +31,20 @@ class Mechanism:
     form), or None.  It is not part of the identity: equality and hashing, and
     so every cached exact analysis, depend only on the name and the limb
     definitions.  :func:`symcal.geometry.build_instance` uses it when present.
+    ``origin`` names where the definition came from (a spec file) for messages;
+    it is not part of equality either.
     """
 
     name: str
     limbs: tuple
     geometry: object = field(default=None, compare=False, repr=False)
+    origin: str = field(default="", compare=False)
 
     @classmethod
-    def define(cls, name: str, limbs, *, source: str = "") -> "Mechanism":
+    def define(cls, name: str, limbs, *, source: str = "", origin: str = "") -> "Mechanism":
         """Build and validate a mechanism from limbs (copies already expanded).
+
+        ``source`` prefixes the messages; ``origin`` is kept on the mechanism.
 
         Raises
         ------
@@ -63,11 +68,18 @@ class Mechanism:
                 f"(limb joint counts {', '.join(str(l.n) for l in limbs)})"
             )
         passive = [l for l in limbs if not l.actuated]
+        for l in passive:
+            if l.n >= 6:
+                raise SpecError(
+                    f"{where}passive limb {l.name} has {l.n} one-DOF joints: a passive limb with 6 joints imposes no "
+                    f"constraint wrench on the platform, so it contributes nothing to the motion or the identification "
+                    f"(its errors are all invisible); remove it, or give it fewer joints (paper family 2)"
+                )
         if len(passive) > 1:
             raise SpecError(f"{where}at most one passive limb is supported (paper family 2), got {len(passive)}")
         if passive and any(l.n < 6 for l in limbs if l.actuated):
             raise SpecError(f"{where}a passive limb goes with unconstrained (6-joint) active limbs only (paper family 2)")
-        return cls(name, limbs)
+        return cls(name, limbs, origin)
 
     @property
     def dof(self) -> int:
