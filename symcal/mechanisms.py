@@ -79,7 +79,7 @@ class Mechanism:
             raise SpecError(f"{where}at most one passive limb is supported (paper family 2), got {len(passive)}")
         if passive and any(l.n < 6 for l in limbs if l.actuated):
             raise SpecError(f"{where}a passive limb goes with unconstrained (6-joint) active limbs only (paper family 2)")
-        return cls(name, limbs, origin)
+        return cls(name, limbs, origin=origin)
 
     @property
     def dof(self) -> int:
