@@ -968,6 +968,62 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
     return inst
 
 
+def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, seed: int = 0, name: str | None = None) -> Instance:
+    """The serial instance (one limb, every joint measured, no closure) of a real robot
+    from its joint axes at home.
+
+    The MDH+β values are fitted exactly as in :func:`instance_from_axes` (same
+    conditions, fixed values, tolerances and free choices); the base frame is the
+    robot's base frame and ``platform`` is the frame whose pose is measured, both
+    at home.  A serial robot may be singular at home (a stretched arm), so no
+    conditioning check is made here; configuration sampling rejects singular poses.
+
+    Parameters
+    ----------
+    limb : Limb
+        The chain, ``n`` one-DOF joints.
+    axes : sequence, length n
+        One ``(point, direction)`` per joint, base coordinates at home.
+    platform : array_like, shape (4, 4)
+        The measured (end-effector) frame at home, base coordinates.
+    home_reading : sequence of float, shape (n,), optional
+        The joint readings at home (default 0: a reading is the displacement from home).
+    seed : int
+        Recorded on the instance.
+    name : str, optional
+        Instance name (default the limb's).
+
+    Returns
+    -------
+    Instance
+        ``serial`` and ``geometry == "given"``.
+
+    Raises
+    ------
+    GivenGeometryError
+        As :func:`instance_from_axes` (``limb`` is 0).
+    SpecError
+        A bad platform frame or home reading.
+    """
+    seed = check_seed(seed)
+    if not isinstance(limb, Limb):
+        raise SpecError(f"serial_instance_from_axes needs a Limb, got {type(limb).__name__}")
+    P = check_platform_frame(platform)
+    lines = _check_lines(0, limb, axes)
+    size = max([float(np.linalg.norm(P[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in lines])
+    if not size > 0:
+        raise SpecError(f"{limb.name}: every given point is at the base origin; the robot has no size")
+    readings = np.zeros(limb.n) if home_reading is None else np.asarray(home_reading, dtype=float).reshape(-1)
+    if readings.shape != (limb.n,) or not np.all(np.isfinite(readings)):
+        raise SpecError(f"{limb.name}: home_reading needs {limb.n} finite numbers (one per joint)")
+    nominal, exact, h = _fit_limb(0, limb, lines, P, size, GEOMETRY_RTOL * size, GEOMETRY_ATOL)
+    measured = tuple(range(1, limb.n + 1))
+    li = LimbInstance(limb, nominal, exact, np.eye(4), h, measured)
+    T = limb_frames(li, h, {}, FLOAT)[-1]
+    li = LimbInstance(limb, nominal, exact, P @ inverse_transform(T), h, measured)
+    return Instance(name or limb.name, (li,), P, seed, None, readings, "given")
+
+
 def instance_from_geometry(mechanism: Mechanism, geometry: GivenGeometry, seed: int = 0) -> Instance:
     """:func:`instance_from_axes` of a :class:`GivenGeometry`."""
     return instance_from_axes(mechanism, geometry.axes, geometry.platform, geometry.home_reading, seed)
@@ -1194,7 +1250,7 @@ def mp_instance(instance: Instance) -> Instance:
 __all__ = [
     "ANGLE_BANDS_DEG", "Configuration", "FLOAT", "FloatBackend", "HOME_COND_MAX", "Instance", "LENGTH_RANGE",
     "GEOMETRY_ATOL", "GEOMETRY_RTOL", "GivenGeometry", "GivenGeometryError", "axes_from_json", "check_platform_frame",
-    "instance_from_axes", "instance_from_geometry", "COMPACT_FAMILIES", "axes_from_joints",
+    "instance_from_axes", "instance_from_geometry", "serial_instance_from_axes", "COMPACT_FAMILIES", "axes_from_joints",
     "LimbInstance", "MPBackend", "PRISMATIC_HOME", "build_instance", "check_configuration", "check_errors",
     "check_joint_vector", "check_limb_index", "check_seed", "errors_per_limb", "inverse_transform", "limb_frames",
     "mdh_matrix", "mp_instance", "rotation_from_vector", "tool_matrix",

@@ -37,6 +37,10 @@ from .parameters import KINDS, Parameter
 
 JOINT_LETTERS = {"R": ("R",), "P": ("P",), "U": ("R", "R"), "S": ("R", "R", "R")}
 MAX_JOINTS = 6
+#: Longest chain of a serial robot (every joint measured; no limb wrench analysis).
+#: The exact serial analysis (minimal model + rank certificate) of a generic 8-joint
+#: chain takes about 40-110 s, of a real robot's (URDF: most values fixed) under a second.
+MAX_SERIAL_JOINTS = 12
 
 _COND_RE = re.compile(r"\s*w(0|[1-9][0-9]?)\s*(perp|⊥|_\|_|=|==|parallel|\|\|)\s*w(0|[1-9][0-9]?)\s*", re.IGNORECASE)
 _PERP = {"perp", "⊥", "_|_"}
@@ -71,8 +75,9 @@ class Condition:
         return cls(min(i, k), max(i, k), kind)
 
 
-def expand_joints(joints: str) -> tuple[str, ...]:
-    """Expand a joint string into 1-DOF joints: ``"UPS" -> R R P R R R``."""
+def expand_joints(joints: str, max_joints: int = MAX_JOINTS) -> tuple[str, ...]:
+    """Expand a joint string into 1-DOF joints: ``"UPS" -> R R P R R R`` (at most
+    ``max_joints``: :data:`MAX_JOINTS` for a limb, :data:`MAX_SERIAL_JOINTS` for a serial robot)."""
     if not isinstance(joints, str) or not joints:
         raise SpecError(f"joints must be a non-empty string of R, P, U, S, got {joints!r}")
     kinds: list[str] = []
@@ -80,8 +85,9 @@ def expand_joints(joints: str) -> tuple[str, ...]:
         if letter not in JOINT_LETTERS:
             raise SpecError(f"unknown joint letter {letter!r} at position {pos} in {joints!r} (use R, P, U, S)")
         kinds += JOINT_LETTERS[letter]
-    if len(kinds) > MAX_JOINTS:
-        raise SpecError(f"limb {joints!r} has {len(kinds)} one-DOF joints; at most {MAX_JOINTS} are allowed")
+    if len(kinds) > max_joints:
+        what = "serial robot" if max_joints > MAX_JOINTS else "limb"
+        raise SpecError(f"{what} {joints!r} has {len(kinds)} one-DOF joints; at most {max_joints} are allowed")
     return tuple(kinds)
 
 
@@ -146,6 +152,7 @@ class Limb:
         conditions: Iterable[str | Condition] = (),
         nominal: Mapping[str, object] | None = None,
         name: str | None = None,
+        serial: bool = False,
     ) -> "Limb":
         """Define a limb and resolve its nominal geometry.
 
@@ -160,13 +167,16 @@ class Limb:
         nominal
             Fixed nominal values by the paper's names: lengths ``a_j``, ``d_j``
             and angles ``alpha_j``, ``theta_j`` in degrees (multiples of 90°).
+        serial
+            A serial robot's chain: up to :data:`MAX_SERIAL_JOINTS` joints (a limb
+            of a mechanism has at most :data:`MAX_JOINTS`).
 
         Raises
         ------
         SpecError, ContradictionError
             On malformed input or contradictory conditions.
         """
-        kinds = expand_joints(joints)
+        kinds = expand_joints(joints, MAX_SERIAL_JOINTS if serial else MAX_JOINTS)
         n = len(kinds)
         if actuated is not None:
             if isinstance(actuated, bool) or not isinstance(actuated, int):

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .errors import SpecError
-from .limbs import CATALOG, Limb, catalog_limb
+from .limbs import CATALOG, MAX_JOINTS, Limb, catalog_limb
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,9 @@ class Mechanism:
             raise SpecError(f"{where}a mechanism needs at least one limb")
         if len(limbs) > 12:
             raise SpecError(f"{where}{len(limbs)} limbs: at most 12 are supported")
+        for l in limbs:
+            if l.n > MAX_JOINTS:
+                raise SpecError(f"{where}limb {l.name} has {l.n} one-DOF joints; a limb of a mechanism has at most {MAX_JOINTS}")
         f = sum(1 for l in limbs if l.actuated)
         constraints = sum(6 - l.n for l in limbs)
         gk = 6 - constraints
