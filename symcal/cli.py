@@ -13,7 +13,8 @@ import time
 
 from .errors import SymcalError
 
-EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP/tricept, 6-UPS, 3-PRS, 3-UPU), a catalog limb (RPS, UPS, UP, SPR, PRS, PUS, RUS, UPR, UPU) or a path to a TOML spec."
+EPILOG = ("TARGET is a built-in mechanism (3-RPS, 3-UPS&UP/tricept, 6-UPS, 3-PRS, 3-UPU), a catalog limb (RPS, UPS, UP, SPR, "
+          "PRS, PUS, RUS, UPR, UPU), a path to a TOML spec, or (analyze) a URDF file with --tip LINK.")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--precise", action="store_true", help="also compute the singular-value gap in 50-digit arithmetic")
     a.add_argument("--no-rank", action="store_true", help="skip the rank over the motion (paper's analysis only)")
     a.add_argument("--algorithm", choices=["forward", "backward"], default="forward", help="§2.2 redundancy pass")
+    _add_serial_options(a)
     _add_common(a)
 
     t = sub.add_parser("table", help="LaTeX table like the paper's Table 1", epilog=EPILOG)
@@ -84,13 +86,56 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+# -- serial robots (URDF) ------------------------------------------------------------------
+
+def _add_serial_options(p):
+    g = p.add_argument_group("serial robots (URDF)")
+    g.add_argument("--tip", metavar="LINK", help="URDF: the tip link of the chain (required for a .urdf target)")
+    g.add_argument("--base", metavar="LINK", help="URDF: the base link (default: the root link)")
+    g.add_argument("--position-only", action="store_true", help="serial robots: also the counts when only a point is measured")
+    g.add_argument("--target", dest="target_xyz", metavar="X,Y,Z", help="the measured point in tool-frame coordinates, metres (default 0,0,0)")
+
+
+def _parse_target(text):
+    import math
+
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        v = [float(x) for x in parts]
+    except ValueError:
+        v = []
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise SymcalError(f"--target must be three numbers x,y,z (metres, tool frame), got {text!r}")
+    return v
+
+
+def _analyze_serial(args, robot, say):
+    from .serial import analyze_robot, format_robot_report
+
+    if args.target_point is not None and not args.position_only:
+        raise SymcalError("--target is the measured point of --position-only; add --position-only")
+    rep = analyze_robot(robot, configs=args.configs, seed=args.seed, position_only=args.position_only,
+                        target=args.target_point, timing=not args.json, progress=say)
+    sys.stderr.flush()
+    print(json.dumps(rep, indent=2, ensure_ascii=False) if args.json else format_robot_report(rep), flush=True)
+
+
 def _cmd_analyze(args, say):
     from .report import build_report, format_report
     from .specs import resolve
 
     if args.configs < 3 or args.configs > 500:
         raise SymcalError(f"--configs must be between 3 and 500, got {args.configs}")
-    target = resolve(args.target)
+    args.target_point = _parse_target(args.target_xyz)
+    target = resolve(args.target, tip=args.tip, base=args.base)
+    from .urdf import SerialRobot
+
+    if isinstance(target, SerialRobot):
+        return _analyze_serial(args, target, say)
+    if args.position_only or args.target_point is not None:
+        raise SymcalError("--position-only and --target are for serial robots (a .urdf target) in analyze")
     rep = build_report(target, rank=not args.no_rank, seed=args.seed, configs=args.configs,
                        precision="mp" if args.precise else "double", algorithm=args.algorithm, progress=say,
                        timing=not args.json)

@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from .error_model import minimal_model, serial_check
+from .parameters import all_parameters
 from .geometry import limb_frames
 from .identification import error_twist, minimal_selection
 from .sampling import sample_configurations
@@ -47,6 +48,11 @@ RTOL = 1e-9
 #: The default off-axis target of the counts table (tool-frame coordinates, metres).
 OFF_AXIS_TARGET = (0.05, 0.03, 0.02)
 _ROTATIONS = ("theta", "alpha", "beta")
+
+
+def _finite(x):
+    """JSON has no infinity: an infinite gap (no singular value below the rank) is None."""
+    return float(x) if math.isfinite(x) else None
 
 
 def _svd_rank(A):
@@ -120,6 +126,7 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
     inst = robot.instance(seed)
     samples = sample_configurations(inst, configs, seed)
     full = symcal_rank(robot, params, inst, samples)
+    complete = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples)  # 5n + 7 columns: a gap to judge
     ref = referee_rank(robot, configs, seed)
     n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
     rep = {
@@ -151,7 +158,10 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
             "symcal": full["rank"],
             "referee": ref.rank,
         },
-        "rank_check": {"symcal_gap": full["gap"], "referee_gap": ref.gap, "referee_columns": ref.columns,
+        "rank_check": {"agree": check.rank == full["rank"] == complete["rank"] == ref.rank,
+                       "symcal_complete_rank": complete["rank"], "symcal_complete_columns": complete["columns"],
+                       "symcal_complete_gap": _finite(complete["gap"]),
+                       "symcal_gap": _finite(full["gap"]), "referee_gap": _finite(ref.gap), "referee_columns": ref.columns,
                        "configurations": configs, "seed": seed, "rtol": RTOL},
         "frames": {
             "base": "the URDF base link frame (the MDH+beta K_0 is a generic frame mounted in it: six base errors)",
@@ -186,8 +196,8 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
             "expected_off_axis": expected,
             "symcal": pos["rank"],
             "referee": pref.rank,
-            "symcal_gap": pos["gap"],
-            "referee_gap": pref.gap,
+            "symcal_gap": _finite(pos["gap"]),
+            "referee_gap": _finite(pref.gap),
             "lost": pos["lost"],
             "why": why,
         }
@@ -207,6 +217,10 @@ def robot_length_tol(robot) -> float:
     from .urdf import LENGTH_TOL
 
     return LENGTH_TOL * robot.size
+
+
+def _gap(g) -> str:
+    return "none below the rank" if g is None else f"{g:.1e}"
 
 
 def format_robot_report(rep: dict) -> str:
@@ -238,12 +252,14 @@ def format_robot_report(rep: dict) -> str:
                      f"added {', '.join(sc['added']) or '-'}; " + "; ".join(sc["dependencies"]))
     rc = rep["rank_check"]
     lines.append(f"  full pose: expected 4R+2P+6 = {c['expected']}; exact (certified) {c['exact']}; on the URDF geometry: "
-                 f"symcal {c['symcal']} (gap {rc['symcal_gap']:.1e}), referee {c['referee']} (gap {rc['referee_gap']:.1e}, "
-                 f"{rc['referee_columns']} columns); {rc['configurations']} configurations, seed {rc['seed']}")
+                 f"symcal {c['symcal']} (all {rc['symcal_complete_columns']} MDH+beta parameters: {rc['symcal_complete_rank']}, "
+                 f"gap {_gap(rc['symcal_complete_gap'])}), referee {c['referee']} (gap {_gap(rc['referee_gap'])}, "
+                 f"{rc['referee_columns']} columns) -- {'agree' if rc['agree'] else 'DISAGREE'}; "
+                 f"{rc['configurations']} configurations, seed {rc['seed']}")
     if "position_only" in rep:
         po = rep["position_only"]
-        lines.append(f"  position only at {po['target']} (tool frame): symcal {po['symcal']} (gap {po['symcal_gap']:.1e}), "
-                     f"referee {po['referee']} (gap {po['referee_gap']:.1e})")
+        lines.append(f"  position only at {po['target']} (tool frame): symcal {po['symcal']} (gap {_gap(po['symcal_gap'])}), "
+                     f"referee {po['referee']} (gap {_gap(po['referee_gap'])})")
         for w in po["why"]:
             lines.append(f"    {w}")
         if po["lost"]:

@@ -624,9 +624,11 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
 # resolve a command-line target
 # ---------------------------------------------------------------------------------------
 
-def resolve(target) -> Mechanism | Limb:
+def resolve(target, tip: str | None = None, base: str | None = None):
     """A built-in mechanism (case-insensitive, aliases such as ``tricept``), a
-    catalog limb (``RPS`` -> the :class:`Limb`), or a path to a TOML spec.
+    catalog limb (``RPS`` -> the :class:`Limb`), a path to a TOML spec, or a path
+    ending in ``.urdf`` with its ``tip`` (and optional ``base``) link: the
+    :class:`symcal.urdf.SerialRobot` of :func:`symcal.urdf.load_urdf`.
 
     Built-in names win over files of the same name (write ``./RPS`` for the file).
 
@@ -635,6 +637,14 @@ def resolve(target) -> Mechanism | Limb:
     SpecError
         If nothing matches, or the spec file is invalid.
     """
+    if str(target).lower().endswith(".urdf") or tip is not None or base is not None:
+        if not str(target).lower().endswith(".urdf"):
+            raise SpecError(f"--tip and --base are for URDF files (*.urdf), not {_quote(str(target), 80)}")
+        from .urdf import load_urdf
+
+        if tip is None:
+            raise SpecError(f"{_clean_source(target)}: a URDF needs the tip link of the chain (--tip LINK)")
+        return load_urdf(target, tip, base)
     if isinstance(target, os.PathLike):
         return load_spec(target)
     if not isinstance(target, str):
