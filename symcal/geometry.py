@@ -733,7 +733,7 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
     for c in limb.conditions:
         if c.i == 0:
             continue
-        ang = math.acos(max(-1.0, min(1.0, float(Z[c.i] @ Z[c.k]))))
+        ang = math.atan2(float(np.linalg.norm(np.cross(Z[c.i], Z[c.k]))), float(Z[c.i] @ Z[c.k]))  # accurate near 0 and pi
         dev = abs(ang - math.pi / 2) if c.kind == "perp" else ang
         if dev > tol_ang:
             what = "perpendicular" if c.kind == "perp" else "parallel in the same sense"

@@ -289,7 +289,6 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>") 
         raise UrdfError(f"{source}: the file uses xacro macros; expand it first (xacro robot.urdf.xacro > robot.urdf)")
     if root.tag != "robot":
         raise UrdfError(f"{source}: the root element is <{root.tag}>, expected <robot>")
-    _check_with_yourdfpy(data, source)
     links = [el.get("name") for el in root.findall("link")]
     if any(not name for name in links):
         raise UrdfError(f"{source}: a <link> has no name")
@@ -379,6 +378,7 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>") 
         raise UrdfError(f"{source}: no moving joint between {base!r} and {tip!r}")
     if len(kinds) > MAX_SERIAL_JOINTS:
         raise UrdfError(f"{source}: {len(kinds)} moving joints from {base!r} to {tip!r}; at most {MAX_SERIAL_JOINTS} are supported")
+    _check_with_yourdfpy(data, source)  # after symcal's own checks, whose messages name the joint
     # geometry at q = 0
     axes, T = [], np.eye(4)
     for Pj, u in zip(placements[:-1], local_axes):
@@ -453,7 +453,8 @@ def _check_with_yourdfpy(data: bytes, source: str) -> None:
 # --------------------------------------------------------------------------------------
 
 def _angle(u, v) -> float:
-    return math.acos(max(-1.0, min(1.0, float(np.dot(u, v)))))
+    """Angle between unit vectors, accurate near 0 and π (atan2, not acos)."""
+    return math.atan2(float(np.linalg.norm(np.cross(u, v))), float(np.dot(u, v)))
 
 
 def detect_conditions(joints: str, axes, size: float):
