@@ -90,8 +90,8 @@ def referee_samples(robot, count: int, seed: int = 0) -> np.ndarray:
     return out
 
 
-def _columns(robot, q, target):
-    """Rows of one configuration: (6 or 3) × 6(n+2)."""
+def _columns(robot, q, target, tool=True):
+    """Rows of one configuration: (6 or 3) × 6(n+2) (6(n+1) without the tool errors)."""
     blocks = []
     G = np.eye(4)
     blocks.append(_spatial(G))  # E_0 at the base
@@ -100,14 +100,16 @@ def _columns(robot, q, target):
         blocks.append(_spatial(G))  # E_j before joint j's motion
         G = G @ _exp_joint(robot.joints[j], robot.local_axes[j], q[j])
     G = G @ robot.placements[-1]
-    blocks.append(_spatial(G))  # E_tool
+    if tool:
+        blocks.append(_spatial(G))  # E_tool
     S = np.hstack(blocks)  # spatial twists about the base origin, (linear; angular)
     point = G[:3, 3] if target is None else G[:3, :3] @ np.asarray(target, float) + G[:3, 3]
     v = S[:3] - _hat(point) @ S[3:]  # velocity of the point: v0 + ω × p = v0 - p × ω
     return v if target is not None else np.vstack([v, S[3:]])
 
 
-def referee_rank(robot, configs: int = 40, seed: int = 0, position_only: bool = False, target=None) -> RefereeRank:
+def referee_rank(robot, configs: int = 40, seed: int = 0, position_only: bool = False, target=None,
+                 tool_errors: bool = True) -> RefereeRank:
     """The referee's identifiable count of ``robot``.
 
     Parameters
@@ -120,6 +122,10 @@ def referee_rank(robot, configs: int = 40, seed: int = 0, position_only: bool = 
         Measure the position of ``target`` only (default: the tool origin).
     target : array_like (3,), optional
         The measured point in tool-frame coordinates (position only).
+    tool_errors : bool
+        Include the 6 tool errors (default).  Without them the model has only the
+        joint placements' errors, like a kinematic regressor of joint placements
+        (e.g. pinocchio's ``computeFrameKinematicRegressor``, which FIGAROH uses).
 
     Returns
     -------
@@ -133,7 +139,7 @@ def referee_rank(robot, configs: int = 40, seed: int = 0, position_only: bool = 
     if not position_only:
         target = None
     Q = referee_samples(robot, configs, seed)
-    A = np.vstack([_columns(robot, q, target) for q in Q])
+    A = np.vstack([_columns(robot, q, target, tool_errors) for q in Q])
     # units: rotations (columns 3..5 of every block) per robot size, angular rows times the size
     L = robot.size
     A[:, np.arange(A.shape[1]) % 6 >= 3] /= L
