@@ -31,6 +31,8 @@ def main():
         t0 = time.perf_counter()
         m = load_spec(path)
         t_load = time.perf_counter() - t0
+        if not isinstance(m, Mechanism):  # a serial robot (ur5_serial.toml): benchmarks/bench_serial_robots.py
+            continue
         inst = build_instance(m)
         res = closure_residual(inst, inst.home)
         ma = analyze_mechanism(m)

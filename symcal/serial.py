@@ -251,7 +251,7 @@ def format_robot_report(rep: dict) -> str:
         lines.append(f"  certification repaired the §2.2 set: removed {', '.join(sc['removed']) or '-'}, "
                      f"added {', '.join(sc['added']) or '-'}; " + "; ".join(sc["dependencies"]))
     rc = rep["rank_check"]
-    lines.append(f"  full pose: expected 4R+2P+6 = {c['expected']}; exact (certified) {c['exact']}; on the URDF geometry: "
+    lines.append(f"  full pose: expected 4R+2P+6 = {c['expected']}; exact (certified) {c['exact']}; on the robot's geometry: "
                  f"symcal {c['symcal']} (all {rc['symcal_complete_columns']} MDH+beta parameters: {rc['symcal_complete_rank']}, "
                  f"gap {_gap(rc['symcal_complete_gap'])}), referee {c['referee']} (gap {_gap(rc['referee_gap'])}, "
                  f"{rc['referee_columns']} columns) -- {'agree' if rc['agree'] else 'DISAGREE'}; "

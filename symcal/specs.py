@@ -64,7 +64,7 @@ import unicodedata
 from pathlib import Path
 
 from .errors import SpecError
-from .limbs import CATALOG, MAX_JOINTS, Condition, Limb, catalog_limb, expand_joints
+from .limbs import CATALOG, MAX_JOINTS, MAX_SERIAL_JOINTS, Condition, Limb, catalog_limb, expand_joints
 from .mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catalog_names
 
 __all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
@@ -261,6 +261,8 @@ def _build(data: dict, source: str) -> Mechanism:
     if len(tables) > MAX_LIMBS:
         raise _error(source, "limbs", f"{len(tables)} limb tables; at most {MAX_LIMBS} limbs are supported")
 
+    if any(isinstance(t, dict) and t.get("actuated") == "all" for t in tables):
+        return _serial_spec(data, tables, name, source)
     limbs: list[Limb] = []
     for i, table in enumerate(tables, 1):
         limb, copies = _limb(table, source, f"limbs[{i}]")
@@ -618,6 +620,47 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
         form="+".join(dict.fromkeys(forms)),
     )
     return replace(mech, geometry=geometry)
+
+
+# ---------------------------------------------------------------------------------------
+# a serial robot: one limb, every joint measured (actuated = "all")
+# ---------------------------------------------------------------------------------------
+
+SERIAL_LIMB_KEYS = ("joints", "actuated", "axes", "copies", "name")
+
+
+def _serial_spec(data: dict, tables: list, name: str, source: str):
+    """A serial robot spec: one ``[[limbs]]`` table with ``actuated = "all"``, ``joints``
+    (R and P), ``axes`` (one list of ``{point, direction}``, as in the general form) and
+    ``[platform]`` = the tool frame at home.  Conditions are detected from the axes
+    (:func:`symcal.urdf.detect_conditions`); returns a :class:`symcal.urdf.SerialRobot`."""
+    from .urdf import UrdfError, serial_robot_from_axes
+
+    if len(tables) != 1:
+        raise _error(source, "limbs", f'a serial robot (actuated = "all") is one [[limbs]] table, got {len(tables)}')
+    table = tables[0]
+    for key in table:
+        if key not in SERIAL_LIMB_KEYS:
+            raise _unknown_key(source, "limbs[1]", key, SERIAL_LIMB_KEYS)
+    if table.get("copies", 1) != 1:
+        raise _error(source, "limbs[1].copies", "a serial robot has one copy")
+    joints = table.get("joints")
+    if not isinstance(joints, str) or not re.fullmatch(r"[RP]{1,32}", joints):
+        raise _error(source, "limbs[1].joints", f"a serial robot's joints are a string of R and P, got {_describe(joints)}")
+    if len(joints) > MAX_SERIAL_JOINTS:
+        raise _error(source, "limbs[1].joints", f"{len(joints)} joints; at most {MAX_SERIAL_JOINTS} are supported")
+    if "axes" not in table:
+        raise _error(source, "limbs[1]", 'missing "axes" (one {point, direction} per joint, base coordinates at home)')
+    if "platform" not in data:
+        raise _error(source, "", "missing [platform]: the tool frame at home (home = [[4x4]] or position + rpy_deg)")
+    stand_in = Limb.define(joints, serial=True)
+    axes = _general_axes(source, "limbs[1].axes", table["axes"], stand_in, 1)[0]
+    tool = _platform_home(source, data)
+    try:
+        return serial_robot_from_axes(_check_name(source, "limbs[1].name", table["name"]) if "name" in table else name,
+                                      joints, axes, tool, source=source)
+    except UrdfError as e:
+        raise _error(source, "limbs[1].axes", str(e).split(": ", 1)[-1], type(e)) from None
 
 
 # ---------------------------------------------------------------------------------------

@@ -59,7 +59,7 @@ from .geometry import GEOMETRY_ATOL, GEOMETRY_RTOL, serial_instance_from_axes
 from .limbs import MAX_SERIAL_JOINTS, Limb
 
 __all__ = ["ANGLE_TOL", "LENGTH_TOL", "TOOL_OFFSET", "UrdfError", "SerialRobot", "Detected", "load_urdf", "parse_urdf",
-           "detect_conditions", "example_robot_data_path", "MAX_URDF_BYTES"]
+           "detect_conditions", "example_robot_data_path", "MAX_URDF_BYTES", "serial_robot_from_axes"]
 
 #: Angle tolerance (radians) of the detected conditions (= the given-geometry fit's).
 ANGLE_TOL = GEOMETRY_ATOL
@@ -385,20 +385,79 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>") 
         T = T @ Pj
         axes.append((T[:3, 3].copy(), T[:3, :3] @ u))
     tool = T @ placements[-1]
+    return _robot(root.get("name") or "robot", source, base, tip, names, "".join(kinds), axes, tool, placements,
+                  local_axes, limits, tuple(m for m in mimic_all if m not in chain), tuple(merged))
+
+
+def _robot(name, source, base, tip, names, joints, axes, tool, placements, local_axes, limits, mimic=(), merged=()):
     size = max([float(np.linalg.norm(tool[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in axes])
     if not size > 0:
         raise UrdfError(f"{source}: every joint and the tip are at the base origin; the robot has no size")
-    joints_str = "".join(kinds)
-    detected, conditions, nominal, notes = detect_conditions(joints_str, axes, size)
-    rname = root.get("name") or "robot"
-    limb = _limb(joints_str, conditions, nominal, rname, axes, tool, source, detected, notes)
+    detected, conditions, nominal, notes = detect_conditions(joints, axes, size)
+    limb = _limb(joints, conditions, nominal, name, axes, tool, source, detected, notes)
     return SerialRobot(
-        name=rname, source=source, base=base, tip=tip, joint_names=tuple(names), joints=joints_str,
+        name=name, source=source, base=base, tip=tip, joint_names=tuple(names), joints=joints,
         axes=tuple((tuple(map(float, p)), tuple(map(float, u))) for p, u in axes), tool=tool,
         placements=tuple(placements), local_axes=tuple(local_axes), limits=tuple(limits), detected=tuple(detected),
-        limb=limb, mimic=tuple(m for m in mimic_all if m not in chain), merged=tuple(merged), size=size,
-        notes=tuple(notes),
+        limb=limb, mimic=tuple(mimic), merged=tuple(merged), size=size, notes=tuple(notes),
     )
+
+
+def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<axes>") -> SerialRobot:
+    """A serial robot from its joint axes at home (the TOML form of :mod:`symcal.specs`).
+
+    Parameters
+    ----------
+    name : str
+    joints : str
+        ``R``/``P`` per joint (at most :data:`~symcal.limbs.MAX_SERIAL_JOINTS`).
+    axes : sequence of (point, direction)
+        Base coordinates at home; the direction's sense is the joint's positive sense.
+    tool : array_like, shape (4, 4)
+        The tool frame at home, base coordinates (a rigid transform).
+
+    The referee's placements are built from the axes: joint frame ``j`` at home has
+    its origin at the given point and its z axis along the direction (its x axis is
+    any perpendicular; the counts do not depend on it).  Joint names are ``q1 .. qn``.
+
+    Raises
+    ------
+    UrdfError
+        A joint letter other than R/P, a wrong axis count, a zero or non-finite axis.
+    """
+    from .geometry import check_platform_frame
+
+    if not isinstance(joints, str) or not joints or set(joints) - {"R", "P"}:
+        raise UrdfError(f"{source}: a serial robot's joints are a string of R and P, got {joints!r}")
+    if len(joints) > MAX_SERIAL_JOINTS:
+        raise UrdfError(f"{source}: {len(joints)} joints; at most {MAX_SERIAL_JOINTS} are supported")
+    if len(axes) != len(joints):
+        raise UrdfError(f"{source}: {len(joints)} joints need {len(joints)} axes, got {len(axes)}")
+    T_tool = check_platform_frame(tool)
+    lines, frames = [], []
+    for j, (p, u) in enumerate(axes, 1):
+        p, u = np.asarray(p, float), np.asarray(u, float)
+        if p.shape != (3,) or u.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(u))):
+            raise UrdfError(f"{source}: axis {j}: point and direction must be 3 finite numbers each")
+        nu = float(np.linalg.norm(u))
+        if nu < 1e-12:
+            raise UrdfError(f"{source}: axis {j}: zero direction")
+        z = u / nu
+        e = np.eye(3)[int(np.argmin(np.abs(z)))]
+        x = e - (e @ z) * z
+        x /= np.linalg.norm(x)
+        F = np.eye(4)
+        F[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+        F[:3, 3] = p
+        lines.append((p, z))
+        frames.append(F)
+    placements, prev = [], np.eye(4)
+    for F in frames + [T_tool]:
+        placements.append(np.linalg.solve(prev, F))
+        prev = F
+    local = [np.array([0.0, 0.0, 1.0])] * len(joints)
+    return _robot(name, source, "base", "tool", [f"q{j}" for j in range(1, len(joints) + 1)], joints, lines, T_tool,
+                  placements, local, [None] * len(joints))
 
 
 def _limb(joints, conditions, nominal, name, axes, tool, source, detected, notes) -> Limb:

@@ -270,6 +270,9 @@ def test_example_robot_data_counts_equal_the_referee(name, robot_data):
     assert not off["on_axes"] and off["symcal"] == off["referee"] == 4 * n_r + 2 * n_p + 3 == pos_off
     # the referee on its own samples, another seed: the same count
     assert referee_rank(robot, configs=25, seed=7).rank == full
+    # without tool errors (a joint-placement regressor such as FIGAROH's) the last revolute
+    # joint's placement expresses only 2 of the tool's 6 errors (rotation about, translation along its axis)
+    assert robot.joints[-1] == "R" and referee_rank(robot, tool_errors=False).rank == full - 4
 
 
 def test_referee_sees_a_point_on_the_last_axis(robot_data):
@@ -279,3 +282,52 @@ def test_referee_sees_a_point_on_the_last_axis(robot_data):
     off = referee_rank(robot, position_only=True, target=(0.01, 0, 0.1)).rank
     assert (on, off) == (25, 27)
     assert math.isfinite(referee_rank(robot).gap)
+
+
+# -- the TOML form of a serial robot ----------------------------------------------------
+
+def test_toml_serial_robot_equals_its_urdf(robot_data):
+    from pathlib import Path
+
+    from symcal.specs import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parent.parent / "examples" / "ur5_serial.toml")
+    urdf_robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    assert spec.joints == urdf_robot.joints == "RRRRRR"
+    assert [str(c) for c in spec.limb.conditions] == [str(c) for c in urdf_robot.limb.conditions]
+    assert spec.limb.fixed == urdf_robot.limb.fixed
+    rep = analyze_robot(spec, configs=30, position_only=True)
+    assert rep["counts"]["exact"] == rep["counts"]["referee"] == rep["counts"]["symcal"] == 30
+    assert rep["position_only"]["symcal"] == rep["position_only"]["referee"] == 25
+
+
+SERIAL_TOML = '''name = "arm"
+[[limbs]]
+joints = "{joints}"
+actuated = "all"
+axes = [[ {axes} ]]
+[platform]
+position = [0.4, 0.1, 0.5]
+'''
+
+
+@pytest.mark.parametrize("joints, axes, where, message", [
+    ("RR", "{point = [0, 0, 0], direction = [0, 0, 1]}", "limbs[1].axes[1]", "2 axes are needed"),
+    ("RU", "{point = [0, 0, 0], direction = [0, 0, 1]}", "limbs[1].joints", "string of R and P"),
+    ("RR", "{point = [0, 0, 0], direction = [0, 0, 1]}, {point = [0.3, 0, 0], direction = [0, 0, 0]}",
+     "limbs[1].axes[1][2].direction", "zero direction"),
+])
+def test_toml_serial_robot_errors(joints, axes, where, message, tmp_path, capsys):
+    path = tmp_path / "arm.toml"
+    path.write_text(SERIAL_TOML.format(joints=joints, axes=axes))
+    assert main(["analyze", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and where in err and message in err
+
+
+def test_toml_serial_robot_two_limbs_refused(tmp_path, capsys):
+    path = tmp_path / "arm.toml"
+    path.write_text(SERIAL_TOML.format(joints="R", axes="{point = [0, 0, 0], direction = [0, 0, 1]}")
+                    + '[[limbs]]\njoints = "R"\n')
+    assert main(["analyze", str(path)]) == 2
+    assert "one [[limbs]] table" in capsys.readouterr().err
