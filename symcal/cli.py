@@ -13,8 +13,7 @@ import time
 
 from .errors import SymcalError
 
-EPILOG = ("TARGET is a built-in mechanism (3-RPS, 3-UPS&UP/tricept, 6-UPS, 3-PRS, 3-UPU), a catalog limb (RPS, UPS, UP, SPR, "
-          "PRS, PUS, RUS, UPR, UPU), a path to a TOML spec, or (analyze) a URDF file with --tip LINK.")
+EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP/tricept, 6-UPS, 3-PRS, 3-UPU), a catalog limb (RPS, UPS, UP, SPR, PRS, PUS, RUS, UPR, UPU) or a path to a TOML spec."
 
 
 class _Parser(argparse.ArgumentParser):
@@ -89,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
 # -- serial robots (URDF) ------------------------------------------------------------------
 
 def _add_serial_options(p):
-    g = p.add_argument_group("serial robots (URDF)")
+    g = p.add_argument_group("serial robots", "TARGET may also be a URDF file (robot.urdf --tip LINK) or a serial TOML spec")
     g.add_argument("--tip", metavar="LINK", help="URDF: the tip link of the chain (required for a .urdf target)")
     g.add_argument("--base", metavar="LINK", help="URDF: the base link (default: the root link)")
     g.add_argument("--position-only", action="store_true", help="serial robots: also the counts when only a point is measured")
@@ -116,8 +115,11 @@ def _analyze_serial(args, robot, say):
 
     if args.target_point is not None and not args.position_only:
         raise SymcalError("--target is the measured point of --position-only; add --position-only")
+    for flag, on in (("--precise", args.precise), ("--no-rank", args.no_rank)):
+        if on:
+            raise SymcalError(f"{flag} is not available for serial robots (their report always has both numeric ranks)")
     rep = analyze_robot(robot, configs=args.configs, seed=args.seed, position_only=args.position_only,
-                        target=args.target_point, timing=not args.json, progress=say)
+                        target=args.target_point, timing=not args.json, progress=say, algorithm=args.algorithm)
     sys.stderr.flush()
     print(json.dumps(rep, indent=2, ensure_ascii=False) if args.json else format_robot_report(rep), flush=True)
 

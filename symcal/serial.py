@@ -98,7 +98,7 @@ def symcal_rank(robot, params, instance, samples, position_only: bool = False, t
 
 
 def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool = False, target=None,
-                  timing: bool = False, progress=None) -> dict:
+                  timing: bool = False, progress=None, algorithm: str = "forward") -> dict:
     """The JSON-ready report of a serial robot (``kind == "serial"``).
 
     Parameters
@@ -113,13 +113,15 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
         Tool-frame coordinates of the measured point (position only).
     timing : bool
         Add wall times (not byte-deterministic).
+    algorithm : {"forward", "backward"}
+        The §2.2 pass (:func:`symcal.error_model.minimal_model`).
     """
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     limb = robot.limb
     say(f"certifying the serial model of {robot.name} ({robot.joints})")
-    model = minimal_model(limb)
-    check = serial_check(limb)
+    model = minimal_model(limb, algorithm)
+    check = serial_check(limb, algorithm)
     t_exact = time.perf_counter() - t0
     params = tuple(check.certified)
     say("numeric ranks on the URDF geometry")
@@ -149,6 +151,7 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
         "notes": list(robot.notes),
         "structural": [p.name for p in check.certified_structural],
         "encoder_offsets": [p.name for p in model.encoder_offsets],
+        "algorithm": algorithm,
         "serial_check": {"rank": check.rank, "full": check.full, "complete": check.complete, "minimal": check.minimal,
                          "removed": [p.name for p in check.removed], "added": [p.name for p in check.added],
                          "dependencies": list(check.dependencies)},
