@@ -131,6 +131,15 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
     complete = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples)  # 5n + 7 columns: a gap to judge
     ref = referee_rank(robot, configs, seed)
     n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
+    warnings = []
+    if full["rank"] < check.rank:
+        warnings.append(
+            f"the certified set has rank {full['rank']} (not {check.rank}) on this robot's geometry: "
+            f"{', '.join(full['lost'])} depend on the other parameters here. The numbers have a coincidence "
+            "that the detected conditions do not express, so do not calibrate with this set as it is")
+    if not check.rank == complete["rank"] == ref.rank:
+        warnings.append(f"the counts disagree: exact {check.rank}, symcal (all parameters) {complete['rank']}, "
+                        f"referee {ref.rank}")
     rep = {
         "name": robot.name,
         "kind": "serial",
@@ -172,11 +181,14 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
             "measured_frame_in_tool": [[float(x) for x in row] for row in robot.tool_offset],
         },
         "instance": inst.to_json()["instance"],
+        "warnings": warnings,
     }
     if position_only:
         tgt = tuple(float(x) for x in (target if target is not None else (0.0, 0.0, 0.0)))
         say(f"position-only counts at {tgt}")
-        pos = symcal_rank(robot, params, inst, samples, position_only=True, target=tgt)
+        # the count from all 5n + 7 parameters (a complete model); the lost ones named from the certified set
+        pos = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples, position_only=True, target=tgt)
+        pos["lost"] = symcal_rank(robot, params, inst, samples, position_only=True, target=tgt)["lost"]
         pref = referee_rank(robot, configs, seed, position_only=True, target=tgt)
         dist = robot.on_axis(tgt)
         tol = robot_length_tol(robot)
@@ -259,6 +271,8 @@ def format_robot_report(rep: dict) -> str:
                  f"gap {_gap(rc['symcal_complete_gap'])}), referee {c['referee']} (gap {_gap(rc['referee_gap'])}, "
                  f"{rc['referee_columns']} columns) -- {'agree' if rc['agree'] else 'DISAGREE'}; "
                  f"{rc['configurations']} configurations, seed {rc['seed']}")
+    for w in rep["warnings"]:
+        lines.append(f"  WARNING: {w}")
     if "position_only" in rep:
         po = rep["position_only"]
         lines.append(f"  position only at {po['target']} (tool frame): symcal {po['symcal']} (gap {_gap(po['symcal_gap'])}), "

@@ -574,6 +574,9 @@ def detect_conditions(joints: str, axes, size: float):
         if dist <= tol_len and not (joints[j - 1] == "P" or joints[k - 1] == "P"):
             nominal[f"a{j}"] = 0
             det.append(Detected(j, k, what, dist, tol_len, f"a{j} = 0"))
+            if what == "coaxial":
+                notes.append(f"revolute joints {j} and {k} are coaxial: they make the same motion at every configuration "
+                             "(their offsets are one parameter; the MDH+beta certificate may fall short here)")
     # across a prismatic joint the directions of its neighbours are related by constants
     for j in range(2, n):
         if joints[j - 1] != "P":

@@ -331,3 +331,51 @@ def test_toml_serial_robot_two_limbs_refused(tmp_path, capsys):
                     + '[[limbs]]\njoints = "R"\n')
     assert main(["analyze", str(path)]) == 2
     assert "one [[limbs]] table" in capsys.readouterr().err
+
+
+# -- random chains: the three numbers agree, or the report says they do not ---------------
+
+def _random_chain(rng, n, kinds):
+    quarter = [0.0, math.pi / 2, -math.pi / 2, math.pi]
+
+    def ang():
+        return float(rng.choice(quarter)) if rng.random() < 0.7 else float(rng.uniform(-3, 3))
+
+    def length():
+        return 0.0 if rng.random() < 0.4 else float(rng.uniform(-0.4, 0.4))
+
+    joints = []
+    for j in range(n):
+        t = "revolute" if kinds[j] == "R" else "prismatic"
+        joints.append((f"j{j + 1}", t, f"l{j}", f"l{j + 1}", f"{length()} {length()} {length() if j else 0.1}",
+                       f"{ang()} {ang()} {ang()}", "0 0 1"))
+    joints.append(("t", "fixed", f"l{n}", "tip", f"{length()} {length()} {length()}", f"{ang()} {ang()} {ang()}", "1 0 0"))
+    return urdf(joints)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_chains_never_disagree_silently(seed):
+    """Chains with many exact coincidences (rpy at multiples of 90 deg, zero offsets).
+    symcal's complete model and the referee always agree on the count; where the exact
+    certificate or the certified set falls short (coaxial revolute joints, interior
+    prismatic joints: MDH+beta is not complete there), the report has a warning."""
+    from symcal.errors import SingularError
+
+    rng = np.random.default_rng(1000 + seed)
+    n = int(rng.integers(2, 8))
+    kinds = "".join(rng.choice(["R", "R", "R", "P"]) for _ in range(n))
+    try:
+        robot = parse_urdf(_random_chain(rng, n, kinds), tip="tip")
+        rep = analyze_robot(robot, configs=30, position_only=True, target=OFF_AXIS_TARGET)
+    except SingularError:
+        pytest.skip("no well-conditioned configuration (a degenerate random chain)")
+    except SpecError as e:  # e.g. two parallel prismatic joints: a one-line error, not a number
+        assert "\n" not in str(e)
+        return
+    c, rc = rep["counts"], rep["rank_check"]
+    assert rc["symcal_complete_rank"] == c["referee"]
+    assert rep["position_only"]["symcal"] == rep["position_only"]["referee"]
+    if c["exact"] == c["symcal"] == c["referee"]:
+        assert rc["agree"] and not rep["warnings"]
+    else:
+        assert not rc["agree"] and rep["warnings"]
