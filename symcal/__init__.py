@@ -38,7 +38,22 @@ def build_report(*args, **kwargs):
     return _br(*args, **kwargs)
 
 
+def load_urdf(*args, **kwargs):
+    """See :func:`symcal.urdf.load_urdf` (imported lazily: it needs the ``urdf`` extra)."""
+    from .urdf import load_urdf as _lu
+
+    return _lu(*args, **kwargs)
+
+
+def analyze_robot(*args, **kwargs):
+    """See :func:`symcal.serial.analyze_robot`."""
+    from .serial import analyze_robot as _ar
+
+    return _ar(*args, **kwargs)
+
+
 __all__ = [
+    "analyze_robot", "load_urdf",
     "Condition", "ContradictionError", "GeometryError", "Limb", "Mechanism", "MinimalModel", "Parameter",
     "SingularError", "SpecError", "SymcalError", "Twist", "Wrench", "all_parameters", "analyze_limb",
     "analyze_mechanism", "build_report", "catalog_limb", "catalog_mechanism", "limb_wrenches", "load_spec",
