@@ -968,7 +968,8 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
     return inst
 
 
-def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, seed: int = 0, name: str | None = None) -> Instance:
+def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, seed: int = 0, name: str | None = None,
+                              size: float | None = None) -> Instance:
     """The serial instance (one limb, every joint measured, no closure) of a real robot
     from its joint axes at home.
 
@@ -992,6 +993,9 @@ def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, see
         Recorded on the instance.
     name : str, optional
         Instance name (default the limb's).
+    size : float, optional
+        The robot's size for the length tolerance (default: the largest distance of a
+        given point or the platform origin from the base origin).
 
     Returns
     -------
@@ -1010,7 +1014,8 @@ def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, see
         raise SpecError(f"serial_instance_from_axes needs a Limb, got {type(limb).__name__}")
     P = check_platform_frame(platform)
     lines = _check_lines(0, limb, axes)
-    size = max([float(np.linalg.norm(P[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in lines])
+    if size is None:
+        size = max([float(np.linalg.norm(P[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in lines])
     if not size > 0:
         raise SpecError(f"{limb.name}: every given point is at the base origin; the robot has no size")
     readings = np.zeros(limb.n) if home_reading is None else np.asarray(home_reading, dtype=float).reshape(-1)

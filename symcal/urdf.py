@@ -179,24 +179,30 @@ class SerialRobot:
     @cached_property
     def tool_offset(self) -> np.ndarray:
         """``X``, the pose of the measured frame in the tool frame (4×4)."""
-        from scipy.spatial.transform import Rotation
-
-        X = np.eye(4)
-        X[:3, :3] = Rotation.from_rotvec(TOOL_OFFSET[0]).as_matrix()
-        X[:3, 3] = np.array(TOOL_OFFSET[1]) * self.size
-        return X
+        return _tool_offset(self.size)
 
     def instance(self, seed: int = 0):
         """The numeric serial instance (:func:`symcal.geometry.serial_instance_from_axes`):
-        the URDF geometry, readings = URDF joint values (0 at home)."""
+        the URDF geometry, readings = URDF joint values (0 at home); lengths are checked
+        against the detection's tolerance (``LENGTH_TOL * size``)."""
         return serial_instance_from_axes(self.limb, [(p, u) for p, u in self.axes], self.measured_frame,
-                                         np.zeros(self.n), seed, name=self.name)
+                                         np.zeros(self.n), seed, name=self.name, size=self.size)
 
     def on_axis(self, target) -> list:
         """Distances (metres) of a point fixed to the tip link (tool-frame coordinates)
         from every joint axis at home, base to tip."""
         t = self.tool[:3, :3] @ np.asarray(target, dtype=float) + self.tool[:3, 3]
         return [float(np.linalg.norm(np.cross(t - p, u))) for p, u in self.axes]
+
+
+def _tool_offset(size: float) -> np.ndarray:
+    """The fixed generic transform :data:`TOOL_OFFSET` (translation scaled by ``size``), 4×4."""
+    from scipy.spatial.transform import Rotation
+
+    X = np.eye(4)
+    X[:3, :3] = Rotation.from_rotvec(TOOL_OFFSET[0]).as_matrix()
+    X[:3, 3] = np.array(TOOL_OFFSET[1]) * size
+    return X
 
 
 # --------------------------------------------------------------------------------------
@@ -394,7 +400,7 @@ def _robot(name, source, base, tip, names, joints, axes, tool, placements, local
     if not size > 0:
         raise UrdfError(f"{source}: every joint and the tip are at the base origin; the robot has no size")
     detected, conditions, nominal, notes = detect_conditions(joints, axes, size)
-    limb = _limb(joints, conditions, nominal, name, axes, tool, source, detected, notes)
+    limb = _limb(joints, conditions, nominal, name, axes, tool @ _tool_offset(size), source, detected, notes, size)
     return SerialRobot(
         name=name, source=source, base=base, tip=tip, joint_names=tuple(names), joints=joints,
         axes=tuple((tuple(map(float, p)), tuple(map(float, u))) for p, u in axes), tool=tool,
@@ -460,7 +466,7 @@ def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<a
                   placements, local, [None] * len(joints))
 
 
-def _limb(joints, conditions, nominal, name, axes, tool, source, detected, notes) -> Limb:
+def _limb(joints, conditions, nominal, name, axes, measured, source, detected, notes, size) -> Limb:
     """The chain with its detected conditions, checked by the given-geometry fit.
 
     A condition across a prismatic joint (non-adjacent axes) is solved for the constant
@@ -474,7 +480,7 @@ def _limb(joints, conditions, nominal, name, axes, tool, source, detected, notes
     for conds in ([near + far, near] if far else [near]):
         try:
             limb = Limb.define(joints, actuated=None, conditions=conds, nominal=nominal, name=name, serial=True)
-            serial_instance_from_axes(limb, axes, tool)
+            serial_instance_from_axes(limb, axes, measured, size=size)  # exactly the instance analyze builds
         except (ContradictionError, GivenGeometryError) as e:
             if conds is near:
                 raise UrdfError(f"{source}: the detected conditions cannot be fitted exactly: {_one_line(e)}") from None

@@ -379,3 +379,22 @@ def test_random_chains_never_disagree_silently(seed):
         assert rc["agree"] and not rep["warnings"]
     else:
         assert not rc["agree"] and rep["warnings"]
+
+
+@pytest.mark.parametrize("factor, meet", [(0.0, True), (0.5, True), (0.9, True), (1.2, False), (5.0, False)])
+def test_nearly_intersecting_axes_at_the_length_tolerance(factor, meet):
+    from symcal.urdf import LENGTH_TOL
+
+    def text(offset):
+        return urdf([
+            ("j1", "revolute", "base", "l1", "0 0 0.3", "0 0 0", "0 0 1"),
+            ("j2", "revolute", "l1", "l2", f"{offset!r} 0 0.2", "1.5707963267948966 0 0", "0 0 1"),  # offset along the common normal
+            ("j3", "revolute", "l2", "tip", "0.4 0 0.1", "0 0.3 0", "0 0 1"),
+        ])
+
+    size = parse_urdf(text(0.0), tip="tip").size  # the offset changes the size by ~1e-7 relative only
+    robot = parse_urdf(text(factor * LENGTH_TOL * size), tip="tip")
+    hit = [d for d in robot.detected if (d.i, d.k, d.kind) == (1, 2, "intersecting")]
+    assert bool(hit) == meet and (robot.limb.fixed.get("a1") == 0) == meet
+    rep = counts(robot)
+    assert rep["counts"]["exact"] == rep["counts"]["referee"] == rep["counts"]["symcal"] == 18
