@@ -93,6 +93,10 @@ def _add_serial_options(p):
     g.add_argument("--base", metavar="LINK", help="URDF: the base link (default: the root link)")
     g.add_argument("--position-only", action="store_true", help="serial robots: also the counts when only a point is measured")
     g.add_argument("--target", dest="target_xyz", metavar="X,Y,Z", help="the measured point in tool-frame coordinates, metres (default 0,0,0)")
+    g.add_argument("--angle-tol", type=float, default=None, metavar="RAD",
+                   help="URDF: angle tolerance of the detected conditions (default 1e-7 rad)")
+    g.add_argument("--length-tol", type=float, default=None, metavar="REL",
+                   help="URDF: length tolerance of the detected coincidences, times the robot's size (default 1e-7)")
 
 
 def _parse_target(text):
@@ -131,8 +135,17 @@ def _cmd_analyze(args, say):
     if args.configs < 3 or args.configs > 500:
         raise SymcalError(f"--configs must be between 3 and 500, got {args.configs}")
     args.target_point = _parse_target(args.target_xyz)
-    target = resolve(args.target, tip=args.tip, base=args.base)
-    from .urdf import SerialRobot
+    from .urdf import ANGLE_TOL, LENGTH_TOL, SerialRobot, load_urdf
+
+    tol_given = args.angle_tol is not None or args.length_tol is not None
+    if tol_given and str(args.target).lower().endswith(".urdf") and args.tip is not None:
+        target = load_urdf(args.target, args.tip, args.base,
+                           ANGLE_TOL if args.angle_tol is None else args.angle_tol,
+                           LENGTH_TOL if args.length_tol is None else args.length_tol)
+    elif tol_given and not str(args.target).lower().endswith(".urdf"):
+        raise SymcalError("--angle-tol and --length-tol are for URDF files (*.urdf)")
+    else:
+        target = resolve(args.target, tip=args.tip, base=args.base)
 
     if isinstance(target, SerialRobot):
         return _analyze_serial(args, target, say)

@@ -969,7 +969,7 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
 
 
 def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, seed: int = 0, name: str | None = None,
-                              size: float | None = None) -> Instance:
+                              size: float | None = None, tolerances: tuple | None = None) -> Instance:
     """The serial instance (one limb, every joint measured, no closure) of a real robot
     from its joint axes at home.
 
@@ -996,6 +996,9 @@ def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, see
     size : float, optional
         The robot's size for the length tolerance (default: the largest distance of a
         given point or the platform origin from the base origin).
+    tolerances : (float, float), optional
+        ``(angle in radians, length relative to the size)`` of the checks (default
+        :data:`GEOMETRY_ATOL`, :data:`GEOMETRY_RTOL`).
 
     Returns
     -------
@@ -1021,7 +1024,8 @@ def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, see
     readings = np.zeros(limb.n) if home_reading is None else np.asarray(home_reading, dtype=float).reshape(-1)
     if readings.shape != (limb.n,) or not np.all(np.isfinite(readings)):
         raise SpecError(f"{limb.name}: home_reading needs {limb.n} finite numbers (one per joint)")
-    nominal, exact, h = _fit_limb(0, limb, lines, P, size, GEOMETRY_RTOL * size, GEOMETRY_ATOL)
+    atol, rtol = (GEOMETRY_ATOL, GEOMETRY_RTOL) if tolerances is None else tolerances
+    nominal, exact, h = _fit_limb(0, limb, lines, P, size, rtol * size, atol)
     measured = tuple(range(1, limb.n + 1))
     li = LimbInstance(limb, nominal, exact, np.eye(4), h, measured)
     T = limb_frames(li, h, {}, FLOAT)[-1]

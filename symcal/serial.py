@@ -153,7 +153,7 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
         "n_p": n_p,
         "merged_fixed_joints": list(robot.merged),
         "mimic_joints_ignored": list(robot.mimic),
-        "tolerances": {"angle_rad": robot_angle_tol(), "length_m": robot_length_tol(robot), "size_m": robot.size},
+        "tolerances": {"angle_rad": robot_angle_tol(robot), "length_m": robot_length_tol(robot), "size_m": robot.size},
         "detected": [d.to_json() for d in robot.detected],
         "conditions": [str(c) for c in limb.conditions],
         "nominal_fixed": {k: str(v) for k, v in limb.fixed_items},
@@ -222,16 +222,12 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
     return rep
 
 
-def robot_angle_tol() -> float:
-    from .urdf import ANGLE_TOL
-
-    return ANGLE_TOL
+def robot_angle_tol(robot) -> float:
+    return robot.angle_tol
 
 
 def robot_length_tol(robot) -> float:
-    from .urdf import LENGTH_TOL
-
-    return LENGTH_TOL * robot.size
+    return robot.length_tol * robot.size
 
 
 def _gap(g) -> str:

@@ -58,7 +58,7 @@ from .errors import ContradictionError, SpecError
 from .geometry import GEOMETRY_ATOL, GEOMETRY_RTOL, serial_instance_from_axes
 from .limbs import MAX_SERIAL_JOINTS, Limb
 
-__all__ = ["ANGLE_TOL", "LENGTH_TOL", "TOOL_OFFSET", "UrdfError", "SerialRobot", "Detected", "load_urdf", "parse_urdf",
+__all__ = ["ANGLE_TOL", "LENGTH_TOL", "MAX_TOL", "check_tolerances", "TOOL_OFFSET", "UrdfError", "SerialRobot", "Detected", "load_urdf", "parse_urdf",
            "detect_conditions", "example_robot_data_path", "MAX_URDF_BYTES", "serial_robot_from_axes"]
 
 #: Angle tolerance (radians) of the detected conditions (= the given-geometry fit's).
@@ -165,6 +165,8 @@ class SerialRobot:
     merged: tuple = ()
     size: float = 1.0
     notes: tuple = field(default=())
+    angle_tol: float = ANGLE_TOL
+    length_tol: float = LENGTH_TOL
 
     @property
     def n(self) -> int:
@@ -186,7 +188,8 @@ class SerialRobot:
         the URDF geometry, readings = URDF joint values (0 at home); lengths are checked
         against the detection's tolerance (``LENGTH_TOL * size``)."""
         return serial_instance_from_axes(self.limb, [(p, u) for p, u in self.axes], self.measured_frame,
-                                         np.zeros(self.n), seed, name=self.name, size=self.size)
+                                         np.zeros(self.n), seed, name=self.name, size=self.size,
+                                         tolerances=(self.angle_tol, self.length_tol))
 
     def on_axis(self, target) -> list:
         """Distances (metres) of a point fixed to the tip link (tool-frame coordinates)
@@ -230,7 +233,8 @@ def _read_bytes(path) -> tuple[bytes, str]:
     return data, source
 
 
-def load_urdf(path, tip: str, base: str | None = None) -> SerialRobot:
+def load_urdf(path, tip: str, base: str | None = None, angle_tol: float = ANGLE_TOL,
+              length_tol: float = LENGTH_TOL) -> SerialRobot:
     """Read a URDF file and extract the serial chain ``base`` → ``tip`` (:func:`parse_urdf`).
 
     Raises
@@ -239,7 +243,7 @@ def load_urdf(path, tip: str, base: str | None = None) -> SerialRobot:
         Missing/unreadable file, malformed XML, xacro, or any problem of :func:`parse_urdf`.
     """
     data, source = _read_bytes(path)
-    return parse_urdf(data, tip, base, source=source)
+    return parse_urdf(data, tip, base, source=source, angle_tol=angle_tol, length_tol=length_tol)
 
 
 def _one_line(text) -> str:
@@ -271,12 +275,15 @@ def _origin(el, source, joint) -> np.ndarray:
     return T
 
 
-def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>") -> SerialRobot:
+def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", angle_tol: float = ANGLE_TOL,
+               length_tol: float = LENGTH_TOL) -> SerialRobot:
     """The serial chain ``base`` → ``tip`` of URDF text (str or bytes).
 
     The XML is parsed strictly (a malformed file is an error, not repaired), then
     checked with ``yourdfpy`` (no meshes).  Joint origins, axes and limits are
-    read from the XML.
+    read from the XML.  ``angle_tol`` (radians) and ``length_tol`` (× size) are the
+    tolerances of the detected conditions (default :data:`ANGLE_TOL`, :data:`LENGTH_TOL`;
+    at most :data:`MAX_TOL`); the fitted instance then uses the exact values.
 
     Raises
     ------
@@ -286,6 +293,7 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>") 
         path from base to tip, a mimic/floating/planar joint on the chain, a zero
         axis, no moving joint, or more than :data:`~symcal.limbs.MAX_SERIAL_JOINTS`.
     """
+    tols = check_tolerances(angle_tol, length_tol)
     data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     try:
         root = ET.fromstring(data)
@@ -392,24 +400,41 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>") 
         axes.append((T[:3, 3].copy(), T[:3, :3] @ u))
     tool = T @ placements[-1]
     return _robot(root.get("name") or "robot", source, base, tip, names, "".join(kinds), axes, tool, placements,
-                  local_axes, limits, tuple(m for m in mimic_all if m not in chain), tuple(merged))
+                  local_axes, limits, tuple(m for m in mimic_all if m not in chain), tuple(merged), tols)
 
 
-def _robot(name, source, base, tip, names, joints, axes, tool, placements, local_axes, limits, mimic=(), merged=()):
+#: Largest accepted detection tolerances (angle in radians, length relative to the size).
+MAX_TOL = (1e-2, 1e-2)
+
+
+def check_tolerances(angle_tol, length_tol) -> tuple:
+    """``(angle_tol, length_tol)`` validated: finite, positive, at most :data:`MAX_TOL`."""
+    out = []
+    for name, v, top in (("angle tolerance", angle_tol, MAX_TOL[0]), ("length tolerance", length_tol, MAX_TOL[1])):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) or not 0 < v <= top:
+            raise UrdfError(f"the {name} must be a number in (0, {top:g}], got {v!r}")
+        out.append(float(v))
+    return tuple(out)
+
+
+def _robot(name, source, base, tip, names, joints, axes, tool, placements, local_axes, limits, mimic=(), merged=(),
+           tols=(ANGLE_TOL, LENGTH_TOL)):
     size = max([float(np.linalg.norm(tool[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in axes])
     if not size > 0:
         raise UrdfError(f"{source}: every joint and the tip are at the base origin; the robot has no size")
-    detected, conditions, nominal, notes = detect_conditions(joints, axes, size)
-    limb = _limb(joints, conditions, nominal, name, axes, tool @ _tool_offset(size), source, detected, notes, size)
+    detected, conditions, nominal, notes = detect_conditions(joints, axes, size, *tols)
+    limb = _limb(joints, conditions, nominal, name, axes, tool @ _tool_offset(size), source, detected, notes, size, tols)
     return SerialRobot(
         name=name, source=source, base=base, tip=tip, joint_names=tuple(names), joints=joints,
         axes=tuple((tuple(map(float, p)), tuple(map(float, u))) for p, u in axes), tool=tool,
         placements=tuple(placements), local_axes=tuple(local_axes), limits=tuple(limits), detected=tuple(detected),
         limb=limb, mimic=tuple(mimic), merged=tuple(merged), size=size, notes=tuple(notes),
+        angle_tol=tols[0], length_tol=tols[1],
     )
 
 
-def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<axes>") -> SerialRobot:
+def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<axes>", angle_tol: float = ANGLE_TOL,
+                           length_tol: float = LENGTH_TOL) -> SerialRobot:
     """A serial robot from its joint axes at home (the TOML form of :mod:`symcal.specs`).
 
     Parameters
@@ -463,10 +488,10 @@ def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<a
         prev = F
     local = [np.array([0.0, 0.0, 1.0])] * len(joints)
     return _robot(name, source, "base", "tool", [f"q{j}" for j in range(1, len(joints) + 1)], joints, lines, T_tool,
-                  placements, local, [None] * len(joints))
+                  placements, local, [None] * len(joints), tols=check_tolerances(angle_tol, length_tol))
 
 
-def _limb(joints, conditions, nominal, name, axes, measured, source, detected, notes, size) -> Limb:
+def _limb(joints, conditions, nominal, name, axes, measured, source, detected, notes, size, tols) -> Limb:
     """The chain with its detected conditions, checked by the given-geometry fit.
 
     A condition across a prismatic joint (non-adjacent axes) is solved for the constant
@@ -480,7 +505,7 @@ def _limb(joints, conditions, nominal, name, axes, measured, source, detected, n
     for conds in ([near + far, near] if far else [near]):
         try:
             limb = Limb.define(joints, actuated=None, conditions=conds, nominal=nominal, name=name, serial=True)
-            serial_instance_from_axes(limb, axes, measured, size=size)  # exactly the instance analyze builds
+            serial_instance_from_axes(limb, axes, measured, size=size, tolerances=tols)  # the instance analyze builds
         except (ContradictionError, GivenGeometryError) as e:
             if conds is near:
                 raise UrdfError(f"{source}: the detected conditions cannot be fitted exactly: {_one_line(e)}") from None
@@ -522,7 +547,7 @@ def _angle(u, v) -> float:
     return math.atan2(float(np.linalg.norm(np.cross(u, v))), float(np.dot(u, v)))
 
 
-def detect_conditions(joints: str, axes, size: float):
+def detect_conditions(joints: str, axes, size: float, angle_tol: float = ANGLE_TOL, length_tol: float = LENGTH_TOL):
     """Exact conditions between joint axes, within :data:`ANGLE_TOL` and :data:`LENGTH_TOL` × size.
 
     Parameters
@@ -531,7 +556,9 @@ def detect_conditions(joints: str, axes, size: float):
         ``R``/``P`` per joint.
     axes : sequence of (point, unit direction), base coordinates at home.
     size : float
-        Metres; the length tolerance is ``LENGTH_TOL * size``.
+        Metres; the length tolerance is ``length_tol * size``.
+    angle_tol, length_tol : float
+        Radians; relative to the size (default :data:`ANGLE_TOL`, :data:`LENGTH_TOL`).
 
     Returns
     -------
@@ -544,18 +571,18 @@ def detect_conditions(joints: str, axes, size: float):
     notes : list of str
     """
     n = len(joints)
-    tol_len = LENGTH_TOL * size
+    tol_len = length_tol * size
     det, conds, nominal, notes = [], [], {}, []
     Z = [None] + [np.asarray(u, float) / np.linalg.norm(u) for _, u in axes]
     Pt = [None] + [np.asarray(p, float) for p, _ in axes]
 
     def direction(i, k):
         ang = _angle(Z[i], Z[k])
-        if abs(ang - math.pi / 2) <= ANGLE_TOL:
+        if abs(ang - math.pi / 2) <= angle_tol:
             return "perpendicular", abs(ang - math.pi / 2), f"w{i} perp w{k}"
-        if ang <= ANGLE_TOL:
+        if ang <= angle_tol:
             return "parallel", ang, f"w{i} = w{k}"
-        if math.pi - ang <= ANGLE_TOL:
+        if math.pi - ang <= angle_tol:
             return "antiparallel", math.pi - ang, None
         return None, ang, None
 
@@ -564,10 +591,10 @@ def detect_conditions(joints: str, axes, size: float):
         kind, dev, cond = direction(j, k)
         if kind == "perpendicular" or kind == "parallel":
             conds.append(cond)
-            det.append(Detected(j, k, kind, dev, ANGLE_TOL, cond))
+            det.append(Detected(j, k, kind, dev, angle_tol, cond))
         elif kind == "antiparallel":
             nominal[f"alpha{j}"] = 180
-            det.append(Detected(j, k, kind, dev, ANGLE_TOL, f"alpha{j} = 180 deg"))
+            det.append(Detected(j, k, kind, dev, angle_tol, f"alpha{j} = 180 deg"))
         # do the axes meet (or coincide)?
         r = Pt[k] - Pt[j]
         w = np.cross(Z[j], Z[k])
@@ -590,7 +617,7 @@ def detect_conditions(joints: str, axes, size: float):
         kind, dev, cond = direction(j - 1, j + 1)
         if cond is not None:
             conds.append(cond)
-            det.append(Detected(j - 1, j + 1, kind, dev, ANGLE_TOL, cond))
+            det.append(Detected(j - 1, j + 1, kind, dev, angle_tol, cond))
         elif kind == "antiparallel":
             notes.append(f"axes {j - 1} and {j + 1} are antiparallel across prismatic joint {j}; treated as generic")
     return det, conds, nominal, notes

@@ -398,3 +398,25 @@ def test_nearly_intersecting_axes_at_the_length_tolerance(factor, meet):
     assert bool(hit) == meet and (robot.limb.fixed.get("a1") == 0) == meet
     rep = counts(robot)
     assert rep["counts"]["exact"] == rep["counts"]["referee"] == rep["counts"]["symcal"] == 18
+
+
+def test_angle_tolerance_option(robot_data, capsys):
+    """SO-101's wrist axes are 3.7e-6 rad from perpendicular in its URDF: generic at the
+    default 1e-7, perpendicular at --angle-tol 1e-5 (the fit then uses exactly 90 deg)."""
+    path = robot_data / ROBOTS["SO-101"][0]
+    strict = load_urdf(path, "gripper_frame_link")
+    loose = load_urdf(path, "gripper_frame_link", angle_tol=1e-5)
+    assert "w4 ⊥ w5" not in [str(c) for c in strict.limb.conditions]
+    assert "w4 ⊥ w5" in [str(c) for c in loose.limb.conditions]
+    d = next(d for d in loose.detected if (d.i, d.k) == (4, 5))
+    assert 1e-7 < d.deviation < 1e-5 and d.tolerance == 1e-5
+    rep = analyze_robot(loose, configs=30)
+    assert rep["counts"]["exact"] == rep["counts"]["symcal"] == rep["counts"]["referee"] == 26
+    assert rep["tolerances"]["angle_rad"] == 1e-5
+    assert main(["analyze", str(path), "--tip", "gripper_frame_link", "--angle-tol", "1e-5", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["tolerances"]["angle_rad"] == 1e-5
+    for bad in ("0", "-1", "nan", "0.5"):
+        assert main(["analyze", str(path), "--tip", "gripper_frame_link", "--angle-tol", bad]) == 2
+        assert "angle tolerance must be a number in (0, 0.01]" in capsys.readouterr().err
+    assert main(["analyze", "3-RPS", "--length-tol", "1e-6"]) == 2
+    assert "are for URDF files" in capsys.readouterr().err
