@@ -167,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--precise", action="store_true", help="also compute the singular-value gap in 50-digit arithmetic")
     a.add_argument("--no-rank", action="store_true", help="skip the rank over the motion (paper's analysis only)")
     a.add_argument("--algorithm", choices=["forward", "backward"], default="forward", help="§2.2 redundancy pass")
+    _add_serial_options(a)
     _add_common(a)
 
     t = sub.add_parser("table", help="LaTeX table like the paper's Table 1", epilog=EPILOG)
@@ -203,13 +204,72 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+# -- serial robots (URDF) ------------------------------------------------------------------
+
+def _add_serial_options(p):
+    g = p.add_argument_group("serial robots", "TARGET may also be a URDF file (robot.urdf --tip LINK) or a serial TOML spec")
+    g.add_argument("--tip", metavar="LINK", help="URDF: the tip link of the chain (required for a .urdf target)")
+    g.add_argument("--base", metavar="LINK", help="URDF: the base link (default: the root link)")
+    g.add_argument("--position-only", action="store_true", help="serial robots: also the counts when only a point is measured")
+    g.add_argument("--target", dest="target_xyz", metavar="X,Y,Z", help="the measured point in tool-frame coordinates, metres (default 0,0,0)")
+    g.add_argument("--angle-tol", type=float, default=None, metavar="RAD",
+                   help="URDF: angle tolerance of the detected conditions (default 1e-7 rad)")
+    g.add_argument("--length-tol", type=float, default=None, metavar="REL",
+                   help="URDF: length tolerance of the detected coincidences, times the robot's size (default 1e-7)")
+
+
+def _parse_target(text):
+    import math
+
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        v = [float(x) for x in parts]
+    except ValueError:
+        v = []
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise SymcalError(f"--target must be three numbers x,y,z (metres, tool frame), got {text!r}")
+    return v
+
+
+def _analyze_serial(args, robot, say):
+    from .serial import analyze_robot, format_robot_report
+
+    if args.target_point is not None and not args.position_only:
+        raise SymcalError("--target is the measured point of --position-only; add --position-only")
+    for flag, on in (("--precise", args.precise), ("--no-rank", args.no_rank)):
+        if on:
+            raise SymcalError(f"{flag} is not available for serial robots (their report always has both numeric ranks)")
+    rep = analyze_robot(robot, configs=args.configs, seed=args.seed, position_only=args.position_only,
+                        target=args.target_point, timing=not args.json, progress=say, algorithm=args.algorithm)
+    sys.stderr.flush()
+    print(json.dumps(rep, indent=2, ensure_ascii=False) if args.json else format_robot_report(rep), flush=True)
+
+
 def _cmd_analyze(args, say):
     from .report import build_report, format_report
     from .specs import resolve
 
     if args.configs is not None and not MIN_CONFIGS <= args.configs <= MAX_CONFIGS:
         raise SymcalError(f"--configs must be between {MIN_CONFIGS} and {MAX_CONFIGS}, got {args.configs}")
-    target = resolve(args.target)
+    args.target_point = _parse_target(args.target_xyz)
+    from .urdf import ANGLE_TOL, LENGTH_TOL, SerialRobot, load_urdf
+
+    tol_given = args.angle_tol is not None or args.length_tol is not None
+    if tol_given and str(args.target).lower().endswith(".urdf") and args.tip is not None:
+        target = load_urdf(args.target, args.tip, args.base,
+                           ANGLE_TOL if args.angle_tol is None else args.angle_tol,
+                           LENGTH_TOL if args.length_tol is None else args.length_tol)
+    elif tol_given and not str(args.target).lower().endswith(".urdf"):
+        raise SymcalError("--angle-tol and --length-tol are for URDF files (*.urdf)")
+    else:
+        target = resolve(args.target, tip=args.tip, base=args.base)
+
+    if isinstance(target, SerialRobot):
+        return _analyze_serial(args, target, say)
+    if args.position_only or args.target_point is not None:
+        raise SymcalError("--position-only and --target are for serial robots (a .urdf target) in analyze")
     rep = build_report(target, rank=not args.no_rank, seed=args.seed, configs=args.configs,
                        precision="mp" if args.precise else "double", algorithm=args.algorithm, progress=say,
                        timing=not args.json, grow=args.configs is None)
