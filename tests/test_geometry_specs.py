@@ -80,9 +80,9 @@ def test_instance_reproduces_the_given_axes(machines, f):
     # compact forms are expanded exactly; the general-form example is printed to 9 digits, so
     # it meets its conditions to ~1e-9 and the exact instance moves its lines by that much
     tol = 1e-8 if m.geometry.form == "axes" else 1e-12
-    for given, out in zip(m.geometry.axes, body["limbs"]):
-        assert len(given) == len(out["joints"])
-        for (p, u), j in zip(given, out["joints"]):
+    for copy_axes, out in zip(m.geometry.axes, body["limbs"]):
+        assert len(copy_axes) == len(out["joints"])
+        for (p, u), j in zip(copy_axes, out["joints"]):
             assert line_distance(p, u, j["point"], j["direction"]) < tol
 
 
@@ -164,8 +164,8 @@ def test_analyze_json_uses_the_given_geometry(machines):
     rep = build_report(m, configs=12)
     assert rep["rank_check"]["geometry"] == "given" and rep["instance"]["geometry"] == "given"
     assert rep["counts"]["rank"] == rep["rank_check"]["referee_rank"]
-    for given, out in zip(m.geometry.axes, rep["instance"]["limbs"]):
-        for (p, u), j in zip(given, out["joints"]):
+    for copy_axes, out in zip(m.geometry.axes, rep["instance"]["limbs"]):
+        for (p, u), j in zip(copy_axes, out["joints"]):
             assert line_distance(p, u, j["point"], j["direction"]) < 1e-12
 
 
