@@ -30,7 +30,7 @@ def urdf(joints, links=None, name="t"):
         out.append(
             f'<joint name="{jn}" type="{jt}"><parent link="{parent}"/><child link="{child}"/>'
             f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>'
-            + (f'<limit lower="-2" upper="2" effort="1" velocity="1"/>' if jt in ("revolute", "prismatic") else "")
+            + ('<limit lower="-2" upper="2" effort="1" velocity="1"/>' if jt in ("revolute", "prismatic") else "")
             + "".join(extra) + "</joint>"
         )
     return "\n".join(out + ["</robot>"])
