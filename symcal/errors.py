@@ -27,3 +27,8 @@ class GeometryError(SymcalError):
 class SingularError(GeometryError):
     """A limb or mechanism is singular at every configuration, or a numeric
     configuration is singular."""
+
+
+class DataError(SymcalError, ValueError):
+    """Measurement data are malformed or insufficient (a CSV file's row and column
+    are named in the message)."""
