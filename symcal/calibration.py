@@ -1,135 +1,246 @@
-"""Simulated kinematic calibration of a parallel mechanism.
+"""Kinematic calibration of a parallel mechanism from tracker measurements.
 
-:func:`calibrate` runs a complete closed-loop calibration study on a seeded
-numeric instance (:func:`~symcal.geometry.build_instance`):
+The measurement model of one pose (readings ``r``, measured pose ``T_meas`` in the
+tracker frame ``M``)::
 
-1. a "true" mechanism is drawn: the instance plus random deviations on the
-   *complete* MDH+β parameter set of every limb (every ``θ, d, a, α, β`` incl.
-   β and the passive joints' offsets) — encoder offsets up to
-   :data:`OFFSET_LENGTH` / :data:`OFFSET_ANGLE`, structural errors of
-   :data:`STRUCT_LENGTH` and :data:`STRUCT_ANGLE`;
-2. candidate poses are sampled (:func:`~symcal.sampling.sample_configurations`,
-   a pool of ``3 n_poses``) and ``n_poses`` measurement poses are chosen greedily
-   (D-optimal: maximize ``log det`` of the weighted, column-scaled information
-   matrix) or at random; the observability indices of both choices are reported;
-3. measurement: the true platform pose (nonlinear model, :func:`parallel_fk`
-   with the true deviations at the commanded actuated values) plus Gaussian
-   noise of a laser tracker with a 6-DOF probe (per-axis standard deviations
-   ``noise_position`` and ``noise_orientation``; ``position_only`` uses the
-   position only);
-4. coarse step: Gauss–Newton on the actuated encoder offsets only, until the
-   update is below 1e-9;
-5. fine step: Levenberg–Marquardt on the chosen parameter set — the truly
-   minimal set of :func:`~symcal.rank.true_rank` (``model="minimal"``) or the
-   paper's Eq. (18) set (``model="eq18"``: actuated offset + structural errors
-   that pass Eq. 13) — predictions by :func:`parallel_fk` with the current
-   estimates, Jacobian = the Eq. (8) identification matrix evaluated on the
-   current estimated geometry at the predicted configuration;
-6. validation on held-out poses.
+    T_pred(r) = T_MB · T_P(q(r); η) · T_probe
 
-Units: lengths are in the instance's units, treated as metres (noise defaults
-1e-5 m = 10 µm and 2e-6 rad); angles in radians.
+* ``T_P`` — the platform frame ``P`` in the base frame, by the closure of the
+  MDH+β model with the deviations ``η`` (:func:`~symcal.kinematics.parallel_fk`);
+  ``q(r)`` the measured joint values of the readings
+  (:meth:`~symcal.geometry.Instance.measured_from_readings`);
+* ``T_MB`` — the measurement frame: the base frame in tracker coordinates
+  (unknown: identified);
+* ``T_probe`` — the probe (or target point) in platform coordinates (unknown:
+  identified; its nominal position is the spec's ``target`` or the platform origin).
 
-In a truly minimal model an identified value is the *regrouped* combination
-(e.g. a kept parameter absorbs the dropped ones it regroups with), so compare
-predicted poses, not individual values.
+Residual of a pose: ``(p_pred − p_meas; log(R_pred R_measᵀ))`` in tracker
+coordinates, weighted by ``1/σ`` of the stated noise (position rows only for
+position-only data).
+
+Identification (:func:`calibrate_measurements`):
+
+1. nominal forward kinematics of every pose; a pose whose closure fails is
+   flagged (``skipped``) and left out — never fatal;
+2. registration: closed-form Kabsch fit of the nominal probe points to the
+   measured points (``scipy.spatial.transform.Rotation.align_vectors``), the probe
+   orientation as the mean rotation, then ``least_squares`` on frame + probe only
+   (the machine nominal: the "before" model);
+3. the combined model's truly minimal set: the identification columns of every
+   MDH+β parameter of every limb (Eq. 8, :func:`machine_jacobian`) plus 6
+   measurement-frame and 3 (position only) or 6 probe columns, stacked over
+   sampled configurations, column-scaled; :func:`~symcal.identification.minimal_selection`
+   keeps a full-rank set in the order encoder offsets, frame, probe, other
+   parameters base to end.  The gauge between the limbs' base errors and the
+   frame (and between the platform-side errors and the probe) is removed by the
+   selection, not by damping;
+4. coarse step: encoder offsets + frame + probe; fine step: the minimal set —
+   both with ``scipy.optimize.least_squares`` (``x_scale="jac"``, optional
+   robust loss), Jacobian from Eq. (8) at the current estimate;
+5. standard deviations from ``(JᵀJ)⁻¹ s²`` (``s²`` the reduced χ²), the
+   condition number, strongly correlated pairs, outlier poses (χ² test per pose;
+   excluded only with ``reject_outliers``), held-out rms before/after.
+
+A truly minimal model identifies *regrouped* values: a kept parameter absorbs the
+dropped ones it is dependent with (:data:`REGROUPING_NOTE`), so compare predicted
+poses, not individual values, with another calibration.
+
+:func:`simulate_measurements` draws a true machine (complete MDH+β errors),
+an arbitrary measurement frame and probe, selects poses (greedy D-optimal) and
+writes data in exactly the input format; :func:`calibrate` runs that simulation
+through the same code path.  :func:`compensate` returns the readings to command
+so that the calibrated machine reaches target poses in the measurement frame.
+
+Units: metres and radians.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import SingularError, SpecError
-from .geometry import FLOAT, build_instance, limb_frames, rotation_from_vector
+from .errors import DataError, GeometryError, SingularError, SpecError, SymcalError
+from .geometry import FLOAT, Instance, build_instance, inverse_transform, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import parallel_fk
-from .sampling import sample_configurations
 from .mechanisms import Mechanism
+from .measurements import Measurements, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
+from .sampling import sample_configurations
 
-#: Encoder (joint-variable) offsets: magnitude uniform up to these (lengths, radians).
+#: Encoder (joint-variable) offsets of a simulated true machine: magnitude uniform up to these.
 OFFSET_LENGTH = 3e-3
 OFFSET_ANGLE = math.radians(1.0)
-#: Structural errors: lengths magnitude uniform in this range; angles up to this.
+#: Structural errors of a simulated true machine: lengths magnitude uniform in this range; angles up to this.
 STRUCT_LENGTH = (1e-4, 5e-4)
 STRUCT_ANGLE = math.radians(0.05)
-#: Coarse-step stop: largest update below this.
-COARSE_TOL = 1e-9
+#: Simulated measurement frame: distance of the tracker from the base origin (m).
+FRAME_DISTANCE = (2.0, 4.0)
+#: Simulated probe offset from the nominal target (m).
+PROBE_OFFSET = (0.02, 0.06)
+#: Limits of the pose counts (refused up front above these).
+MAX_POSES = 500
+MAX_VALIDATION = 500
+#: Largest accepted validation fraction.
+MAX_VALIDATION_FRACTION = 0.5
+#: Configurations sampled to decide the truly minimal set of the combined model.
+SELECTION_CONFIGS = 30
+#: A stacked column whose norm is below this fraction of the largest column norm is treated as zero.
+ZERO_COLUMN = 1e-10
+#: Relative threshold of the minimal selection on the column-scaled stack.
+SELECTION_RTOL = 1e-8
+#: A pose is an outlier when its weighted χ² exceeds the chi-square quantile of this tail probability.
+OUTLIER_TAIL = 1e-4
+#: Correlations above this magnitude are reported as strongly correlated pairs.
+STRONG_CORRELATION = 0.95
+#: Robust losses accepted (``scipy.optimize.least_squares``); ``f_scale`` = 3 (weighted units).
+LOSSES = ("linear", "soft_l1", "huber", "cauchy")
 MODELS = ("minimal", "eq18")
 SELECTIONS = ("greedy", "random")
+#: Tolerances and evaluation cap of every ``least_squares`` stage.
+FIT_TOL = 1e-10
+MAX_EVALUATIONS = 60
+#: Residual (weighted units) used for a pose whose closure fails at a trial point.
+FAILED_RESIDUAL = 1e6
+FRAME_NAMES = ("frame.tx", "frame.ty", "frame.tz", "frame.rx", "frame.ry", "frame.rz")
+PROBE_NAMES = ("probe.x", "probe.y", "probe.z", "probe.rx", "probe.ry", "probe.rz")
+REGROUPING_NOTE = (
+    "The values are those of a truly minimal model: each identified parameter carries, in addition to its own "
+    "deviation, the deviations of the dropped parameters it is linearly dependent with (see 'regrouping'), so "
+    "individual values need not equal the physical deviations; the predicted poses are what they determine."
+)
+CALIBRATION_FORMAT = "symcal-calibration/1"
 
+
+# --------------------------------------------------------------------------------------
+# small helpers
+# --------------------------------------------------------------------------------------
+
+def _skew(v) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def rotation_vector(R) -> np.ndarray:
+    """``log(R)`` as a rotation vector, shape (3,) (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _left_jacobian(phi) -> np.ndarray:
+    """Left Jacobian of SO(3): ``d exp(φ) = [J_l(φ) dφ]× exp(φ)``."""
+    t = float(np.linalg.norm(phi))
+    K = _skew(phi)
+    if t < 1e-8:
+        return np.eye(3) + 0.5 * K
+    return np.eye(3) + (1 - math.cos(t)) / t ** 2 * K + (t - math.sin(t)) / t ** 3 * (K @ K)
+
+
+def _pose(R, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def label_name(label) -> str:
+    """Public name of a column label: ``L1.dd2``, ``frame.rx``, ``probe.x``."""
+    a, b = label
+    if a == "frame":
+        return FRAME_NAMES[b]
+    if a == "probe":
+        return PROBE_NAMES[b]
+    return f"L{a + 1}.{b.name}"
+
+
+def label_unit(label) -> str:
+    a, b = label
+    if a in ("frame", "probe"):
+        return "m" if b < 3 else "rad"
+    return "m" if b.kind in ("d", "a") else "rad"
+
+
+def _check_number(name, v, positive=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+        raise SpecError(f"{name} must be a finite number, got {v!r}")
+    if v < 0 or (positive and v == 0):
+        raise SpecError(f"{name} must be {'positive' if positive else 'non-negative'}, got {v!r}")
+    return float(v)
+
+
+def _check_int(name, v, lo, hi=None):
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo or (hi is not None and v > hi):
+        rng = f"between {lo} and {hi}" if hi is not None else f">= {lo}"
+        raise SpecError(f"{name} must be an integer {rng}, got {v!r}")
+    return int(v)
+
+
+def spec_fingerprint(target) -> str:
+    """``sha256:…`` of a spec file's bytes, or of ``catalog:NAME`` for a built-in mechanism."""
+    if isinstance(target, (str, os.PathLike)) and os.path.isfile(target):
+        with open(target, "rb") as fh:
+            return "sha256:" + hashlib.sha256(fh.read()).hexdigest()
+    name = target.name if isinstance(target, Mechanism) else str(target)
+    return "sha256:" + hashlib.sha256(f"catalog:{name}".encode()).hexdigest()
+
+
+def nominal_target(mechanism: Mechanism) -> np.ndarray:
+    """The nominal probe/target point in platform coordinates: the spec's ``target``, else the origin."""
+    t = getattr(mechanism, "target", None)
+    return np.zeros(3) if t is None else np.array(t, dtype=float)
+
+
+# --------------------------------------------------------------------------------------
+# the measurement model
+# --------------------------------------------------------------------------------------
 
 @dataclass
-class CalibrationResult:
-    """Outcome of :func:`calibrate` (lengths in metres, angles in radians).
+class MachineState:
+    """Machine deviations (per limb, by *nominal* name), measurement frame ``T_MB``
+    (4×4, base in tracker coordinates) and probe ``T_probe`` (4×4, platform coordinates)."""
 
-    rms values are ``sqrt(mean ||δ||²)`` over the held-out poses against their
-    (noisy) measurements; the ``*_true`` values compare with the noise-free true
-    poses (available only in simulation).  ``orientation_*`` is None when only
-    positions are measured.
+    errors: list
+    frame: np.ndarray
+    probe: np.ndarray
+
+    def names(self) -> list:
+        return [{Parameter.parse_nominal(k).name: v for k, v in e.items()} for e in self.errors]
+
+
+def _apply(state: MachineState, labels, x) -> MachineState:
+    """The state moved by increments ``x`` on ``labels`` (frame/probe rotations on the left)."""
+    errs = [dict(e) for e in state.errors]
+    frame, probe = state.frame.copy(), state.probe.copy()
+    fx, px = np.zeros(6), np.zeros(6)
+    for lab, v in zip(labels, x):
+        a, b = lab
+        if a == "frame":
+            fx[b] += v
+        elif a == "probe":
+            px[b] += v
+        else:
+            errs[a][b.nominal_name] = errs[a].get(b.nominal_name, 0.0) + float(v)
+    frame[:3, 3] += fx[:3]
+    frame[:3, :3] = rotation_from_vector(fx[3:]) @ frame[:3, :3]
+    probe[:3, 3] += px[:3]
+    probe[:3, :3] = rotation_from_vector(px[3:]) @ probe[:3, :3]
+    return MachineState(errs, frame, probe)
+
+
+def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
+    """Eq. (8) identification matrix ``G`` (6 × len(params)) at a configuration closed
+    under ``errors`` (per limb, by nominal name), frames of the deviated geometry.
+
+    Columns: platform pose error twist ``(δp; δω)`` about ``P`` in base coordinates per
+    unit deviation of ``params`` (``[(limb index, Parameter), …]``).
     """
-
-    mechanism: str
-    model: str
-    seed: int
-    n_poses: int
-    n_validation: int
-    n_parameters: int
-    position_only: bool
-    pose_selection: str
-    position_noise: float
-    orientation_noise: float
-    position_rms_before: float
-    position_rms_after: float
-    orientation_rms_before: float | None
-    orientation_rms_after: float | None
-    position_rms_after_true: float
-    orientation_rms_after_true: float
-    iterations: dict
-    condition_number: float
-    singular_values: list
-    observability: dict
-    convergence: list
-    parameters: list
-    dropped: list = field(default_factory=list)
-    validation_errors_before: list = field(repr=False, default_factory=list)
-    validation_errors_after: list = field(repr=False, default_factory=list)
-    seconds: float = 0.0
-
-    def to_json(self) -> dict:
-        d = asdict(self)
-        for k, v in list(d.items()):
-            if isinstance(v, float) and not math.isfinite(v):
-                d[k] = None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-        return d
-
-
-# --------------------------------------------------------------------------------------
-# helpers
-# --------------------------------------------------------------------------------------
-
-def _rotvec(R) -> np.ndarray:
-    c = max(-1.0, min(1.0, (np.trace(R) - 1) / 2))
-    t = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
-    if t < 1e-8:
-        return v
-    return v * (t / math.sin(t))
-
-
-def _pose_error(T_meas, T_pred) -> np.ndarray:
-    """``(p_meas − p_pred; log(R_meas R_predᵀ))``."""
-    return np.r_[T_meas[:3, 3] - T_pred[:3, 3], _rotvec(T_meas[:3, :3] @ T_pred[:3, :3].T)]
-
-
-def _jacobian(inst, qs, cols, errs) -> np.ndarray:
-    """Eq. (8) identification matrix (6 × len(cols)) at a configuration closed under
-    the deviations ``errs``, with the frames of the deviated geometry."""
-    frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errs)]
+    frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errors)]
     c = frames[0][-1][:3, 3]
     Ws = []
     for li, F in zip(inst.limbs, frames):
@@ -141,79 +252,260 @@ def _jacobian(inst, qs, cols, errs) -> np.ndarray:
     if not np.isfinite(cw) or cw > W_COND_MAX:
         raise SingularError(f"{inst.name}: wrenches of actuation and constraint are dependent (cond {cw:.3g})")
     off = np.cumsum([0] + [w.shape[1] for w in Ws])
-    Lam = np.zeros((6, len(cols)))
-    for k, (i, p) in enumerate(cols):
-        Lam[off[i]: off[i + 1], k] = Ws[i].T @ error_twist(frames[i], p, c)
+    Lam = np.zeros((6, len(params)))
+    for k, (i, p) in enumerate(params):
+        Lam[off[i]: off[i + 1], k] = Ws[i].T @ deviated_error_twist(frames[i], p, c, errors[i])
     return np.linalg.solve(W.T, Lam)
 
 
-def _errors_from(n_limbs, cols, x, base=None) -> list:
-    errs = [dict(b) for b in base] if base is not None else [{} for _ in range(n_limbs)]
-    for (i, p), v in zip(cols, x):
-        errs[i][p.nominal_name] = errs[i].get(p.nominal_name, 0.0) + float(v)
-    return errs
+def deviated_error_twist(F, p: Parameter, c, errors) -> np.ndarray:
+    """Unit error twist of Eq. (2) at a geometry with β deviations: ``a_j`` translates
+    and ``α_j`` rotates along ``x'`` — the x axis *before* ``Rot(y, β_j)`` —
+    ``x' = cos β x_{j+1} + sin β z_{j+1}`` (equal to :func:`error_twist` at β = 0)."""
+    b = errors.get(f"beta{p.index}", 0.0) if p.kind in ("a", "alpha") else 0.0
+    if b == 0.0:
+        return error_twist(F, p, c)
+    T = F[p.index + 1]
+    x = math.cos(b) * T[:3, 0] + math.sin(b) * T[:3, 2]
+    if p.kind == "a":
+        return np.r_[x, 0.0, 0.0, 0.0]
+    return np.r_[np.cross(T[:3, 3] - c, x), x]
 
 
-def _as_names(errs) -> list:
-    return [{Parameter.parse_nominal(k).name: v for k, v in e.items()} for e in errs]
+def pose_jacobian(inst: Instance, cfg, state: MachineState, labels, frame_increment=None,
+                  probe_increment=None) -> np.ndarray:
+    """``d(p_pred; ω_pred)/d(increments on labels)`` in tracker coordinates, shape (6, len(labels)).
 
-
-def _draw_true_errors(inst, rng) -> list:
-    out = []
-    for li in inst.limbs:
-        e = {}
-        for p in all_parameters(li.n):
-            sign = rng.choice((-1.0, 1.0))
-            if li.limb.is_joint_variable(p):
-                top = OFFSET_LENGTH if p.kind == "d" else OFFSET_ANGLE
-                v = rng.uniform(0.3, 1.0) * top
-            elif p.kind in ("d", "a"):
-                v = rng.uniform(*STRUCT_LENGTH)
-            else:
-                v = rng.uniform(0.2, 1.0) * STRUCT_ANGLE
-            e[p.nominal_name] = float(sign * v)
-        out.append(e)
-    return out
-
-
-def _check_number(name, v, positive=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
-        raise SpecError(f"{name} must be a finite number, got {v!r}")
-    if v < 0 or (positive and v == 0):
-        raise SpecError(f"{name} must be {'positive' if positive else 'non-negative'}, got {v!r}")
-    return float(v)
-
-
-def _check_int(name, v, lo):
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise SpecError(f"{name} must be an integer >= {lo}, got {v!r}")
-    return int(v)
-
-
-def model_parameters(mechanism: Mechanism, model: str = "minimal", seed: int = 0, analysis=None) -> list:
-    """The parameter columns ``[(limb index, Parameter), ...]`` of a calibration model.
-
-    ``"minimal"``: the truly minimal set per limb (:func:`~symcal.rank.true_rank`
-    on the instance of ``seed``); ``"eq18"``: the paper's Eq. (18) set — the
-    actuated encoder offset plus the structural errors that pass Eq. (13).
+    ``cfg`` is the configuration closed under ``state.errors``; ``frame_increment``
+    and ``probe_increment`` (6,) are the current increments from the anchor (their
+    rotation parts enter through the left Jacobian of SO(3)).
     """
-    from .identifiability import analyze_mechanism
-    from .rank import true_rank
+    mach = [(k, lab) for k, lab in enumerate(labels) if lab[0] not in ("frame", "probe")]
+    D = np.zeros((6, len(labels)))
+    R_MB = state.frame[:3, :3]
+    T_P = cfg.platform
+    p_b = T_P[:3, :3] @ state.probe[:3, 3] + T_P[:3, 3]
+    c = T_P[:3, 3]
+    if mach:
+        G = machine_jacobian(inst, list(cfg.q), [lab for _, lab in mach], state.errors)
+        v = G[:3] - np.cross(p_b - c, G[3:].T).T
+        for col, (k, _) in enumerate(mach):
+            D[:3, k] = R_MB @ v[:, col]
+            D[3:, k] = R_MB @ G[3:, col]
+    Rpm = R_MB @ T_P[:3, :3]
+    pm = R_MB @ p_b
+    Jf = _left_jacobian(frame_increment[3:]) if frame_increment is not None else np.eye(3)
+    Jp = Rpm @ (_left_jacobian(probe_increment[3:]) if probe_increment is not None else np.eye(3))
+    for k, (a, b) in enumerate(labels):
+        if a == "frame":
+            if b < 3:
+                D[b, k] = 1.0
+            else:
+                e = Jf[:, b - 3]
+                D[:3, k] = np.cross(e, pm)
+                D[3:, k] = e
+        elif a == "probe":
+            if b < 3:
+                D[:3, k] = Rpm[:, b]
+            else:
+                D[3:, k] = Jp[:, b - 3]
+    return D
 
-    if model not in MODELS:
-        raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
-    analysis = analysis or analyze_mechanism(mechanism)
-    cols = []
-    if model == "minimal":
-        tr = true_rank(mechanism, seed=seed, configs=20, analysis=analysis, exact_dependencies=False)
-        for i, lr in enumerate(tr.limbs):
-            cols += [(i, Parameter.parse(n)) for n in lr.minimal]
-    else:
-        for i, a in enumerate(analysis.limbs):
-            ps = [a.model.actuated_offset] if a.limb.actuated else []
-            ps += [p for p in a.model.structural if p not in a.unidentifiable]
-            cols += [(i, p) for p in sorted(ps, key=lambda p: p.sort_key)]
-    return cols
+
+def _rows(position_only: bool) -> slice:
+    return slice(0, 3) if position_only else slice(0, 6)
+
+
+def _weights(noise_position, noise_orientation, position_only) -> np.ndarray:
+    wp = 1.0 / noise_position if noise_position > 0 else 1e5
+    wo = 1.0 / noise_orientation if noise_orientation > 0 else 5e5
+    return np.r_[[wp] * 3, [wo] * 3][_rows(position_only)]
+
+
+def _predicted(cfg, state: MachineState) -> np.ndarray:
+    return state.frame @ cfg.platform @ state.probe
+
+
+def _pose_difference(T_pred, p_meas, R_meas) -> np.ndarray:
+    d = np.zeros(6)
+    d[:3] = T_pred[:3, 3] - p_meas
+    if R_meas is not None:
+        d[3:] = rotation_vector(T_pred[:3, :3] @ R_meas.T)
+    return d
+
+
+class _Problem:
+    """Residuals and Jacobian of a fit of ``labels`` from ``anchor`` over poses, with
+    warm-started closures (the last accepted configuration of every pose)."""
+
+    def __init__(self, inst, measured, positions, rotations, anchor, labels, w, position_only):
+        self.inst, self.measured, self.positions, self.rotations = inst, measured, positions, rotations
+        self.anchor, self.labels, self.w, self.rows = anchor, list(labels), w, _rows(position_only)
+        self.starts = [None] * len(measured)
+        self.cache_x, self.cache_cfg = None, None
+        self.evaluations = 0
+
+    def configs(self, x):
+        if self.cache_x is not None and np.array_equal(x, self.cache_x):
+            return self.cache_cfg
+        state = _apply(self.anchor, self.labels, x)
+        xm = np.array([v for lab, v in zip(self.labels, x) if lab[0] not in ("frame", "probe")])
+        if self.cache_x is not None and np.array_equal(xm, self.cache_xm):
+            out = self.cache_cfg  # the machine did not change: the closures stand
+        else:
+            names = state.names()
+            out = []
+            for k, a in enumerate(self.measured):
+                try:
+                    out.append(parallel_fk(self.inst, a, start=self.starts[k], errors=names))
+                except SingularError:
+                    out.append(None)
+            self.evaluations += 1
+        self.cache_x, self.cache_xm, self.cache_cfg, self.cache_state = np.array(x, copy=True), xm, out, state
+        return out
+
+    def residuals(self, x) -> np.ndarray:
+        cfgs = self.configs(x)
+        state = self.cache_state
+        n = self.rows.stop
+        r = np.empty(len(cfgs) * n)
+        for k, cfg in enumerate(cfgs):
+            if cfg is None:
+                r[k * n: (k + 1) * n] = FAILED_RESIDUAL
+                continue
+            R = None if self.rotations is None else self.rotations[k]
+            r[k * n: (k + 1) * n] = _pose_difference(_predicted(cfg, state), self.positions[k], R)[self.rows] * self.w
+        return r
+
+    def jacobian(self, x) -> np.ndarray:
+        cfgs = self.configs(x)
+        state = self.cache_state
+        n = self.rows.stop
+        J = np.zeros((len(cfgs) * n, len(self.labels)))
+        fi, pi = np.zeros(6), np.zeros(6)
+        for lab, v in zip(self.labels, x):
+            if lab[0] == "frame":
+                fi[lab[1]] += v
+            elif lab[0] == "probe":
+                pi[lab[1]] += v
+        for k, cfg in enumerate(cfgs):
+            if cfg is None:
+                continue
+            self.starts[k] = list(cfg.q)  # warm start from the last point the Jacobian was taken at
+            D = pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)
+            if self.rotations is not None:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
+                e = rotation_vector(_predicted(cfg, state)[:3, :3] @ self.rotations[k].T)
+                D[3:] = np.linalg.solve(_left_jacobian(e), D[3:])
+            J[k * n: (k + 1) * n] = D[self.rows] * self.w[:, None]
+        return J
+
+
+def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
+         max_nfev=None):
+    """``least_squares`` of increments on ``labels`` from ``anchor``; returns (state, result, problem)."""
+    from scipy.optimize import least_squares
+
+    prob = _Problem(inst, measured, positions, rotations, anchor, labels, w, position_only)
+    if starts is not None:
+        prob.starts = list(starts)
+    x0 = np.zeros(len(labels))
+    r0 = prob.residuals(x0)
+    bad = [k for k, c in enumerate(prob.cache_cfg) if c is None]
+    if bad:
+        raise SingularError(f"{len(bad)} poses do not close under the start model")
+    method = "lm" if loss == "linear" else "trf"
+    res = least_squares(prob.residuals, x0, jac=prob.jacobian, x_scale="jac", loss=loss,
+                        f_scale=1.0 if loss == "linear" else 3.0, method=method, xtol=FIT_TOL, ftol=FIT_TOL,
+                        gtol=FIT_TOL, max_nfev=max_nfev or MAX_EVALUATIONS)
+    state = _apply(anchor, labels, res.x)
+    prob.jacobian(res.x)  # refresh warm starts at the solution
+    res.initial_cost = float(0.5 * r0 @ r0)
+    return state, res, prob
+
+
+# --------------------------------------------------------------------------------------
+# registration and the combined minimal set
+# --------------------------------------------------------------------------------------
+
+def register(points_base, positions) -> np.ndarray:
+    """Closed-form rigid registration (Kabsch/Horn): ``T_MB`` (4×4) minimizing
+    ``Σ ||T_MB p_base − p_meas||²`` (``Rotation.align_vectors``).
+
+    Raises
+    ------
+    DataError
+        If the points are (nearly) collinear: the rotation is not determined.
+    """
+    from scipy.spatial.transform import Rotation
+
+    P = np.asarray(points_base, dtype=float)
+    Q = np.asarray(positions, dtype=float)
+    pc, qc = P.mean(axis=0), Q.mean(axis=0)
+    s = np.linalg.svd(P - pc, compute_uv=False)
+    if len(P) < 3 or s[1] <= 1e-6 * max(s[0], 1e-300):
+        raise DataError("the measured points are collinear: the measurement frame cannot be registered")
+    R, _ = Rotation.align_vectors(Q - qc, P - pc)
+    R = R.as_matrix()
+    return _pose(R, qc - R @ pc)
+
+
+def _labels(inst: Instance, position_only: bool, machine=None) -> list:
+    """Candidate columns: the machine's (default: every MDH+β parameter of every limb), frame, probe."""
+    if machine is None:
+        machine = [(i, p) for i, li in enumerate(inst.limbs) for p in all_parameters(li.n)]
+    return list(machine) + [("frame", k) for k in range(6)] + [("probe", k) for k in range(3 if position_only else 6)]
+
+
+def _order(inst: Instance, labels) -> list:
+    """Encoder offsets, then frame, probe, then the other parameters (limb order, base to end)."""
+    def key(k):
+        a, b = labels[k]
+        if a == "frame":
+            return (1, 0, k)
+        if a == "probe":
+            return (2, 0, k)
+        li = inst.limbs[a]
+        if li.limb.is_joint_variable(b) and b.index in li.measured:
+            return (0, a, k)
+        return (3, a) + tuple(b.sort_key)
+
+    return sorted(range(len(labels)), key=key)
+
+
+@dataclass
+class ModelSelection:
+    """The combined model's columns: ``labels`` (kept), ``candidates``, the regrouping."""
+
+    labels: list
+    candidates: list
+    dropped: list
+    unobservable: list
+    regrouping: dict
+    rank: int
+
+
+def combined_selection(inst: Instance, configs, state: MachineState, position_only: bool, w,
+                       machine=None, select: bool = True) -> ModelSelection:
+    """The truly minimal set of machine + frame + probe over ``configs`` (closed
+    configurations of the machine in ``state``), by :func:`minimal_selection` on the
+    weighted, column-scaled stack."""
+    cand = _labels(inst, position_only, machine)
+    rows = _rows(position_only)
+    A = np.vstack([pose_jacobian(inst, c, state, cand)[rows] * w[:, None] for c in configs])
+    scale = np.linalg.norm(A, axis=0)
+    # a column below ZERO_COLUMN of the largest one is unobservable (e.g. a passive joint's offset):
+    # zero it rather than scale round-off up to unit norm
+    typical = float(np.max(scale)) if np.any(scale > 0) else 1.0
+    A[:, scale <= ZERO_COLUMN * typical] = 0.0
+    scale[scale <= ZERO_COLUMN * typical] = 1.0
+    if not select:
+        return ModelSelection(cand, cand, [], [], {}, int(np.linalg.matrix_rank(A / scale)))
+    sel = minimal_selection(A / scale, cand, _order(inst, cand), rtol=SELECTION_RTOL)
+    kept = [lab for lab in cand if lab in set(sel.kept)]
+    regroup = {label_name(d): {label_name(k): c * scale[cand.index(d)] / scale[cand.index(k)] for k, c in co.items()}
+               for d, co in sel.coefficients.items() if co}
+    return ModelSelection(kept, cand, [label_name(d) for d in sel.dropped], [label_name(d) for d in sel.unobservable],
+                          regroup, sel.rank)
 
 
 # --------------------------------------------------------------------------------------
@@ -230,8 +522,9 @@ def observability(A) -> dict:
     return {"O1": float(np.exp(np.mean(np.log(s))) / math.sqrt(m)), "sigma_min": float(s[-1])}
 
 
-def _greedy(blocks, n, eps=1e-6) -> list:
-    """Greedy D-optimal choice of ``n`` of the blocks (each rows × C)."""
+def greedy_selection(blocks, n, eps=1e-6) -> list:
+    """Greedy D-optimal choice of ``n`` of the blocks (each rows × C): each step adds the
+    block that maximizes ``log det`` of the information matrix."""
     C = blocks[0].shape[1]
     M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
     chosen, left = [], list(range(len(blocks)))
@@ -250,8 +543,699 @@ def _greedy(blocks, n, eps=1e-6) -> list:
 
 
 # --------------------------------------------------------------------------------------
-# calibration
+# simulation
 # --------------------------------------------------------------------------------------
+
+def draw_true_errors(inst: Instance, rng) -> list:
+    """Complete MDH+β deviations of a simulated true machine, per limb by nominal name
+    (encoder offsets up to :data:`OFFSET_LENGTH`/:data:`OFFSET_ANGLE`, structural
+    :data:`STRUCT_LENGTH`/:data:`STRUCT_ANGLE`)."""
+    out = []
+    for li in inst.limbs:
+        e = {}
+        for p in all_parameters(li.n):
+            sign = rng.choice((-1.0, 1.0))
+            if li.limb.is_joint_variable(p):
+                top = OFFSET_LENGTH if p.kind == "d" else OFFSET_ANGLE
+                v = rng.uniform(0.3, 1.0) * top
+            elif p.kind in ("d", "a"):
+                v = rng.uniform(*STRUCT_LENGTH)
+            else:
+                v = rng.uniform(0.2, 1.0) * STRUCT_ANGLE
+            e[p.nominal_name] = float(sign * v)
+        out.append(e)
+    return out
+
+
+def errors_by_limb(errors) -> dict:
+    """``{"L1": {"dtheta1": v, …}, …}`` from per-limb dicts by nominal name."""
+    return {f"L{i + 1}": {Parameter.parse_nominal(k).name: float(v) for k, v in sorted(
+        e.items(), key=lambda kv: Parameter.parse_nominal(kv[0]).sort_key)} for i, e in enumerate(errors)}
+
+
+def errors_from_json(d: dict, inst: Instance) -> list:
+    """Per-limb dicts by nominal name from ``{"L1": {"dtheta1": v}}``."""
+    out = [{} for _ in inst.limbs]
+    for key, vals in d.items():
+        if not (isinstance(key, str) and key.startswith("L") and key[1:].isdigit()) or not 1 <= int(key[1:]) <= len(out):
+            raise SpecError(f"errors: limb key must be L1..L{len(out)}, got {key!r}")
+        for name, v in vals.items():
+            out[int(key[1:]) - 1][Parameter.parse(name).nominal_name] = float(v)
+    return out
+
+
+def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -> tuple:
+    """Poses in the tracker frame of measured joint values (N, f) under ``state``.
+
+    Returns ``(poses (N, 4, 4) with NaN for failed closures, configurations (None if failed))``.
+    """
+    names = state.names()
+    T = np.full((len(measured), 4, 4), np.nan)
+    cfgs = []
+    for k, a in enumerate(measured):
+        try:
+            c = parallel_fk(inst, a, start=None if starts is None else starts[k], errors=names)
+        except SingularError:
+            cfgs.append(None)
+            continue
+        cfgs.append(c)
+        T[k] = _predicted(c, state)
+    return T, cfgs
+
+
+def _random_rotation(rng) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.random(random_state=rng).as_matrix()
+
+
+def simulate_measurements(
+    mechanism: Mechanism,
+    n_poses: int = 60,
+    seed: int = 0,
+    noise_position: float = 1e-5,
+    noise_orientation: float = 2e-6,
+    position_only: bool = False,
+    pose_selection: str = "greedy",
+    instance: Instance | None = None,
+    progress=None,
+):
+    """A rehearsal data set: a true machine, measured by a tracker.
+
+    The true machine is ``build_instance(mechanism, seed)`` (given geometry when the
+    spec has it) with complete MDH+β deviations (:func:`draw_true_errors`), a random
+    measurement frame (any rotation, :data:`FRAME_DISTANCE` metres away) and a probe
+    :data:`PROBE_OFFSET` from the nominal target with a random orientation.  Poses:
+    ``3 n_poses`` nominal configurations sampled over the workspace, ``n_poses``
+    chosen greedily (D-optimal on the combined model) or at random; the readings are
+    the commanded (nominal) ones, the measurements the true machine's poses plus
+    Gaussian noise (per-axis σ).
+
+    Returns
+    -------
+    data : Measurements
+    truth : dict
+        JSON-ready: ``spec``, ``seed``, ``errors`` (``{"L1": {"dtheta1": …}}``),
+        ``measurement_frame`` (4×4), ``probe`` (4×4), ``noise``, ``observability``.
+    """
+    say = progress or (lambda msg: None)
+    if not isinstance(mechanism, Mechanism):
+        raise SpecError(f"simulate needs a mechanism, got {type(mechanism).__name__}")
+    if pose_selection not in SELECTIONS:
+        raise SpecError(f"unknown pose_selection {pose_selection!r}; use 'greedy' or 'random'")
+    n_poses = _check_int("n_poses", n_poses, 1, MAX_POSES + MAX_VALIDATION)
+    seed = _check_int("seed", seed, 0)
+    sp_ = _check_number("noise_position", noise_position)
+    so_ = _check_number("noise_orientation", noise_orientation)
+    inst = instance or build_instance(mechanism, seed=seed)
+    rng = np.random.default_rng([seed, 7])
+    true_err = draw_true_errors(inst, rng)
+    Rf = _random_rotation(rng)
+    d = rng.normal(size=3)
+    frame = _pose(Rf, d / np.linalg.norm(d) * rng.uniform(*FRAME_DISTANCE))
+    off = rng.normal(size=3)
+    probe = _pose(np.eye(3) if position_only else _random_rotation(rng),
+                  nominal_target(mechanism) + off / np.linalg.norm(off) * rng.uniform(*PROBE_OFFSET))
+    truth_state = MachineState(true_err, frame, probe)
+    pool_n = 3 * n_poses + 10
+    say(f"sampling {pool_n} candidate poses")
+    S = sample_configurations(inst, pool_n, seed=seed + 1)
+    confs, true_T = [], []
+    for k in range(S[0].shape[0]):
+        q = [s[k] for s in S]
+        try:  # the true machine must reach the commanded readings (near-singular ones are dropped)
+            c = parallel_fk(inst, inst.measured_values(q), start=q, errors=truth_state.names())
+        except SingularError:
+            continue
+        confs.append(q)
+        true_T.append(_predicted(c, truth_state))
+    if len(confs) < n_poses:
+        raise SingularError(f"{inst.name}: only {len(confs)} of {n_poses} poses are reachable by the true machine")
+    say("pose selection")
+    w = _weights(sp_, so_, position_only)
+    nominal = MachineState([{} for _ in inst.limbs], frame, _pose(probe[:3, :3], nominal_target(mechanism)))
+    from .geometry import Configuration
+
+    pool_cfgs = [Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]) for q in confs]
+    sel = combined_selection(inst, pool_cfgs[: SELECTION_CONFIGS], nominal, position_only, w)
+    rows = _rows(position_only)
+    blocks = [pose_jacobian(inst, c, nominal, sel.labels)[rows] * w[:, None] for c in pool_cfgs]
+    scale = np.sqrt(np.sum([np.sum(b * b, axis=0) for b in blocks], axis=0))
+    scale[scale == 0] = 1.0
+    blocks = [b / scale for b in blocks]
+    greedy = greedy_selection(blocks, n_poses)
+    rand = [int(k) for k in rng.choice(len(blocks), size=n_poses, replace=False)]
+    chosen = greedy if pose_selection == "greedy" else rand
+    obs = {"greedy": observability(np.vstack([blocks[k] for k in greedy])),
+           "random": observability(np.vstack([blocks[k] for k in rand]))}
+    readings = np.array([inst.readings(confs[k]) for k in chosen])
+    P = np.array([true_T[k][:3, 3] + rng.normal(scale=sp_, size=3) for k in chosen])
+    quats = None
+    if not position_only:
+        R = np.array([rotation_from_vector(rng.normal(scale=so_, size=3)) @ true_T[k][:3, :3] for k in chosen])
+        quats = quaternions_from_rotations(R)
+    data = Measurements(readings, P, quats, "<simulated>", tuple(range(1, n_poses + 1)))
+    truth = {
+        "spec": mechanism.name,
+        "seed": seed,
+        "errors": errors_by_limb(true_err),
+        "measurement_frame": frame.tolist(),
+        "probe": probe.tolist(),
+        "noise": {"position": sp_, "orientation": so_},
+        "position_only": bool(position_only),
+        "pose_selection": pose_selection,
+        "observability": obs,
+    }
+    return data, truth
+
+
+def truth_state(truth: dict, inst: Instance) -> MachineState:
+    """The true machine of a :func:`simulate_measurements` truth dict (or truth.json)."""
+    return MachineState(errors_from_json(truth["errors"], inst), np.array(truth["measurement_frame"], dtype=float),
+                        np.array(truth["probe"], dtype=float))
+
+
+# --------------------------------------------------------------------------------------
+# calibration from data
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class Calibration:
+    """Outcome of :func:`calibrate_measurements`; :meth:`to_json` is ``calibration.json``."""
+
+    spec: str
+    spec_hash: str
+    source: str
+    position_only: bool
+    noise: dict
+    parameters: list
+    errors: list  # per limb by nominal name (the identified model)
+    frame: np.ndarray
+    frame_std: list
+    probe: np.ndarray
+    probe_std: list
+    metrics: dict
+    regrouping: dict
+    dropped: list
+    poses: dict
+    singular_values: list
+    residuals: dict = field(repr=False, default_factory=dict)
+    convergence: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def state(self) -> MachineState:
+        return MachineState([dict(e) for e in self.errors], self.frame.copy(), self.probe.copy())
+
+    def to_json(self) -> dict:
+        """JSON-ready dict (keys documented in the README, "calibration.json")."""
+        from .emit.environment import symcal_version
+
+        return {
+            "format": CALIBRATION_FORMAT,
+            "symcal_version": symcal_version(),
+            "spec": {"name": self.spec, "hash": self.spec_hash},
+            "data": {"source": self.source, **self.poses},
+            "units": {"length": "m", "angle": "rad"},
+            "position_only": self.position_only,
+            "noise": self.noise,
+            "parameters": self.parameters,
+            "errors": errors_by_limb(self.errors),
+            "measurement_frame": {"matrix": _clean(self.frame.tolist()), "std": self.frame_std,
+                                  "meaning": "pose of the base frame in tracker coordinates (4x4, p_tracker = T p_base)"},
+            "probe": {"matrix": _clean(self.probe.tolist()), "position": _clean(self.probe[:3, 3].tolist()),
+                      "std": self.probe_std,
+                      "meaning": "pose of the probe in platform coordinates (4x4); position_only: the rotation is not identified"},
+            "metrics": self.metrics,
+            "regrouping_note": REGROUPING_NOTE,
+            "regrouping": self.regrouping,
+            "dropped": self.dropped,
+            "singular_values": self.singular_values,
+            "convergence": self.convergence,
+        }
+
+
+def _clean(x):
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    return x
+
+
+def _rms(d, sl):
+    d = np.asarray(d)
+    if d.size == 0:
+        return None
+    return float(np.sqrt(np.mean(np.sum(d[:, sl] ** 2, axis=1))))
+
+
+def calibrate_measurements(
+    mechanism: Mechanism,
+    data: Measurements,
+    noise_position: float = 1e-5,
+    noise_orientation: float = 2e-6,
+    validation_fraction: float = 0.2,
+    reject_outliers: bool = False,
+    loss: str = "linear",
+    model: str = "minimal",
+    seed: int = 0,
+    instance: Instance | None = None,
+    spec_hash: str | None = None,
+    progress=None,
+) -> Calibration:
+    """Identify machine, measurement frame and probe from measured poses (module docstring).
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+    data : Measurements
+        Readings and measured poses (position-only when ``data.quaternions`` is None).
+    noise_position, noise_orientation : float
+        Stated per-axis standard deviations (m, rad): the weights.
+    validation_fraction : float
+        Share of the poses held out (0 ≤ F ≤ 0.5), chosen by a fixed permutation.
+    reject_outliers : bool
+        Exclude the flagged outlier poses and fit again.
+    loss : {"linear", "soft_l1", "huber", "cauchy"}
+        ``least_squares`` loss (robust ones with ``f_scale = 3``, weighted units).
+    model : {"minimal", "eq18"}
+        The combined truly minimal set, or the paper's Eq. (18) machine set plus
+        frame and probe without selection (to show why it is worse).
+    seed : int
+        The instance when ``instance`` is not given (``build_instance``).
+    instance : Instance, optional
+    spec_hash : str, optional
+        Recorded in the result (see :func:`spec_fingerprint`).
+
+    Returns
+    -------
+    Calibration
+
+    Raises
+    ------
+    DataError
+        Too few poses for the minimal set (the message says how many are needed),
+        poses that do not determine it, or collinear points.
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda msg: None)
+    if not isinstance(mechanism, Mechanism):
+        raise SpecError(f"calibrate needs a mechanism, got {type(mechanism).__name__}")
+    if not isinstance(data, Measurements):
+        raise SpecError(f"data must be Measurements, got {type(data).__name__}")
+    if loss not in LOSSES:
+        raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
+    if model not in MODELS:
+        raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
+    sp_ = _check_number("noise_position", noise_position)
+    so_ = _check_number("noise_orientation", noise_orientation)
+    F = _check_number("validation_fraction", validation_fraction)
+    if F > MAX_VALIDATION_FRACTION:
+        raise SpecError(f"validation_fraction must be at most {MAX_VALIDATION_FRACTION}, got {F}")
+    inst = instance or build_instance(mechanism, seed=seed)
+    src = data.source
+    if data.readings.shape[1] != inst.n_measured:
+        raise DataError(f"{src}: {data.readings.shape[1]} readings per pose, {mechanism.name} has {inst.n_measured}")
+    position_only = data.position_only
+    rows_per = 3 if position_only else 6
+    w = _weights(sp_, so_, position_only)
+    rows = _rows(position_only)
+    measured = inst.measured_from_readings(data.readings)
+    rotations = None if position_only else data.rotations()
+    N = data.n_poses
+    row_of = list(data.rows) if data.rows else list(range(1, N + 1))
+
+    # -- 1. nominal closure of every pose
+    say(f"nominal forward kinematics of {N} poses")
+    nominal = MachineState([{} for _ in inst.limbs], np.eye(4), _pose(np.eye(3), nominal_target(mechanism)))
+    cfgs = []
+    for k, a in enumerate(measured):
+        try:
+            cfgs.append(parallel_fk(inst, a, errors=None))
+        except SingularError:
+            cfgs.append(None)
+        if k and k % 100 == 0:
+            say(f"  {k} of {N} poses")
+    skipped = [row_of[k] for k, c in enumerate(cfgs) if c is None]
+    good = [k for k, c in enumerate(cfgs) if c is not None]
+    if skipped:
+        say(f"{len(skipped)} poses do not close in the nominal model: skipped (rows {skipped[:10]}{'…' if len(skipped) > 10 else ''})")
+
+    # -- validation split (fixed permutation)
+    perm = list(np.random.default_rng(0).permutation(len(good)))
+    n_val = int(round(F * len(good)))
+    if F > 0 and n_val == 0 and len(good) > 1:
+        n_val = 1
+    held = sorted(good[k] for k in perm[:n_val])
+    fit = sorted(good[k] for k in perm[n_val:])
+
+    # -- 2. registration
+    say("registration (Kabsch)")
+    pts = np.array([cfgs[k].platform[:3, :3] @ nominal.probe[:3, 3] + cfgs[k].platform[:3, 3] for k in fit])
+    try:
+        frame0 = register(pts, data.positions[fit])
+    except DataError as exc:
+        raise DataError(f"{src}: {exc}") from None
+    probe0 = nominal.probe.copy()
+    if not position_only:
+        from scipy.spatial.transform import Rotation
+
+        Rp = [(frame0[:3, :3] @ cfgs[k].platform[:3, :3]).T @ rotations[k] for k in fit]
+        probe0[:3, :3] = Rotation.from_matrix(np.array(Rp)).mean().as_matrix()
+    start = MachineState(nominal.errors, frame0, probe0)
+
+    # -- 3. the combined minimal set (from sampled configurations: a property of the model)
+    say("truly minimal set of machine + measurement frame + probe")
+    if model == "minimal":
+        try:
+            S = sample_configurations(inst, SELECTION_CONFIGS, seed=seed + 11)
+        except SingularError as exc:
+            raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
+        from .geometry import Configuration
+
+        samp = []
+        for k in range(SELECTION_CONFIGS):
+            q = [s[k] for s in S]
+            samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
+        sel = combined_selection(inst, samp, start, position_only, w)
+    else:
+        mach = _eq18_columns(mechanism)
+        sel = combined_selection(inst, [cfgs[k] for k in fit], start, position_only, w, machine=mach, select=False)
+    C = len(sel.labels)
+    need = math.ceil(C / rows_per) + 1
+    if len(fit) < need:
+        extra = f" plus {n_val} held out" if n_val else ""
+        raise DataError(
+            f"{src}: {len(fit)} usable poses{extra} for {C} parameters ({rows_per} rows per pose): "
+            f"at least {need} poses are needed for the fit"
+            + (f" ({math.ceil(need / (1 - F))} with validation fraction {F:g})" if F > 0 else "")
+        )
+    A = np.vstack([pose_jacobian(inst, cfgs[k], start, sel.labels)[rows] * w[:, None] for k in fit])
+    cs = np.linalg.norm(A, axis=0)
+    cs[cs == 0] = 1.0
+    s_data = np.linalg.svd(A / cs, compute_uv=False)
+    if model == "minimal" and s_data[-1] <= SELECTION_RTOL * s_data[0]:
+        rank = int(np.sum(s_data > SELECTION_RTOL * s_data[0]))
+        raise DataError(f"{src}: the {len(fit)} poses determine only {rank} of the {C} parameters of the minimal set; "
+                        f"add poses that move every actuated joint")
+
+    conv = []
+    meas_fit = (measured[fit], data.positions[fit], None if rotations is None else rotations[fit])
+
+    def stage(name, anchor, labels, idx, starts=None):
+        say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")
+        st, res, prob = _fit(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx],
+                             anchor, labels, w, position_only, loss=loss, starts=starts)
+        conv.append({"step": name, "parameters": len(labels), "evaluations": int(res.nfev),
+                     "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
+                     "rms_weighted_after": float(np.sqrt(2 * res.cost / res.fun.size)), "status": int(res.status)})
+        return st, res, prob
+
+    starts = [list(cfgs[k].q) for k in fit]
+    frame_probe = [lab for lab in sel.candidates if lab[0] in ("frame", "probe")]
+    reg, _, pr = stage("registration", start, frame_probe, fit, starts)
+    offsets = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
+    coarse, _, pr = stage("coarse", reg, offsets + frame_probe, fit, pr.starts)
+    fine, res, pr = stage("fine", coarse, sel.labels, fit, pr.starts)
+
+    # -- outliers: per-pose χ² against the stated noise
+    from scipy.stats import chi2
+
+    def pose_chi2(prob, r):
+        return np.sum(r.reshape(-1, rows_per) ** 2, axis=1)
+
+    threshold = float(chi2.isf(OUTLIER_TAIL, rows_per))
+    c2 = pose_chi2(pr, res.fun)
+    out_idx = [fit[k] for k in np.flatnonzero(c2 > threshold)]
+    outliers = [{"row": row_of[k], "chi2": float(c2[fit.index(k)])} for k in out_idx]
+    excluded = []
+    if reject_outliers and out_idx:
+        keep = [k for k in fit if k not in set(out_idx)]
+        say(f"{len(out_idx)} outlier poses excluded; fitting again")
+        starts_keep = [pr.starts[fit.index(k)] for k in keep]
+        fit = keep
+        fine, res, pr = stage("fine (outliers excluded)", fine, sel.labels, fit, starts_keep)
+        excluded = [row_of[k] for k in out_idx]
+
+    # -- uncertainty
+    J = res.jac
+    m, n = J.shape
+    dof = max(m - n, 1)
+    chi2_red = float(2 * res.cost / dof) if loss == "linear" else float(np.sum(res.fun ** 2) / dof)
+    js = np.linalg.norm(J, axis=0)
+    js[js == 0] = 1.0
+    U, s, Vt = np.linalg.svd(J / js, full_matrices=False)
+    cond = float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+    with np.errstate(divide="ignore"):
+        covs = (Vt.T / s ** 2) @ Vt
+    cov = covs / np.outer(js, js) * chi2_red
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    corr = covs / np.sqrt(np.outer(np.diag(covs), np.diag(covs)))
+    pairs = []
+    for a in range(n):
+        for b in range(a + 1, n):
+            if abs(corr[a, b]) >= STRONG_CORRELATION:
+                pairs.append({"a": label_name(sel.labels[a]), "b": label_name(sel.labels[b]), "correlation": float(corr[a, b])})
+    pairs.sort(key=lambda d: -abs(d["correlation"]))
+
+    # identified values: machine deviation; frame/probe: increment from the registration
+    xt = np.zeros(n)
+    for k, lab in enumerate(sel.labels):
+        a, b = lab
+        if a not in ("frame", "probe"):
+            xt[k] = fine.errors[a].get(b.nominal_name, 0.0)
+    params = []
+    for k, lab in enumerate(sel.labels):
+        if lab[0] in ("frame", "probe"):
+            continue
+        params.append({"name": label_name(lab), "limb": f"L{lab[0] + 1}", "parameter": lab[1].name,
+                       "value": float(xt[k]), "std": float(std[k]), "unit": label_unit(lab)})
+    fstd = [None] * 6
+    pstd = [None] * 6
+    for k, lab in enumerate(sel.labels):
+        if lab[0] == "frame":
+            fstd[lab[1]] = float(std[k])
+        elif lab[0] == "probe":
+            pstd[lab[1]] = float(std[k])
+
+    # -- held-out rms, before (registration only) and after
+    say(f"validation on {len(held)} held-out poses")
+
+    def diffs(state, idx):
+        T, cc = measured_poses(inst, measured[idx], state, starts=[list(cfgs[k].q) for k in idx])
+        out, failed = [], []
+        for j, k in enumerate(idx):
+            if cc[j] is None:
+                failed.append(row_of[k])
+                continue
+            out.append(_pose_difference(T[j], data.positions[k], None if rotations is None else rotations[k]))
+        return np.array(out).reshape(-1, 6), failed
+
+    hb, fb = diffs(reg, held)
+    ha, fa = diffs(fine, held)
+    fb_, _ = diffs(reg, fit)
+    fa_, _ = diffs(fine, fit)
+    P, O = slice(0, 3), slice(3, 6)
+    metrics = {
+        "held_out_poses": len(held),
+        "fit_poses": len(fit),
+        "position_rms_before": _rms(hb, P),
+        "position_rms_after": _rms(ha, P),
+        "orientation_rms_before": None if position_only else _rms(hb, O),
+        "orientation_rms_after": None if position_only else _rms(ha, O),
+        "fit_position_rms_before": _rms(fb_, P),
+        "fit_position_rms_after": _rms(fa_, P),
+        "fit_orientation_rms_before": None if position_only else _rms(fb_, O),
+        "fit_orientation_rms_after": None if position_only else _rms(fa_, O),
+        "chi2_reduced": chi2_red,
+        "condition_number": cond,
+        "parameters": n,
+        "candidates": len(sel.candidates),
+        "strongly_correlated": pairs,
+        "strong_correlation_threshold": STRONG_CORRELATION,
+        "outliers": outliers,
+        "outlier_threshold_chi2": threshold,
+        "held_out_failed": sorted(set(fb) | set(fa)),
+        "loss": loss,
+        "model": model,
+    }
+    poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
+    resid = {"held_out_before": hb.tolist(), "held_out_after": ha.tolist(), "fit_before": fb_.tolist(),
+             "fit_after": fa_.tolist()}
+    return Calibration(
+        spec=mechanism.name, spec_hash=spec_hash or spec_fingerprint(mechanism), source=src,
+        position_only=position_only, noise={"position": sp_, "orientation": so_}, parameters=params,
+        errors=[{k: v for k, v in e.items() if v != 0.0} for e in fine.errors], frame=fine.frame, frame_std=fstd,
+        probe=fine.probe, probe_std=pstd, metrics=metrics, regrouping=sel.regrouping, dropped=sel.dropped,
+        poses=poses, singular_values=[float(x) for x in s], residuals=resid, convergence=conv,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def _eq18_columns(mechanism) -> list:
+    from .identifiability import analyze_mechanism
+
+    cols = []
+    for i, a in enumerate(analyze_mechanism(mechanism).limbs):
+        ps = [a.model.actuated_offset] if a.limb.actuated else []
+        ps += [p for p in a.model.structural if p not in a.unidentifiable]
+        cols += [(i, p) for p in sorted(ps, key=lambda p: p.sort_key)]
+    return cols
+
+
+def load_calibration(d: dict, inst: Instance) -> MachineState:
+    """The calibrated state of a ``calibration.json`` dict (or a :class:`Calibration`)."""
+    if isinstance(d, Calibration):
+        return d.state()
+    if not isinstance(d, dict) or d.get("format") != CALIBRATION_FORMAT:
+        raise SpecError(f"not a symcal calibration (expected format {CALIBRATION_FORMAT!r})")
+    return MachineState(errors_from_json(d["errors"], inst), np.array(d["measurement_frame"]["matrix"], dtype=float),
+                        np.array(d["probe"]["matrix"], dtype=float))
+
+
+# --------------------------------------------------------------------------------------
+# compensation
+# --------------------------------------------------------------------------------------
+
+def compensate(instance: Instance, calibration, target_poses, weights=None, return_info: bool = False):
+    """Readings to command so that the calibrated machine reaches target poses.
+
+    Parameters
+    ----------
+    instance : Instance
+        The nominal instance the calibration was made on.
+    calibration : Calibration or dict
+        A :class:`Calibration` or the ``calibration.json`` dict.
+    target_poses : array_like, shape (N, 4, 4) or (N, 3)
+        Probe poses (or points, position only) in the measurement frame.
+    weights : array_like, shape (6,), optional
+        Row weights of a pose difference; default ``1/σ`` of the calibration's noise.
+
+    Returns
+    -------
+    readings : ndarray, shape (N, f)
+        NaN rows where no solution was found.
+    info : dict (with ``return_info``)
+        ``residual`` (N, 6) predicted − target in the calibrated model, ``ok`` (N,).
+
+    Notes
+    -----
+    Per target: Gauss–Newton (``scipy.optimize.least_squares``) on the actuated
+    joint values, first in the nominal model (frame and probe from the
+    calibration), then in the calibrated model from there; forward kinematics by
+    :func:`~symcal.kinematics.parallel_fk` with the identified deviations, the
+    Jacobian from the encoder-offset columns of Eq. (8).  A machine with fewer
+    than 6 actuators reaches a full-pose target in the weighted least-squares sense.
+    """
+    from scipy.optimize import least_squares
+
+    inst = instance
+    state = load_calibration(calibration, inst)
+    noise = calibration.noise if isinstance(calibration, Calibration) else calibration["noise"]
+    T = np.asarray(target_poses, dtype=float)
+    position = T.ndim == 2
+    if (position and T.shape[1:] != (3,)) or (not position and T.shape[1:] != (4, 4)):
+        raise SpecError(f"target_poses must have shape (N, 4, 4) or (N, 3), got {T.shape}")
+    po = bool(position)
+    w = _weights(noise["position"], noise["orientation"], po) if weights is None else np.asarray(weights, float)[_rows(po)]
+    offsets = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
+    nominal = MachineState([{} for _ in inst.limbs], state.frame, state.probe)
+    a_home = inst.measured_values(inst.home)
+    out = np.full((len(T), inst.n_measured), np.nan)
+    resid = np.full((len(T), 6), np.nan)
+    ok = np.zeros(len(T), dtype=bool)
+    rows = _rows(po)
+    for k in range(len(T)):
+        p_t = T[k] if position else T[k][:3, 3]
+        R_t = None if position else T[k][:3, :3]
+        a, start = a_home.copy(), None
+        try:
+            for st in (nominal, state):
+                names = st.names()
+                cache = {}
+
+                def cfg_at(x, st=st, names=names, cache=cache):
+                    key = x.tobytes()
+                    if key not in cache:
+                        cache.clear()
+                        cache[key] = parallel_fk(inst, x, start=start, errors=names)
+                    return cache[key]
+
+                def fun(x, st=st):
+                    try:
+                        c = cfg_at(x)
+                    except SingularError:
+                        return np.full(rows.stop, FAILED_RESIDUAL)
+                    return _pose_difference(_predicted(c, st), p_t, R_t)[rows] * w
+
+                def jac(x, st=st):
+                    c = cfg_at(x)
+                    return pose_jacobian(inst, c, st, offsets)[rows] * w[:, None]
+
+                res = least_squares(fun, a, jac=jac, method="trf", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=50)
+                a = res.x
+                start = list(cfg_at(a).q)
+            c = parallel_fk(inst, a, start=start, errors=state.names())
+            resid[k] = _pose_difference(_predicted(c, state), p_t, R_t)
+            out[k] = a - a_home + inst.home_readings
+            ok[k] = True
+        except SingularError:
+            continue
+    if return_info:
+        return out, {"residual": resid, "ok": ok}
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# simulated calibration study (the --simulate path)
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class CalibrationResult:
+    """Outcome of :func:`calibrate` (lengths in metres, angles in radians).
+
+    rms values are ``sqrt(mean ||δ||²)`` over the held-out poses against their
+    (noisy) measurements; the ``*_true`` values compare the calibrated model with
+    the noise-free true poses (available only in simulation).  ``orientation_*``
+    is None when only positions are measured.  ``parameters`` lists every
+    identified machine value (``limb`` is ``"L1"``…) with the true deviation of
+    the same name (not comparable one by one for regrouped values).
+    """
+
+    mechanism: str
+    model: str
+    seed: int
+    n_poses: int
+    n_validation: int
+    n_parameters: int
+    position_only: bool
+    pose_selection: str
+    position_noise: float
+    orientation_noise: float
+    position_rms_before: float
+    position_rms_after: float
+    orientation_rms_before: float | None
+    orientation_rms_after: float | None
+    position_rms_after_true: float
+    orientation_rms_after_true: float | None
+    iterations: dict
+    condition_number: float
+    singular_values: list
+    observability: dict
+    convergence: list
+    parameters: list
+    dropped: list = field(default_factory=list)
+    validation_errors_before: list = field(repr=False, default_factory=list)
+    validation_errors_after: list = field(repr=False, default_factory=list)
+    seconds: float = 0.0
+    skipped: list = field(default_factory=list)
+    calibration: dict = field(repr=False, default_factory=dict)
+
+    def to_json(self) -> dict:
+        return _clean(asdict(self))
+
 
 def calibrate(
     mechanism: Mechanism,
@@ -262,44 +1246,35 @@ def calibrate(
     noise_orientation: float = 2e-6,
     position_only: bool = False,
     model: str = "minimal",
-    coarse_iterations: int = 5,
-    fine_iterations: int = 10,
     pose_selection: str = "greedy",
+    loss: str = "linear",
     progress=None,
 ) -> CalibrationResult:
-    """Simulate the calibration of ``mechanism`` (see the module docstring).
+    """Simulated calibration study: :func:`simulate_measurements` then
+    :func:`calibrate_measurements` (the same code path as real data), with the
+    truth for comparison.
 
     Parameters
     ----------
     mechanism : Mechanism
     seed : int
-        Picks the instance, the true errors, the poses and the noise.
+        Picks the instance, the true machine, the poses and the noise.
     n_poses, n_validation : int
-        Measurement and held-out poses.  ``n_poses`` must give at least as many
-        measurement rows as parameters (6 per pose, 3 with ``position_only``).
+        Measurement and held-out poses (at most :data:`MAX_POSES` / :data:`MAX_VALIDATION`).
     noise_position, noise_orientation : float
         Per-axis standard deviations of the measurement noise (m, rad).
     position_only : bool
-        Measure the platform point only.
     model : {"minimal", "eq18"}
-    coarse_iterations, fine_iterations : int
-        Iteration caps of the coarse (encoder offsets) and fine (LM) steps.
     pose_selection : {"greedy", "random"}
-        Which choice is used for identification (both are evaluated).
+    loss : str
     progress : callable, optional
-        Called with short stage messages.
-
-    Returns
-    -------
-    CalibrationResult
 
     Raises
     ------
     SpecError
-        On bad input.
+        On bad input (counts out of range, unknown model, negative noise).
     """
     t0 = time.perf_counter()
-    say = progress or (lambda msg: None)
     if not isinstance(mechanism, Mechanism):
         raise SpecError(f"calibrate needs a mechanism, got {type(mechanism).__name__}")
     if model not in MODELS:
@@ -307,223 +1282,165 @@ def calibrate(
     if pose_selection not in SELECTIONS:
         raise SpecError(f"unknown pose_selection {pose_selection!r}; use 'greedy' or 'random'")
     seed = _check_int("seed", seed, 0)
-    n_poses = _check_int("n_poses", n_poses, 1)
-    n_validation = _check_int("n_validation", n_validation, 1)
-    coarse_iterations = _check_int("coarse_iterations", coarse_iterations, 0)
-    fine_iterations = _check_int("fine_iterations", fine_iterations, 0)
+    n_poses = _check_int("n_poses", n_poses, 1, MAX_POSES)
+    n_validation = _check_int("n_validation", n_validation, 1, MAX_VALIDATION)
     sp_ = _check_number("noise_position", noise_position)
     so_ = _check_number("noise_orientation", noise_orientation)
-    rows_per = 3 if position_only else 6
-
-    say("analysis and model columns")
-    cols = model_parameters(mechanism, model, seed)
-    if n_poses * rows_per < len(cols):
-        raise SpecError(
-            f"n_poses = {n_poses} gives {n_poses * rows_per} measurement rows for {len(cols)} parameters; "
-            f"use n_poses >= {math.ceil(len(cols) / rows_per)}"
-        )
     inst = build_instance(mechanism, seed=seed)
-    rng = np.random.default_rng([seed, 7])
-    true_err = _draw_true_errors(inst, rng)
-    nominal = [{} for _ in inst.limbs]
-    sel_rows = slice(0, 3) if position_only else slice(0, 6)
-    # weights: 1/σ per row (σ = 0: use the other's scale or 1)
-    wp = 1.0 / sp_ if sp_ > 0 else 1e5
-    wo = 1.0 / so_ if so_ > 0 else 5e5
-    wrow = np.r_[[wp] * 3, [wo] * 3][sel_rows]
-
-    need = 3 * n_poses + n_validation
-    spare = max(2, need // 10)
-    say(f"sampling {need + spare} candidate and held-out poses")
-    S = sample_configurations(inst, need + spare, seed=seed + 1)
-    truth = {}
-    confs = []
-    for k in range(S[0].shape[0]):
-        q = [s[k] for s in S]
-        try:  # the true mechanism must reach the commanded pose (near-singular ones are dropped)
-            truth[len(confs)] = parallel_fk(inst, inst.measured_values(q), start=q, errors=_as_names(true_err)).platform
-        except SingularError:
-            continue
-        confs.append(q)
-    if len(confs) < need:
-        raise SingularError(f"{inst.name}: only {len(confs)} of {need} poses are reachable by the true mechanism")
-    pool, held = confs[: 3 * n_poses], confs[3 * n_poses: need]
-    held_truth = [truth[3 * n_poses + k] for k in range(n_validation)]
-
-    say("observability of the candidate poses")
-    blocks = [(_jacobian(inst, q, cols, nominal)[sel_rows] * wrow[:, None]) for q in pool]
-    colscale = np.sqrt(np.sum([np.sum(b * b, axis=0) for b in blocks], axis=0))
-    colscale[colscale == 0] = 1.0
-    blocks = [b / colscale for b in blocks]
-    dropped = []
-    if position_only:  # the platform point alone does not see every parameter: keep an independent subset
-        C = len(cols)
-        order = sorted(range(C), key=lambda k: (0 if inst.limbs[cols[k][0]].limb.is_joint_variable(cols[k][1]) else 1, k))
-        sel = minimal_selection(np.vstack(blocks), list(range(C)), order, rtol=1e-8)
-        keep = sorted(sel.kept)
-        dropped = [f"L{cols[k][0] + 1}:{cols[k][1].name}" for k in range(C) if k not in set(keep)]
-        cols = [cols[k] for k in keep]
-        blocks = [b[:, keep] for b in blocks]
-        colscale = colscale[keep]
-        if dropped:
-            say(f"position only: {len(dropped)} parameters are not seen by the platform point; {len(cols)} kept")
-    greedy = _greedy(blocks, n_poses)
-    rand = list(rng.choice(len(pool), size=n_poses, replace=False))
-    obs = {
-        "greedy": observability(np.vstack([blocks[k] for k in greedy])),
-        "random": observability(np.vstack([blocks[k] for k in rand])),
-    }
-    chosen = greedy if pose_selection == "greedy" else rand
-    poses = [pool[k] for k in chosen]
-
-    def act(q):
-        return inst.measured_values(q)
-
-    def measure(Ts):
-        out = []
-        for T in Ts:
-            Tm = T.copy()
-            Tm[:3, 3] = T[:3, 3] + rng.normal(scale=sp_, size=3)
-            Tm[:3, :3] = rotation_from_vector(rng.normal(scale=so_, size=3)) @ T[:3, :3]
-            out.append(Tm)
-        return out
-
-    say(f"measuring {n_poses} + {n_validation} poses")
-    meas = measure([truth[k] for k in chosen])
-    vtrue = held_truth
-    vmeas = measure(vtrue)
-
-    def predict(qs_list, errs, starts):
-        names = _as_names(errs)
-        outs = []
-        for q, st in zip(qs_list, starts):
-            outs.append(parallel_fk(inst, act(q), start=st, errors=names))
-        return outs
-
-    def residuals(confs_pred, meas_list):
-        return np.concatenate([_pose_error(Tm, c.platform)[sel_rows] * wrow for c, Tm in zip(confs_pred, meas_list)])
-
-    def stack(confs_pred, errs, cc):
-        return np.vstack([_jacobian(inst, list(c.q), cc, errs)[sel_rows] * wrow[:, None] for c in confs_pred])
-
-    # -- coarse: actuated encoder offsets only
-    offs = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
-    est = [{} for _ in inst.limbs]
-    starts = poses
-    conv = []
-    it_c = 0
-    say("coarse step: encoder offsets (Gauss-Newton)")
-    for it_c in range(1, coarse_iterations + 1):
-        pred = predict(poses, est, starts)
-        starts = [list(c.q) for c in pred]
-        r = residuals(pred, meas)
-        conv.append({"step": "coarse", "iteration": it_c, "rms_weighted": float(np.sqrt(np.mean(r ** 2)))})
-        J = stack(pred, est, offs)
-        dx = np.linalg.lstsq(J, r, rcond=None)[0]
-        est = _errors_from(len(inst.limbs), offs, dx, est)
-        conv[-1]["update"] = float(np.max(np.abs(dx), initial=0.0))
-        if conv[-1]["update"] < COARSE_TOL:
-            break
-    else:
-        it_c = coarse_iterations
-
-    # -- fine: Levenberg-Marquardt on the chosen columns
-    say(f"fine step: Levenberg-Marquardt on {len(cols)} parameters ({model})")
-    pred = predict(poses, est, starts)
-    r = residuals(pred, meas)
-    cost = float(r @ r)
-    lam = 1e-6
-    it_f = 0
-    for it_f in range(1, fine_iterations + 1):
-        conv.append({"step": "fine", "iteration": it_f, "rms_weighted": float(np.sqrt(np.mean(r ** 2)))})
-        J = stack(pred, est, cols) / colscale
-        A, g = J.T @ J, J.T @ r
-        D = np.diag(np.diag(A)) + 1e-12 * np.eye(len(cols))
-        accepted = False
-        for _ in range(10):
-            dz = np.linalg.solve(A + lam * D, g)
-            trial = _errors_from(len(inst.limbs), cols, dz / colscale, est)
-            try:
-                tpred = predict(poses, trial, [list(c.q) for c in pred])
-            except SingularError:
-                lam *= 10
-                continue
-            tr = residuals(tpred, meas)
-            tcost = float(tr @ tr)
-            if tcost <= cost:
-                accepted = True
-                done = (cost - tcost) <= 1e-10 * cost or np.max(np.abs(dz)) < 1e-12
-                est, pred, r, cost = trial, tpred, tr, tcost
-                lam = max(lam / 10, 1e-12)
-                break
-            lam *= 10
-        if not accepted or done:
-            break
-    conv.append({"step": "final", "iteration": it_f, "rms_weighted": float(np.sqrt(np.mean(r ** 2)))})
-
-    # -- condition number of the scaled identification matrix at the chosen poses
-    A0 = np.vstack([blocks[k] for k in chosen])
-    s = np.linalg.svd(A0, compute_uv=False)
-    cond = float(s[0] / s[-1]) if s[-1] > 0 else math.inf
-
-    # -- validation
-    say(f"validating on {n_validation} held-out poses")
-    nom = predict(held, nominal, held)
-    cal = predict(held, est, held)
-    eb = [_pose_error(Tm, c.platform) for c, Tm in zip(nom, vmeas)]
-    ea = [_pose_error(Tm, c.platform) for c, Tm in zip(cal, vmeas)]
-    et = [_pose_error(Tt, c.platform) for c, Tt in zip(cal, vtrue)]
-
-    def rms(es, sl):
-        return float(np.sqrt(np.mean([np.sum(e[sl] ** 2) for e in es])))
-
-    P, O = slice(0, 3), slice(3, 6)
-    params = []
-    for k, (i, p) in enumerate(cols):
-        params.append({"limb": i, "name": p.name, "identified": float(est[i].get(p.nominal_name, 0.0)),
-                       "true": true_err[i][p.nominal_name]})
+    total = n_poses + n_validation
+    data, truth = simulate_measurements(mechanism, total, seed=seed, noise_position=sp_, noise_orientation=so_,
+                                        position_only=position_only, pose_selection=pose_selection, instance=inst,
+                                        progress=progress)
+    try:
+        cal = calibrate_measurements(mechanism, data, sp_, so_, validation_fraction=n_validation / total, loss=loss,
+                                     model=model, seed=seed, instance=inst, progress=progress)
+    except DataError as exc:
+        raise SpecError(f"n_poses = {n_poses}: {str(exc).split(': ', 1)[-1]}") from None
+    # against the noise-free truth on the held-out poses
+    ts = truth_state(truth, inst)
+    idx = [r - 1 for r in cal.poses["held_out"]]
+    measured = inst.measured_from_readings(data.readings[idx])
+    Tt, ct = measured_poses(inst, measured, ts)
+    Tc, cc = measured_poses(inst, measured, cal.state(), starts=[None if c is None else list(c.q) for c in ct])
+    et = np.array([_pose_difference(Tc[j], Tt[j][:3, 3], Tt[j][:3, :3]) for j in range(len(idx))
+                   if ct[j] is not None and cc[j] is not None]).reshape(-1, 6)
+    true_err = errors_from_json(truth["errors"], inst)
+    params = [dict(p, identified=p["value"], true=float(true_err[int(p["limb"][1:]) - 1].get(
+        Parameter.parse(p["parameter"]).nominal_name, 0.0))) for p in cal.parameters]
+    m = cal.metrics
+    it = {c["step"].split(" ")[0]: c["evaluations"] for c in cal.convergence}
     return CalibrationResult(
-        mechanism=mechanism.name, model=model, seed=seed, n_poses=n_poses, n_validation=n_validation,
-        n_parameters=len(cols), position_only=bool(position_only), pose_selection=pose_selection,
+        mechanism=mechanism.name, model=model, seed=seed, n_poses=m["fit_poses"], n_validation=m["held_out_poses"],
+        n_parameters=m["parameters"], position_only=bool(position_only), pose_selection=pose_selection,
         position_noise=sp_, orientation_noise=so_,
-        position_rms_before=rms(eb, P), position_rms_after=rms(ea, P),
-        orientation_rms_before=None if position_only else rms(eb, O),
-        orientation_rms_after=None if position_only else rms(ea, O),
-        position_rms_after_true=rms(et, P), orientation_rms_after_true=rms(et, O),
-        iterations={"coarse": it_c, "fine": it_f}, condition_number=cond,
-        singular_values=[float(x) for x in s], observability=obs, convergence=conv, parameters=params, dropped=dropped,
-        validation_errors_before=[[float(x) for x in e] for e in eb],
-        validation_errors_after=[[float(x) for x in e] for e in ea],
-        seconds=time.perf_counter() - t0,
+        position_rms_before=m["position_rms_before"], position_rms_after=m["position_rms_after"],
+        orientation_rms_before=m["orientation_rms_before"], orientation_rms_after=m["orientation_rms_after"],
+        position_rms_after_true=_rms(et, slice(0, 3)),
+        orientation_rms_after_true=None if position_only else _rms(et, slice(3, 6)),
+        iterations={"coarse": it.get("coarse", 0), "fine": it.get("fine", 0)}, condition_number=m["condition_number"],
+        singular_values=cal.singular_values, observability=truth["observability"], convergence=cal.convergence,
+        parameters=params, dropped=cal.dropped,
+        validation_errors_before=cal.residuals["held_out_before"], validation_errors_after=cal.residuals["held_out_after"],
+        seconds=time.perf_counter() - t0, skipped=cal.poses["skipped"], calibration=cal.to_json(),
     )
 
 
-def format_result(res: CalibrationResult) -> str:
-    """A readable summary of a :class:`CalibrationResult`."""
+def format_calibration(cal: Calibration, limit: int | None = None) -> str:
+    """A readable summary of a :class:`Calibration` (identified values with their std)."""
+    m = cal.metrics
+    po = cal.position_only
+
     def um(x):
-        return "n/a" if x is None else f"{x * 1e6:.2f} µm"
+        return f"{x * 1e6:.2f} µm"
 
     def urad(x):
-        return "n/a" if x is None else f"{x * 1e6:.2f} µrad"
+        return f"{x * 1e6:.2f} µrad"
 
-    o = res.observability
     lines = [
-        f"calibration of {res.mechanism} (simulated, seed {res.seed}; lengths in m)",
-        f"  model: {res.model}, {res.n_parameters} parameters; {res.n_poses} poses ({res.pose_selection}), "
-        f"{res.n_validation} held out; {'position only' if res.position_only else '6-DOF'} measurement",
-        *([f"  not seen by positions only (dropped): {len(res.dropped)}"] if res.dropped else []),
-        f"  noise (per axis): {um(res.position_noise)}, {urad(res.orientation_noise)}",
-        f"  held-out position rms:    before {um(res.position_rms_before)}  after {um(res.position_rms_after)}"
-        f"  (vs true {um(res.position_rms_after_true)})",
-        f"  held-out orientation rms: before {urad(res.orientation_rms_before)}  after {urad(res.orientation_rms_after)}"
-        f"  (vs true {urad(res.orientation_rms_after_true)})",
-        f"  iterations: coarse {res.iterations['coarse']}, fine {res.iterations['fine']}",
-        f"  condition number (scaled identification matrix): {res.condition_number:.3g}",
-        f"  observability O1 / sigma_min: greedy {o['greedy']['O1']:.3g} / {o['greedy']['sigma_min']:.3g}, "
-        f"random {o['random']['O1']:.3g} / {o['random']['sigma_min']:.3g}",
-        f"  time: {res.seconds:.1f} s",
+        f"calibration of {cal.spec} from {cal.source} ({'position only' if po else 'full pose'}; lengths in m, angles in rad)",
+        f"  poses: {cal.poses['poses']} read, {m['fit_poses']} fitted, {m['held_out_poses']} held out"
+        + (f", {len(cal.poses['skipped'])} skipped (closure failed: rows {cal.poses['skipped']})" if cal.poses["skipped"] else "")
+        + (f", {len(cal.poses['excluded'])} excluded as outliers" if cal.poses["excluded"] else ""),
+        f"  model: {m['parameters']} parameters (truly minimal set of machine + measurement frame + probe, "
+        f"from {m['candidates']} candidates)" if m["model"] == "minimal" else f"  model: {m['parameters']} parameters (Eq. 18 set + frame + probe, no selection)",
+        f"  stated noise (per axis): {um(cal.noise['position'])}" + ("" if po else f", {urad(cal.noise['orientation'])}"),
+        f"  held-out position rms:    before {um(m['position_rms_before'])}  after {um(m['position_rms_after'])}"
+        if m["position_rms_before"] is not None else "  held-out: none",
     ]
+    if not po and m["orientation_rms_before"] is not None:
+        lines.append(f"  held-out orientation rms: before {urad(m['orientation_rms_before'])}  after {urad(m['orientation_rms_after'])}")
+    lines += [
+        f"  reduced chi-square: {m['chi2_reduced']:.3g}; condition number (scaled): {m['condition_number']:.3g}",
+        f"  outlier poses (flagged{'' if cal.poses['excluded'] else ', not excluded'}): "
+        + (", ".join(f"row {o['row']}" for o in m["outliers"]) or "none"),
+        f"  strongly correlated pairs (|r| >= {STRONG_CORRELATION}): {len(m['strongly_correlated'])}"
+        + "".join(f"\n    {p['a']} ~ {p['b']}: {p['correlation']:+.3f}" for p in m["strongly_correlated"][:5]),
+        "  measurement frame (base in tracker): translation " + " ".join(f"{v:+.6f}" for v in cal.frame[:3, 3])
+        + ", rotation vector " + " ".join(f"{v:+.6f}" for v in rotation_vector(cal.frame[:3, :3])),
+        "  probe (platform coordinates): position " + " ".join(f"{v:+.6f}" for v in cal.probe[:3, 3])
+        + ("" if po else ", rotation vector " + " ".join(f"{v:+.6f}" for v in rotation_vector(cal.probe[:3, :3]))),
+        "  identified values (regrouped; value ± std):",
+    ]
+    ps = cal.parameters if limit is None else cal.parameters[:limit]
+    for p in ps:
+        lines.append(f"    {p['name']:<14} {p['value']:+.4e} ± {p['std']:.1e} {p['unit']}")
+    if limit is not None and len(cal.parameters) > limit:
+        lines.append(f"    … {len(cal.parameters) - limit} more in the JSON")
+    lines.append(f"  time: {cal.seconds:.1f} s")
     return "\n".join(lines)
 
 
-__all__ = ["calibrate", "CalibrationResult", "format_result", "model_parameters", "observability"]
+def format_result(res: CalibrationResult) -> str:
+    """A readable summary of a :class:`CalibrationResult` (simulated study)."""
+    def um(x):
+        return f"{x * 1e6:.2f} µm"
+
+    def urad(x):
+        return f"{x * 1e6:.2f} µrad"
+
+    o = res.observability
+    po = res.position_only
+    lines = [
+        f"calibration of {res.mechanism} (simulated, seed {res.seed}; lengths in m, angles in rad)",
+        f"  model: {res.model}, {res.n_parameters} parameters (machine + measurement frame + probe); {res.n_poses} poses "
+        f"({res.pose_selection}), {res.n_validation} held out; {'position only' if po else '6-DOF'} measurement",
+        *([f"  poses skipped (closure failed): {len(res.skipped)}"] if res.skipped else []),
+        f"  noise (per axis): {um(res.position_noise)}" + ("" if po else f", {urad(res.orientation_noise)}"),
+        f"  held-out position rms, against the noisy measurements: before {um(res.position_rms_before)}, "
+        f"after {um(res.position_rms_after)}; against the noise-free true poses: {um(res.position_rms_after_true)}",
+    ]
+    if not po:
+        lines.append(
+            f"  held-out orientation rms, against the noisy measurements: before {urad(res.orientation_rms_before)}, "
+            f"after {urad(res.orientation_rms_after)}; against the noise-free true poses: {urad(res.orientation_rms_after_true)}")
+    lines += [
+        f"  function evaluations: coarse {res.iterations['coarse']}, fine {res.iterations['fine']}",
+        f"  condition number (scaled identification matrix): {res.condition_number:.3g}",
+        f"  observability O1 / sigma_min: greedy {o['greedy']['O1']:.3g} / {o['greedy']['sigma_min']:.3g}, "
+        f"random {o['random']['O1']:.3g} / {o['random']['sigma_min']:.3g}",
+        "  identified values (regrouped, ± std) and the true deviation of the same name:",
+    ]
+    for p in res.parameters:
+        lines.append(f"    {p['name']:<14} {p['identified']:+.4e} ± {p['std']:.1e} {p['unit']}   true {p['true']:+.4e}")
+    lines.append(f"  time: {res.seconds:.1f} s")
+    return "\n".join(lines)
+
+
+def write_json(path, obj) -> None:
+    """Write JSON deterministically (sorted keys off: insertion order; 2-space indent) atomically."""
+    text = json.dumps(_clean(obj), indent=2, ensure_ascii=False) + "\n"
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise SymcalError(f"cannot write {path}: {exc.strerror}") from None
+
+
+__all__ = [
+    "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
+    "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
+    "spec_fingerprint", "truth_state", "combined_selection", "model_parameters",
+]
+
+
+def model_parameters(mechanism: Mechanism, model: str = "minimal", seed: int = 0, analysis=None) -> list:
+    """The *machine* parameter columns ``[(limb index, Parameter), ...]`` of a model
+    measured in the base frame: ``"minimal"`` the truly minimal set per limb
+    (:func:`~symcal.rank.true_rank`), ``"eq18"`` the paper's Eq. (18) set."""
+    from .identifiability import analyze_mechanism
+    from .rank import true_rank
+
+    if model not in MODELS:
+        raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
+    if model == "eq18":
+        return _eq18_columns(mechanism)
+    analysis = analysis or analyze_mechanism(mechanism)
+    tr = true_rank(mechanism, seed=seed, configs=20, analysis=analysis, exact_dependencies=False)
+    return [(i, Parameter.parse(n)) for i, lr in enumerate(tr.limbs) for n in lr.minimal]
