@@ -68,16 +68,38 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-cse", action="store_true")
     _add_common(e)
 
-    c = sub.add_parser("calibrate", help="simulated calibration: true errors, pose selection, identification, validation", epilog=EPILOG)
+    c = sub.add_parser("calibrate", help="identify machine, measurement frame and probe from measured poses (or --simulate)",
+                       epilog=EPILOG + " Data format: see the README (q1..qf, x, y, z [, qw, qx, qy, qz]).")
     c.add_argument("target")
-    c.add_argument("--simulate", action="store_true", help="simulate the measurements (required: no measurement import yet)")
-    c.add_argument("--seed", type=int, default=0, help="instance, true errors, poses and noise (default 0)")
+    c.add_argument("--data", metavar="CSV", help="measured poses (header q1..qf,x,y,z[,qw,qx,qy,qz]; '#' comments)")
+    c.add_argument("-o", "--output", metavar="JSON", help="write calibration.json here")
+    c.add_argument("--report", metavar="HTML", help="write a self-contained HTML report here")
+    c.add_argument("--simulate", action="store_true", help="simulated study: draw a true machine, measure it, calibrate")
+    c.add_argument("--seed", type=int, default=0, help="numeric instance (random geometry); with --simulate also the truth (default 0)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--model", choices=["minimal", "eq18"], default="minimal", help="truly minimal set or the paper's Eq. 18 set")
-    c.add_argument("--position-only", action="store_true", help="measure the platform point only (no orientation)")
-    c.add_argument("--poses", type=int, default=40, help="measurement poses (default 40)")
-    c.add_argument("--validation", type=int, default=20, help="held-out poses (default 20)")
+    c.add_argument("--position-only", action="store_true", help="use the measured points only (no orientation)")
+    c.add_argument("--validation-fraction", type=float, default=0.2, help="share of the poses held out, 0..0.5 (default 0.2)")
+    c.add_argument("--reject-outliers", action="store_true", help="exclude the flagged outlier poses and fit again")
+    c.add_argument("--loss", choices=["linear", "soft_l1", "huber", "cauchy"], default="linear", help="least-squares loss (default linear)")
+    c.add_argument("--length-unit", choices=["m", "mm"], default="m", help="unit of the lengths in the data file (default m)")
+    c.add_argument("--noise-position", type=float, default=1e-5, help="stated per-axis position noise, m (default 1e-5)")
+    c.add_argument("--noise-orientation", type=float, default=2e-6, help="stated per-axis orientation noise, rad (default 2e-6)")
+    c.add_argument("--poses", type=int, default=40, help="--simulate: measurement poses, 1..500 (default 40)")
+    c.add_argument("--validation", type=int, default=20, help="--simulate: held-out poses, 1..500 (default 20)")
     _add_common(c)
+
+    sm = sub.add_parser("simulate", help="rehearsal data: a true machine measured by a tracker, written as CSV", epilog=EPILOG)
+    sm.add_argument("target")
+    sm.add_argument("--poses", type=int, default=60, help="poses, 1..1000 (default 60)")
+    sm.add_argument("--seed", type=int, default=0, help="instance, true machine, poses and noise (default 0)")
+    sm.add_argument("--noise-position", type=float, default=1e-5, help="per-axis position noise, m (default 1e-5)")
+    sm.add_argument("--noise-orientation", type=float, default=2e-6, help="per-axis orientation noise, rad (default 2e-6)")
+    sm.add_argument("--position-only", action="store_true", help="write positions only (no quaternion columns)")
+    sm.add_argument("--selection", choices=["greedy", "random"], default="greedy", help="pose selection (default greedy D-optimal)")
+    sm.add_argument("-o", "--output", required=True, metavar="CSV", help="data file to write")
+    sm.add_argument("--truth", required=True, metavar="JSON", help="write the true machine here")
+    _add_common(sm)
 
     lst = sub.add_parser("list", help="list the built-in limbs and mechanisms")
     _add_common(lst)
@@ -133,20 +155,100 @@ def _cmd_emit(args, say):
     _write(args.output, render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target))
 
 
-def _cmd_calibrate(args, say):
-    from .calibration import calibrate, format_result
+def _mechanism(target_text):
     from .limbs import Limb
     from .specs import resolve
 
-    if not args.simulate:
-        raise SymcalError("only --simulate is supported (no measurement import yet)")
-    target = resolve(args.target)
+    target = resolve(target_text)
     if isinstance(target, Limb):
-        raise SymcalError(f"{args.target} is a limb; calibrate needs a mechanism (e.g. 3-RPS or a spec file)")
-    res = calibrate(target, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
-                    position_only=args.position_only, model=args.model, progress=say)
+        raise SymcalError(f"{target_text} is a limb; this command needs a mechanism (e.g. 3-RPS or a spec file)")
+    return target
+
+
+def _same_file(a, b) -> bool:
+    import os
+
+    try:
+        return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _cmd_calibrate(args, say):
+    from . import calibration as cal
+
+    outputs = [p for p in (args.output, args.report) if p]
+    inputs = [p for p in (args.target, args.data) if p]
+    for o in outputs:
+        if any(_same_file(o, i) for i in inputs):
+            raise SymcalError(f"refusing to overwrite the input {o!r}; choose another output path")
+    if args.output and args.report and args.output == args.report:
+        raise SymcalError("-o and --report name the same file")
+    if args.simulate and args.data:
+        raise SymcalError("give either --data FILE or --simulate, not both")
+    if not args.simulate and not args.data:
+        raise SymcalError("give --data FILE (measured poses, see the README) or --simulate")
+    if args.poses < 1 or args.poses > cal.MAX_POSES:
+        raise SymcalError(f"--poses must be between 1 and {cal.MAX_POSES}, got {args.poses}")
+    if args.validation < 1 or args.validation > cal.MAX_VALIDATION:
+        raise SymcalError(f"--validation must be between 1 and {cal.MAX_VALIDATION}, got {args.validation}")
+    mech = _mechanism(args.target)
+    if args.simulate:
+        res = cal.calibrate(mech, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
+                            noise_position=args.noise_position, noise_orientation=args.noise_orientation,
+                            position_only=args.position_only, model=args.model, loss=args.loss, progress=say)
+        if args.output:
+            cal.write_json(args.output, res.calibration)
+            print(f"wrote {args.output}", file=sys.stderr)
+        sys.stderr.flush()
+        print(json.dumps(res.to_json(), indent=2, ensure_ascii=False) if args.json else cal.format_result(res), flush=True)
+        return
+    from .geometry import build_instance
+    from .measurements import read_measurements
+
+    inst = build_instance(mech, seed=args.seed)
+    prismatic = [li.limb.kinds[j - 1] == "P" for li in inst.limbs for j in li.measured]
+    data = read_measurements(args.data, inst.n_measured, length_unit=args.length_unit,
+                             position_only=args.position_only, prismatic=prismatic)
+    for note in data.notes:
+        print(f"symcal: note: {args.data}: {note}", file=sys.stderr)
+    result = cal.calibrate_measurements(
+        mech, data, noise_position=args.noise_position, noise_orientation=args.noise_orientation,
+        validation_fraction=args.validation_fraction, reject_outliers=args.reject_outliers, loss=args.loss,
+        model=args.model, seed=args.seed, instance=inst, spec_hash=cal.spec_fingerprint(args.target), progress=say)
+    if args.output:
+        cal.write_json(args.output, result.to_json())
+        print(f"wrote {args.output}", file=sys.stderr)
+    if args.report:
+        from .calibration_report import render_report
+
+        _write(args.report, render_report(result))
     sys.stderr.flush()
-    print(json.dumps(res.to_json(), indent=2, ensure_ascii=False) if args.json else format_result(res), flush=True)
+    print(json.dumps(result.to_json(), indent=2, ensure_ascii=False) if args.json else cal.format_calibration(result),
+          flush=True)
+
+
+def _cmd_simulate(args, say):
+    from . import calibration as cal
+    from .measurements import format_measurements
+
+    if args.poses < 1 or args.poses > cal.MAX_POSES + cal.MAX_VALIDATION:
+        raise SymcalError(f"--poses must be between 1 and {cal.MAX_POSES + cal.MAX_VALIDATION}, got {args.poses}")
+    if args.output == args.truth or _same_file(args.output, args.target) or _same_file(args.truth, args.target):
+        raise SymcalError("-o, --truth and the spec must be three different files")
+    mech = _mechanism(args.target)
+    data, truth = cal.simulate_measurements(mech, args.poses, seed=args.seed, noise_position=args.noise_position,
+                                            noise_orientation=args.noise_orientation, position_only=args.position_only,
+                                            pose_selection=args.selection, progress=say)
+    truth["spec_hash"] = cal.spec_fingerprint(args.target)
+    comments = [f"simulated by symcal for {mech.name} (seed {args.seed}, {args.selection} pose selection)",
+                f"noise per axis: position {args.noise_position:g} m"
+                + ("" if args.position_only else f", orientation {args.noise_orientation:g} rad"),
+                "readings q1..qf (m or rad), measured point x y z (m) in the tracker frame"
+                + ("" if args.position_only else ", orientation quaternion qw qx qy qz (scalar first)")]
+    _write(args.output, format_measurements(data, comments))
+    cal.write_json(args.truth, truth)
+    print(f"wrote {args.truth}", file=sys.stderr)
 
 
 def _cmd_list(args, say):
@@ -172,7 +274,8 @@ def _write(path: str, text: str):
     print(f"wrote {path}", file=sys.stderr)
 
 
-COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "calibrate": _cmd_calibrate, "list": _cmd_list}
+COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "calibrate": _cmd_calibrate, "simulate": _cmd_simulate,
+            "list": _cmd_list}
 
 
 def main(argv=None) -> int:

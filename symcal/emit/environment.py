@@ -33,7 +33,8 @@ from pathlib import Path
 
 import jinja2
 
-__all__ = ["Latex", "latex_escape", "latex_environment", "python_environment", "symcal_version", "template_root"]
+__all__ = ["Latex", "html_environment", "latex_escape", "latex_environment", "python_environment", "symcal_version",
+           "template_root"]
 
 
 class Latex(str):
@@ -205,5 +206,14 @@ def latex_environment() -> jinja2.Environment:
 def python_environment() -> jinja2.Environment:
     """The environment for generated Python (standard delimiters), created once."""
     env = jinja2.Environment(loader=_ResourceLoader(template_root()), **_COMMON)
+    env.globals["symcal_version"] = symcal_version()
+    return env
+
+
+@lru_cache(maxsize=None)
+def html_environment() -> jinja2.Environment:
+    """The environment for HTML pages (standard delimiters, same options, HTML autoescaping on)."""
+    opts = dict(_COMMON, autoescape=True)
+    env = jinja2.Environment(loader=_ResourceLoader(template_root()), **opts)
     env.globals["symcal_version"] = symcal_version()
     return env
