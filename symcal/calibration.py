@@ -28,8 +28,9 @@ Identification (:func:`calibrate_measurements`):
    (the machine nominal: the "before" model);
 3. the combined model's truly minimal set: the identification columns of every
    MDH+β parameter of every limb (Eq. 8, :func:`machine_jacobian`) plus 6
-   measurement-frame and 3 (position only) or 6 probe columns, stacked over
-   sampled configurations, column-scaled; :func:`~symcal.identification.minimal_selection`
+   measurement-frame and 3 (position only) or 6 probe columns, stacked over the
+   measured poses (topped up to :data:`SELECTION_CONFIGS` with sampled
+   configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
    keeps a full-rank set in the order encoder offsets, frame, probe, other
    parameters base to end.  The gauge between the limbs' base errors and the
    frame (and between the platform-side errors and the probe) is removed by the
@@ -103,8 +104,16 @@ STRONG_CORRELATION = 0.95
 LOSSES = ("linear", "soft_l1", "huber", "cauchy")
 MODELS = ("minimal", "eq18")
 SELECTIONS = ("greedy", "random")
+#: Typical sizes of the unknowns (``x_scale`` of ``least_squares``: the first trust region is
+#: about 100 of these): machine deviations (m, rad), frame and probe increments after registration.
+PARAMETER_SCALE = {"machine": 1e-3, "frame": 1e-2, "probe": 1e-2}
 #: Tolerances and evaluation cap of every ``least_squares`` stage.
 FIT_TOL = 1e-10
+#: Tolerance of the coarse step (a start for the fine step: a large-residual problem, stopped early).
+COARSE_TOL = 1e-4
+COARSE_EVALUATIONS = 8
+#: Closure residual at which the forward kinematics of a fit stops (m, rad; far below any measurement noise).
+CLOSURE_TOL = 1e-11
 MAX_EVALUATIONS = 60
 #: Residual (weighted units) used for a pose whose closure fails at a trial point.
 FAILED_RESIDUAL = 1e6
@@ -357,7 +366,7 @@ class _Problem:
             out = []
             for k, a in enumerate(self.measured):
                 try:
-                    out.append(parallel_fk(self.inst, a, start=self.starts[k], errors=names))
+                    out.append(parallel_fk(self.inst, a, start=self.starts[k], errors=names, tol=CLOSURE_TOL))
                 except SingularError:
                     out.append(None)
             self.evaluations += 1
@@ -401,7 +410,7 @@ class _Problem:
 
 
 def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
-         max_nfev=None):
+         max_nfev=None, tol=None):
     """``least_squares`` of increments on ``labels`` from ``anchor``; returns (state, result, problem)."""
     from scipy.optimize import least_squares
 
@@ -414,9 +423,10 @@ def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only,
     if bad:
         raise SingularError(f"{len(bad)} poses do not close under the start model")
     method = "lm" if loss == "linear" else "trf"
-    res = least_squares(prob.residuals, x0, jac=prob.jacobian, x_scale="jac", loss=loss,
-                        f_scale=1.0 if loss == "linear" else 3.0, method=method, xtol=FIT_TOL, ftol=FIT_TOL,
-                        gtol=FIT_TOL, max_nfev=max_nfev or MAX_EVALUATIONS)
+    scale = np.array([PARAMETER_SCALE[lab[0] if lab[0] in ("frame", "probe") else "machine"] for lab in labels])
+    res = least_squares(prob.residuals, x0, jac=prob.jacobian, x_scale=scale, loss=loss,
+                        f_scale=1.0 if loss == "linear" else 3.0, method=method, xtol=tol or FIT_TOL,
+                        ftol=tol or FIT_TOL, gtol=tol or FIT_TOL, max_nfev=max_nfev or MAX_EVALUATIONS)
     state = _apply(anchor, labels, res.x)
     prob.jacobian(res.x)  # refresh warm starts at the solution
     res.initial_cost = float(0.5 * r0 @ r0)
@@ -601,6 +611,24 @@ def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -
         cfgs.append(c)
         T[k] = _predicted(c, state)
     return T, cfgs
+
+
+def nominal_closures(inst: Instance, measured, errors=None, progress=None) -> list:
+    """Closed configurations of measured joint values (N, f), None where the closure fails.
+
+    Every pose continues from home (:func:`~symcal.kinematics.parallel_fk`), so that
+    all are on the assembly branch of home (continuing from a neighbouring pose can
+    switch branches).
+    """
+    out = []
+    for k, a in enumerate(measured):
+        try:
+            out.append(parallel_fk(inst, a, errors=errors))
+        except SingularError:
+            out.append(None)
+        if progress and k and k % 100 == 0:
+            progress(f"  {k} of {len(measured)} poses")
+    return out
 
 
 def _random_rotation(rng) -> np.ndarray:
@@ -803,6 +831,7 @@ def calibrate_measurements(
     seed: int = 0,
     instance: Instance | None = None,
     spec_hash: str | None = None,
+    n_validation: int | None = None,
     progress=None,
 ) -> Calibration:
     """Identify machine, measurement frame and probe from measured poses (module docstring).
@@ -828,6 +857,8 @@ def calibrate_measurements(
     instance : Instance, optional
     spec_hash : str, optional
         Recorded in the result (see :func:`spec_fingerprint`).
+    n_validation : int, optional
+        Number of held-out poses (overrides ``validation_fraction``).
 
     Returns
     -------
@@ -870,14 +901,7 @@ def calibrate_measurements(
     # -- 1. nominal closure of every pose
     say(f"nominal forward kinematics of {N} poses")
     nominal = MachineState([{} for _ in inst.limbs], np.eye(4), _pose(np.eye(3), nominal_target(mechanism)))
-    cfgs = []
-    for k, a in enumerate(measured):
-        try:
-            cfgs.append(parallel_fk(inst, a, errors=None))
-        except SingularError:
-            cfgs.append(None)
-        if k and k % 100 == 0:
-            say(f"  {k} of {N} poses")
+    cfgs = nominal_closures(inst, measured, progress=say)
     skipped = [row_of[k] for k, c in enumerate(cfgs) if c is None]
     good = [k for k, c in enumerate(cfgs) if c is not None]
     if skipped:
@@ -885,9 +909,13 @@ def calibrate_measurements(
 
     # -- validation split (fixed permutation)
     perm = list(np.random.default_rng(0).permutation(len(good)))
-    n_val = int(round(F * len(good)))
-    if F > 0 and n_val == 0 and len(good) > 1:
-        n_val = 1
+    if n_validation is not None:
+        n_val = min(n_validation, len(good))
+        F = n_val / max(len(good), 1)
+    else:
+        n_val = int(round(F * len(good)))
+        if F > 0 and n_val == 0 and len(good) > 1:
+            n_val = 1
     held = sorted(good[k] for k in perm[:n_val])
     fit = sorted(good[k] for k in perm[n_val:])
 
@@ -909,16 +937,17 @@ def calibrate_measurements(
     # -- 3. the combined minimal set (from sampled configurations: a property of the model)
     say("truly minimal set of machine + measurement frame + probe")
     if model == "minimal":
-        try:
-            S = sample_configurations(inst, SELECTION_CONFIGS, seed=seed + 11)
-        except SingularError as exc:
-            raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
-        from .geometry import Configuration
+        samp = [cfgs[k] for k in good]
+        if len(samp) < SELECTION_CONFIGS:  # top up with sampled configurations: the rank of the model, not of few poses
+            try:
+                S = sample_configurations(inst, SELECTION_CONFIGS - len(samp), seed=seed + 11)
+            except SingularError as exc:
+                raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
+            from .geometry import Configuration
 
-        samp = []
-        for k in range(SELECTION_CONFIGS):
-            q = [s[k] for s in S]
-            samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
+            for k in range(S[0].shape[0]):
+                q = [s[k] for s in S]
+                samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
         sel = combined_selection(inst, samp, start, position_only, w)
     else:
         mach = _eq18_columns(mechanism)
@@ -944,10 +973,11 @@ def calibrate_measurements(
     conv = []
     meas_fit = (measured[fit], data.positions[fit], None if rotations is None else rotations[fit])
 
-    def stage(name, anchor, labels, idx, starts=None):
+    def stage(name, anchor, labels, idx, starts=None, tol=None, max_nfev=None):
         say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")
         st, res, prob = _fit(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx],
-                             anchor, labels, w, position_only, loss=loss, starts=starts)
+                             anchor, labels, w, position_only, loss=loss, starts=starts, tol=tol,
+                             max_nfev=max_nfev)
         conv.append({"step": name, "parameters": len(labels), "evaluations": int(res.nfev),
                      "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
                      "rms_weighted_after": float(np.sqrt(2 * res.cost / res.fun.size)), "status": int(res.status)})
@@ -957,7 +987,8 @@ def calibrate_measurements(
     frame_probe = [lab for lab in sel.candidates if lab[0] in ("frame", "probe")]
     reg, _, pr = stage("registration", start, frame_probe, fit, starts)
     offsets = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
-    coarse, _, pr = stage("coarse", reg, offsets + frame_probe, fit, pr.starts)
+    coarse, _, pr = stage("coarse", reg, offsets + frame_probe, fit, pr.starts, tol=COARSE_TOL,
+                          max_nfev=COARSE_EVALUATIONS)
     fine, res, pr = stage("fine", coarse, sel.labels, fit, pr.starts)
 
     # -- outliers: per-pose χ² against the stated noise
@@ -1292,7 +1323,7 @@ def calibrate(
                                         position_only=position_only, pose_selection=pose_selection, instance=inst,
                                         progress=progress)
     try:
-        cal = calibrate_measurements(mechanism, data, sp_, so_, validation_fraction=n_validation / total, loss=loss,
+        cal = calibrate_measurements(mechanism, data, sp_, so_, n_validation=n_validation, loss=loss,
                                      model=model, seed=seed, instance=inst, progress=progress)
     except DataError as exc:
         raise SpecError(f"n_poses = {n_poses}: {str(exc).split(': ', 1)[-1]}") from None

@@ -9,7 +9,8 @@ from symcal.cli import main
 from symcal.errors import SpecError
 from symcal.mechanisms import catalog_mechanism
 
-SMALL = {"3-RPS": dict(n_poses=14, n_validation=8), "3-UPS&UP": dict(n_poses=10, n_validation=6)}
+# the measurement frame and the probe are unknowns too (12 more than a known frame): 3-UPS&UP needs 24 poses
+SMALL = {"3-RPS": dict(n_poses=14, n_validation=8), "3-UPS&UP": dict(n_poses=24, n_validation=6)}
 
 
 @pytest.fixture(scope="module")
@@ -44,21 +45,28 @@ def test_result_json_and_summary(results):
                 "position_noise", "orientation_noise", "iterations", "condition_number", "observability",
                 "parameters", "seconds"):
         assert key in d
-    assert r.n_parameters == 39 and len(d["parameters"]) == 39
-    assert {"name", "identified", "true", "limb"} <= set(d["parameters"][0])
-    assert "held-out position rms" in format_result(r)
+    # machine + frame + probe: the 6 + 6 gauge directions (base errors vs frame, platform-side errors vs
+    # probe) are removed, so the combined minimal set has the machine's 39 members (12 of them frame/probe)
+    assert r.n_parameters == 39
+    assert len(d["parameters"]) == 39 - 12
+    assert {"name", "identified", "true", "limb", "std", "unit"} <= set(d["parameters"][0])
+    assert all(p["limb"].startswith("L") and p["name"].startswith(p["limb"] + ".") for p in d["parameters"])
+    text = format_result(r)
+    assert "held-out position rms" in text and "vs true" not in text
+    assert d["parameters"][0]["name"] in text  # the readable output prints the identified values
 
 
 def test_eq18_is_worse_conditioned(results, rps_eq18):
     m = results["3-RPS"]
-    assert rps_eq18.n_parameters == 45 and m.n_parameters == 39
+    assert rps_eq18.n_parameters == 45 + 12 and m.n_parameters == 39
     print(f"condition number 3-RPS: minimal (39) {m.condition_number:.3g}, eq18 (45) {rps_eq18.condition_number:.3g}")
     assert rps_eq18.condition_number > 1e3 * m.condition_number
 
 
 def test_position_only():
-    r = calibrate(catalog_mechanism("3-RPS"), seed=1, n_poses=16, n_validation=5, position_only=True)
-    assert r.orientation_rms_after is None
+    r = calibrate(catalog_mechanism("3-RPS"), seed=1, n_poses=30, n_validation=5, position_only=True)
+    assert r.orientation_rms_after is None and r.orientation_rms_after_true is None
+    assert "orientation" not in format_result(r) and "n/a" not in format_result(r)
     assert r.position_rms_after <= 3 * r.position_noise
     assert r.position_rms_before >= 10 * r.position_rms_after
 
@@ -69,6 +77,8 @@ def test_position_only():
         (dict(noise_position=-1e-5), "noise_position"),
         (dict(noise_orientation=float("nan")), "noise_orientation"),
         (dict(n_poses=3), "n_poses"),
+        (dict(n_poses=10_000), "n_poses"),
+        (dict(n_validation=10_000), "n_validation"),
         (dict(model="full"), "unknown model"),
         (dict(pose_selection="best"), "pose_selection"),
     ],
@@ -80,12 +90,15 @@ def test_bad_input(kw, text):
     assert text in msg and "\n" not in msg
 
 
-def test_cli_requires_simulate(capsys):
+def test_cli_requires_data_or_simulate(capsys):
     assert main(["calibrate", "3-RPS"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == "symcal: error: only --simulate is supported (no measurement import yet)"
+    assert err == "symcal: error: give --data FILE (measured poses, see the README) or --simulate"
     with pytest.raises(SystemExit) as ex:
         main(["calibrate", "3-RPS", "--simulate", "--model", "full"])
     assert ex.value.code == 2
     assert main(["calibrate", "3-RPS", "--simulate", "--poses", "2"]) == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 2
+    assert main(["calibrate", "3-RPS", "--simulate", "--poses", "10000"]) == 2
+    assert main(["calibrate", "3-RPS", "--simulate", "--validation", "10000"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 4 and "between 1 and 500" in lines[2] and "between 1 and 500" in lines[3]
