@@ -96,7 +96,7 @@ SELECTION_CONFIGS = 30
 ZERO_COLUMN = 1e-10
 #: Relative threshold of the minimal selection on the column-scaled stack.
 SELECTION_RTOL = 1e-8
-#: A pose is an outlier when its weighted χ² exceeds the chi-square quantile of this tail probability.
+#: A pose is an outlier when its studentized weighted χ² exceeds the chi-square quantile of this tail probability.
 OUTLIER_TAIL = 1e-4
 #: Correlations above this magnitude are reported as strongly correlated pairs.
 STRONG_CORRELATION = 0.95
@@ -115,6 +115,8 @@ COARSE_EVALUATIONS = 8
 #: Closure residual at which the forward kinematics of a fit stops (m, rad; far below any measurement noise).
 CLOSURE_TOL = 1e-11
 MAX_EVALUATIONS = 60
+#: Compensation searches actuated values within this distance of home (m or rad, per joint).
+COMPENSATION_RANGE = 1.0
 #: Residual (weighted units) used for a pose whose closure fails at a trial point.
 FAILED_RESIDUAL = 1e6
 FRAME_NAMES = ("frame.tx", "frame.ty", "frame.tz", "frame.rx", "frame.ry", "frame.rz")
@@ -383,7 +385,11 @@ class _Problem:
                 r[k * n: (k + 1) * n] = FAILED_RESIDUAL
                 continue
             R = None if self.rotations is None else self.rotations[k]
-            r[k * n: (k + 1) * n] = _pose_difference(_predicted(cfg, state), self.positions[k], R)[self.rows] * self.w
+            T_pred = _predicted(cfg, state)
+            if not np.all(np.isfinite(T_pred)):
+                r[k * n: (k + 1) * n] = FAILED_RESIDUAL
+                continue
+            r[k * n: (k + 1) * n] = _pose_difference(T_pred, self.positions[k], R)[self.rows] * self.w
         return r
 
     def jacobian(self, x) -> np.ndarray:
@@ -991,24 +997,44 @@ def calibrate_measurements(
                           max_nfev=COARSE_EVALUATIONS)
     fine, res, pr = stage("fine", coarse, sel.labels, fit, pr.starts)
 
-    # -- outliers: per-pose χ² against the stated noise
+    # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
+    # (a removed blunder no longer inflates its neighbours), at most a tenth of the poses
     from scipy.stats import chi2
 
-    def pose_chi2(prob, r):
-        return np.sum(r.reshape(-1, rows_per) ** 2, axis=1)
-
     threshold = float(chi2.isf(OUTLIER_TAIL, rows_per))
-    c2 = pose_chi2(pr, res.fun)
-    out_idx = [fit[k] for k in np.flatnonzero(c2 > threshold)]
-    outliers = [{"row": row_of[k], "chi2": float(c2[fit.index(k)])} for k in out_idx]
+
+    def detect(J, r):
+        P = len(r) // rows_per
+        live, found, stats = list(range(P)), [], {}
+        for _ in range(max(1, P // 10)):
+            rows_live = np.concatenate([np.arange(i * rows_per, (i + 1) * rows_per) for i in live])
+            Jl, rl = J[rows_live], r[rows_live]
+            dx = np.linalg.lstsq(Jl, rl, rcond=None)[0]
+            e = (rl - Jl @ dx).reshape(-1, rows_per)
+            Q = np.linalg.qr(Jl)[0]
+            best, bj = -1.0, None
+            for t, i in enumerate(live):
+                Qi = Q[t * rows_per: (t + 1) * rows_per]
+                c2 = float(e[t] @ np.linalg.solve(np.eye(rows_per) - Qi @ Qi.T, e[t]))
+                stats.setdefault(i, c2)
+                if c2 > best:
+                    best, bj = c2, i
+            if best <= threshold or len(live) - 1 < need:
+                break
+            found.append(bj)
+            stats[bj] = best
+            live.remove(bj)
+        return found, stats
+
+    out_j, stats = detect(res.jac, res.fun)
+    outliers = [{"row": row_of[fit[j]], "chi2": stats[j]} for j in sorted(out_j)]
     excluded = []
-    if reject_outliers and out_idx:
-        keep = [k for k in fit if k not in set(out_idx)]
-        say(f"{len(out_idx)} outlier poses excluded; fitting again")
-        starts_keep = [pr.starts[fit.index(k)] for k in keep]
-        fit = keep
+    if reject_outliers and out_j:
+        excluded = sorted(row_of[fit[j]] for j in out_j)
+        say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again")
+        starts_keep = [pr.starts[i] for i in range(len(fit)) if i not in set(out_j)]
+        fit = [k for i, k in enumerate(fit) if i not in set(out_j)]
         fine, res, pr = stage("fine (outliers excluded)", fine, sel.labels, fit, starts_keep)
-        excluded = [row_of[k] for k in out_idx]
 
     # -- uncertainty
     J = res.jac
@@ -1169,6 +1195,8 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
     position = T.ndim == 2
     if (position and T.shape[1:] != (3,)) or (not position and T.shape[1:] != (4, 4)):
         raise SpecError(f"target_poses must have shape (N, 4, 4) or (N, 3), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise SpecError("target_poses must be finite")
     po = bool(position)
     w = _weights(noise["position"], noise["orientation"], po) if weights is None else np.asarray(weights, float)[_rows(po)]
     offsets = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
@@ -1191,15 +1219,20 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
                     key = x.tobytes()
                     if key not in cache:
                         cache.clear()
+                        if not np.all(np.isfinite(x)) or np.max(np.abs(x - a_home)) > COMPENSATION_RANGE:
+                            raise SingularError("the solver left the workspace")
                         cache[key] = parallel_fk(inst, x, start=start, errors=names)
                     return cache[key]
 
                 def fun(x, st=st):
                     try:
                         c = cfg_at(x)
-                    except SingularError:
+                    except SymcalError:
                         return np.full(rows.stop, FAILED_RESIDUAL)
-                    return _pose_difference(_predicted(c, st), p_t, R_t)[rows] * w
+                    T_pred = _predicted(c, st)
+                    if not np.all(np.isfinite(T_pred)):
+                        return np.full(rows.stop, FAILED_RESIDUAL)
+                    return _pose_difference(T_pred, p_t, R_t)[rows] * w
 
                 def jac(x, st=st):
                     c = cfg_at(x)
@@ -1212,7 +1245,7 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
             resid[k] = _pose_difference(_predicted(c, state), p_t, R_t)
             out[k] = a - a_home + inst.home_readings
             ok[k] = True
-        except SingularError:
+        except SymcalError:
             continue
     if return_info:
         return out, {"residual": resid, "ok": ok}

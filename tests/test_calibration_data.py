@@ -1,0 +1,283 @@
+"""Calibration from measurement files: CSV format and errors, simulate -> calibrate -> compensate
+round trips, outliers and failed closures, calibration.json, the CLI."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from symcal import calibration as C
+from symcal.cli import main
+from symcal.errors import DataError
+from symcal.geometry import build_instance
+from symcal.mechanisms import catalog_mechanism
+from symcal.measurements import Measurements, format_measurements, read_measurements
+from symcal.sampling import sample_configurations
+
+NOISE_P, NOISE_O = 1e-5, 2e-6
+# Targets of the round trips: built-in mechanisms (random instances).  Given-geometry example specs
+# (branch `machine`) are added here by path; the poses are enough for the combined minimal set.
+TARGETS = {"3-RPS": (60, 120), "3-PRS": (60, 120), "6-UPS": (100, 120)}  # poses: full pose, position only
+
+
+# --------------------------------------------------------------------------------------
+# the CSV reader
+# --------------------------------------------------------------------------------------
+
+GOOD = "# comment\nq1,q2,q3,x,y,z,qw,qx,qy,qz,temp\n" \
+       "0.1,0.2,0.3,1,2,3,1,0,0,0,20\n" \
+       "0.2,0.2,0.3,1,2,3,0,1,0,0,21\n"
+
+
+def read(text, **kw):
+    return read_measurements(io.StringIO(text), n_actuated=3, source="d.csv", **kw)
+
+
+def test_reader_good_file():
+    m = read(GOOD)
+    assert m.n_poses == 2 and not m.position_only and m.rows == (3, 4)
+    assert m.notes == ("ignored column: temp",)
+    assert read(GOOD, position_only=True).position_only
+    mm = read(GOOD, length_unit="mm", prismatic=[True, False, False])
+    assert np.allclose(mm.positions[0], [1e-3, 2e-3, 3e-3]) and np.isclose(mm.readings[0, 0], 1e-4)
+    assert mm.readings[0, 1] == 0.2  # a revolute reading stays in radians
+
+
+@pytest.mark.parametrize(
+    "text, where, what",
+    [
+        ("q1,q2,x,y,z\n1,2,3,4,5\n", "row 1, column q3", "missing column"),
+        ("q1,q2,q3,x,y,z\n1,2,nan,4,5,6\n", "row 2, column q3", "not a finite number"),
+        ("q1,q2,q3,x,y,z\n1,2,abc,4,5,6\n", "row 2, column q3", "not a number"),
+        ("q1,q2,q3,x,y,z,qw,qx,qy,qz\n1,2,3,4,5,6,1,0.1,0,0\n", "row 2, column qw..qz", "not unit"),
+        ("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n#c\n1,2,3,4,5,7\n", "row 4, column q1..q3", "duplicated pose: the same readings as row 2"),
+        ("q1,q2,q3,x,y,z,qw\n1,2,3,4,5,6,1\n", "row 1, column qx", "all four columns"),
+        ("q1,q2,q3,x,y,z\n", "d.csv", "no data rows"),
+        ("q1,q2,q3,x,y,z\n1,2,3\n", "row 2", "fields"),
+    ],
+)
+def test_reader_errors(text, where, what):
+    with pytest.raises(DataError) as exc:
+        read(text)
+    msg = str(exc.value)
+    assert msg.startswith("d.csv") and where in msg and what in msg and "\n" not in msg
+
+
+def test_format_reads_back():
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(5, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    m = Measurements(rng.normal(size=(5, 3)), rng.normal(size=(5, 3)), q, "x")
+    back = read(format_measurements(m, ["hello"]))
+    assert np.array_equal(back.readings, m.readings) and np.array_equal(back.positions, m.positions)
+    assert np.array_equal(back.quaternions, m.quaternions)
+
+
+# --------------------------------------------------------------------------------------
+# round trips: simulate -> CSV -> calibrate -> compensate through the true machine
+# --------------------------------------------------------------------------------------
+
+def _round_trip(name, position_only, tmp_path_factory):
+    mech = catalog_mechanism(name)
+    inst = build_instance(mech, seed=0)
+    n = TARGETS[name][1 if position_only else 0]
+    data, truth = C.simulate_measurements(mech, n, seed=0, noise_position=NOISE_P, noise_orientation=NOISE_O,
+                                          position_only=position_only, instance=inst)
+    path = tmp_path_factory.mktemp("rt") / "data.csv"
+    path.write_text(format_measurements(data), encoding="utf-8")
+    back = read_measurements(path, inst.n_measured)
+    cal = C.calibrate_measurements(mech, back, NOISE_P, NOISE_O, instance=inst)
+    return mech, inst, truth, cal
+
+
+@pytest.fixture(scope="module")
+def trips(tmp_path_factory):
+    cache = {}
+
+    def get(name, position_only):
+        key = (name, position_only)
+        if key not in cache:
+            cache[key] = _round_trip(name, position_only, tmp_path_factory)
+        return cache[key]
+
+    return get
+
+
+@pytest.mark.parametrize("position_only", [False, True], ids=["full", "position"])
+@pytest.mark.parametrize("name", list(TARGETS))
+def test_round_trip_heldout(trips, name, position_only):
+    mech, inst, truth, cal = trips(name, position_only)
+    m = cal.metrics
+    print(f"{name} {'position' if position_only else 'full'}: {m['parameters']} parameters, held-out position rms "
+          f"{m['position_rms_before']:.3g} -> {m['position_rms_after']:.3g} m, orientation "
+          f"{m['orientation_rms_before']} -> {m['orientation_rms_after']}")
+    assert m["held_out_poses"] >= 5 and not cal.poses["skipped"]
+    assert m["position_rms_after"] <= 3 * NOISE_P
+    assert m["position_rms_before"] >= 10 * m["position_rms_after"]
+    if position_only:
+        assert m["orientation_rms_after"] is None
+    else:
+        assert m["orientation_rms_after"] <= 3 * NOISE_O
+        assert m["orientation_rms_before"] >= 10 * m["orientation_rms_after"]
+    assert np.isfinite(m["condition_number"]) and 0.5 < m["chi2_reduced"] < 2.0
+    assert all(p["std"] > 0 and np.isfinite(p["std"]) for p in cal.parameters)
+
+
+@pytest.mark.parametrize("name", list(TARGETS))
+def test_round_trip_compensation(trips, name):
+    """Compensated targets (new poses of the true machine, measurement frame) put through the true machine."""
+    mech, inst, truth, cal = trips(name, False)
+    ts = C.truth_state(json.loads(json.dumps(truth)), inst)
+    S = sample_configurations(inst, 10, seed=99)
+    qs = [[s[k] for s in S] for k in range(10)]
+    targets, cfgs = C.measured_poses(inst, np.array([inst.measured_values(q) for q in qs]), ts, starts=qs)
+    keep = [k for k, c in enumerate(cfgs) if c is not None]  # poses the true machine closes at
+    assert len(keep) >= 6
+    qs, targets = [qs[k] for k in keep], targets[keep]
+    readings = C.compensate(inst, json.loads(json.dumps(cal.to_json())), targets)
+    assert np.all(np.isfinite(readings))
+    reached, _ = C.measured_poses(inst, inst.measured_from_readings(readings), ts, starts=qs)
+    dp = np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)
+    do = np.array([np.linalg.norm(C.rotation_vector(reached[k, :3, :3] @ targets[k, :3, :3].T)) for k in range(len(qs))])
+    # uncompensated: the nominal readings of the target configurations
+    raw, _ = C.measured_poses(inst, np.array([inst.measured_values(q) for q in qs]),
+                              C.MachineState(ts.errors, ts.frame, ts.probe), starts=qs)
+    nominal, _ = C.measured_poses(inst, np.array([inst.measured_values(q) for q in qs]),
+                                  C.MachineState([{} for _ in inst.limbs], ts.frame, ts.probe), starts=qs)
+    before = np.sqrt(np.mean(np.sum((raw[:, :3, 3] - nominal[:, :3, 3]) ** 2, axis=1)))
+    rp, ro = np.sqrt(np.mean(dp ** 2)), np.sqrt(np.mean(do ** 2))
+    print(f"{name}: compensated targets reached with rms {rp:.3g} m, {ro:.3g} rad (machine errors {before:.3g} m)")
+    assert rp <= 3 * NOISE_P and ro <= 3 * NOISE_O
+    assert before >= 10 * rp
+
+
+def test_compensation_position_targets(trips):
+    mech, inst, truth, cal = trips("3-RPS", True)
+    ts = C.truth_state(truth, inst)
+    S = sample_configurations(inst, 5, seed=98)
+    qs = [[s[k] for s in S] for k in range(5)]
+    targets, _ = C.measured_poses(inst, np.array([inst.measured_values(q) for q in qs]), ts, starts=qs)
+    readings, info = C.compensate(inst, cal, targets[:, :3, 3], return_info=True)
+    assert info["ok"].all()
+    reached, _ = C.measured_poses(inst, inst.measured_from_readings(readings), ts, starts=qs)
+    assert np.sqrt(np.mean(np.sum((reached[:, :3, 3] - targets[:, :3, 3]) ** 2, axis=1))) <= 3 * NOISE_P
+
+
+# --------------------------------------------------------------------------------------
+# the combined model, outliers, failed closures, too few poses
+# --------------------------------------------------------------------------------------
+
+def test_combined_minimal_set_is_full_rank_and_gauge_free(trips):
+    mech, inst, truth, cal = trips("3-RPS", False)
+    names = {p["name"] for p in cal.parameters}
+    # the frame and the probe are kept whole; six base-side and six platform-side combinations are dropped
+    assert all(v is not None for v in cal.frame_std) and all(v is not None for v in cal.probe_std)
+    assert cal.metrics["parameters"] == len(names) + 12
+    assert cal.metrics["condition_number"] < 1e6
+    assert not names & set(cal.dropped)
+
+
+def test_outlier_flagged_and_excluded_on_request():
+    mech = catalog_mechanism("3-PRS")
+    inst = build_instance(mech, seed=0)
+    data, _ = C.simulate_measurements(mech, 40, seed=2, instance=inst)
+    pos = data.positions.copy()
+    pos[5] += [5e-4, 0, 0]  # a 0.5 mm blunder (50 sigma) on the sixth row
+    bad = Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+    cal = C.calibrate_measurements(mech, bad, validation_fraction=0.0, instance=inst)
+    assert [o["row"] for o in cal.metrics["outliers"]] == [6] and cal.poses["excluded"] == []
+    cal2 = C.calibrate_measurements(mech, bad, validation_fraction=0.0, instance=inst, reject_outliers=True)
+    assert cal2.poses["excluded"] == [6]
+    assert cal2.metrics["fit_position_rms_after"] < cal.metrics["fit_position_rms_after"] / 3
+    robust = C.calibrate_measurements(mech, bad, validation_fraction=0.0, instance=inst, loss="soft_l1")
+    assert robust.metrics["loss"] == "soft_l1"
+
+
+def test_pose_whose_closure_fails_is_skipped():
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=0)
+    data, _ = C.simulate_measurements(mech, 30, seed=0, instance=inst)
+    r = data.readings.copy()
+    r[3] = [50.0, -40.0, 30.0]  # far outside the workspace: the closure fails
+    cal = C.calibrate_measurements(mech, Measurements(r, data.positions, data.quaternions, "x.csv", data.rows),
+                                   instance=inst)
+    assert cal.poses["skipped"] == [4]
+    assert cal.metrics["position_rms_after"] <= 3 * NOISE_P
+
+
+def test_too_few_poses_says_how_many():
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=0)
+    data, _ = C.simulate_measurements(mech, 6, seed=0, instance=inst)
+    with pytest.raises(DataError) as exc:
+        C.calibrate_measurements(mech, data, validation_fraction=0.0, instance=inst)
+    msg = str(exc.value)
+    assert "6 usable poses for 39 parameters" in msg and "at least 8 poses are needed" in msg
+
+
+def test_calibration_json_keys_and_determinism(trips):
+    mech, inst, truth, cal = trips("3-PRS", False)
+    d = cal.to_json()
+    for key in ("format", "symcal_version", "spec", "data", "units", "position_only", "noise", "parameters", "errors",
+                "measurement_frame", "probe", "metrics", "regrouping_note", "regrouping", "dropped",
+                "singular_values", "convergence"):
+        assert key in d
+    assert d["spec"]["name"] == "3-PRS" and d["spec"]["hash"].startswith("sha256:")
+    p = d["parameters"][0]
+    assert set(p) == {"name", "limb", "parameter", "value", "std", "unit"} and p["name"] == f"{p['limb']}.{p['parameter']}"
+    assert set(d["errors"]) == {"L1", "L2", "L3"}
+    assert np.array(d["measurement_frame"]["matrix"]).shape == (4, 4) and np.array(d["probe"]["matrix"]).shape == (4, 4)
+    for k in ("position_rms_before", "position_rms_after", "condition_number", "strongly_correlated", "outliers"):
+        assert k in d["metrics"]
+    again = C.calibrate_measurements(mech, _reread(cal, inst), NOISE_P, NOISE_O, instance=inst)
+    assert json.dumps(again.to_json()) == json.dumps(_with_source(d, again.source))
+
+
+def _reread(cal, inst):
+    # the same data again (the round trip wrote and read a CSV; recreate it the same way)
+    mech = catalog_mechanism(cal.spec)
+    data, _ = C.simulate_measurements(mech, TARGETS[cal.spec][0], seed=0, instance=inst)
+    return read_measurements(io.StringIO(format_measurements(data)), inst.n_measured, source=cal.source)
+
+
+def _with_source(d, source):
+    d = json.loads(json.dumps(d))
+    d["data"]["source"] = source
+    return d
+
+
+# --------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------
+
+def test_cli_simulate_calibrate(tmp_path, capsys):
+    data, truth, out = tmp_path / "d.csv", tmp_path / "t.json", tmp_path / "c.json"
+    assert main(["simulate", "3-PRS", "--poses", "30", "--position-only", "-o", str(data), "--truth", str(truth)]) == 0
+    text = data.read_text()
+    assert text.startswith("#") and "q1,q2,q3,x,y,z\n" in text and "qw" not in text.split("\n")[3]
+    assert main(["calibrate", "3-PRS", "--data", str(data), "-o", str(out)]) == 0
+    summary = capsys.readouterr().out
+    assert "held-out position rms" in summary and "orientation rms" not in summary and "n/a" not in summary
+    assert "L1." in summary  # identified values are printed
+    d = json.loads(out.read_text())
+    assert d["position_only"] and d["metrics"]["orientation_rms_after"] is None
+
+
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--data", "missing.csv"], "missing.csv: data file does not exist"),
+        (["--data", "{dir}"], "not a regular file"),
+        (["--data", "{bad}"], "row 3, column x: not a number"),
+        (["--data", "{bad}", "-o", "{bad}"], "refusing to overwrite the input"),
+        (["--data", "{bad}", "--simulate"], "not both"),
+    ],
+)
+def test_cli_bad_data(tmp_path, capsys, args, text):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n1,2,4,oops,5,6\n")
+    args = [a.format(dir=tmp_path, bad=bad) for a in args]
+    assert main(["calibrate", "3-RPS", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and text in err and "Traceback" not in err
