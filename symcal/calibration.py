@@ -984,7 +984,8 @@ def calibrate_measurements(
         st, res, prob = _fit(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx],
                              anchor, labels, w, position_only, loss=loss, starts=starts, tol=tol,
                              max_nfev=max_nfev)
-        conv.append({"step": name, "parameters": len(labels), "evaluations": int(res.nfev),
+        conv.append({"step": name, "iteration": len(conv) + 1, "rms_weighted": float(np.sqrt(2 * res.cost / res.fun.size)),
+                     "parameters": len(labels), "evaluations": int(res.nfev),
                      "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
                      "rms_weighted_after": float(np.sqrt(2 * res.cost / res.fun.size)), "status": int(res.status)})
         return st, res, prob
