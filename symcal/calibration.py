@@ -603,20 +603,54 @@ def errors_from_json(d: dict, inst: Instance) -> list:
 def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -> tuple:
     """Poses in the tracker frame of measured joint values (N, f) under ``state``.
 
-    Returns ``(poses (N, 4, 4) with NaN for failed closures, configurations (None if failed))``.
+    ``starts`` (optional): configurations closed at the same joint values without errors
+    (:func:`close_with_errors`).  Returns ``(poses (N, 4, 4) with NaN for failed closures,
+    configurations (None if failed))``.
     """
     names = state.names()
     T = np.full((len(measured), 4, 4), np.nan)
     cfgs = []
     for k, a in enumerate(measured):
         try:
-            c = parallel_fk(inst, a, start=None if starts is None else starts[k], errors=names)
+            st = None if starts is None else starts[k]
+            c = parallel_fk(inst, a, start=st, errors=names) if st is None else close_with_errors(inst, a, st, names)
         except SingularError:
             cfgs.append(None)
             continue
         cfgs.append(c)
         T[k] = _predicted(c, state)
     return T, cfgs
+
+
+def close_with_errors(inst: Instance, actuated, start, errors, max_halvings: int = 4):
+    """The closure at ``actuated`` under ``errors`` (by Parameter name), from a configuration
+    ``start`` closed at the same actuated values under *no* errors: directly, else by
+    continuation in the size of the errors (``t errors``, t from 0 to 1, the step halved on failure).
+
+    Raises
+    ------
+    SingularError
+        If even the smallest step fails.
+    """
+    try:
+        return parallel_fk(inst, actuated, start=start, errors=errors)
+    except SingularError:
+        pass
+    t, h, q = 0.0, 0.25, start
+    cfg = None
+    while t < 1.0:
+        step = min(h, 1.0 - t)
+        scaled = [{k: (t + step) * v for k, v in e.items()} for e in errors]
+        try:
+            cfg = parallel_fk(inst, actuated, start=q, errors=scaled)
+        except SingularError:
+            h = step / 2
+            if h < 0.25 / 2 ** max_halvings:
+                # last resort: continue in the actuated values from home, under the full errors
+                return parallel_fk(inst, actuated, errors=errors)
+            continue
+        q, t = list(cfg.q), t + step
+    return cfg
 
 
 def nominal_closures(inst: Instance, measured, errors=None, progress=None) -> list:
@@ -698,7 +732,7 @@ def simulate_measurements(
     for k in range(S[0].shape[0]):
         q = [s[k] for s in S]
         try:  # the true machine must reach the commanded readings (near-singular ones are dropped)
-            c = parallel_fk(inst, inst.measured_values(q), start=q, errors=truth_state.names())
+            c = close_with_errors(inst, inst.measured_values(q), q, truth_state.names())
         except SingularError:
             continue
         confs.append(q)
@@ -1210,7 +1244,8 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
     for k in range(len(T)):
         p_t = T[k] if position else T[k][:3, 3]
         R_t = None if position else T[k][:3, :3]
-        a, start = a_home.copy(), None
+        a = a_home.copy()
+        last = {"cfg": None}  # the last closed configuration: the next closure continues from it
         try:
             for st in (nominal, state):
                 names = st.names()
@@ -1219,10 +1254,18 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
                 def cfg_at(x, st=st, names=names, cache=cache):
                     key = x.tobytes()
                     if key not in cache:
-                        cache.clear()
                         if not np.all(np.isfinite(x)) or np.max(np.abs(x - a_home)) > COMPENSATION_RANGE:
                             raise SingularError("the solver left the workspace")
-                        cache[key] = parallel_fk(inst, x, start=start, errors=names)
+                        c = None
+                        if last["cfg"] is not None:
+                            try:
+                                c = parallel_fk(inst, x, start=list(last["cfg"].q), errors=names)
+                            except SingularError:
+                                c = None
+                        if c is None:
+                            c = close_with_errors(inst, x, list(parallel_fk(inst, x).q), names)
+                        cache.clear()
+                        cache[key] = last["cfg"] = c
                     return cache[key]
 
                 def fun(x, st=st):
@@ -1241,8 +1284,8 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
 
                 res = least_squares(fun, a, jac=jac, method="trf", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=50)
                 a = res.x
-                start = list(cfg_at(a).q)
-            c = parallel_fk(inst, a, start=start, errors=state.names())
+                cfg_at(a)
+            c = parallel_fk(inst, a, start=list(last["cfg"].q), errors=state.names())
             resid[k] = _pose_difference(_predicted(c, state), p_t, R_t)
             out[k] = a - a_home + inst.home_readings
             ok[k] = True
@@ -1489,7 +1532,7 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters",
 ]

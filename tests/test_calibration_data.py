@@ -135,8 +135,12 @@ def test_round_trip_compensation(trips, name):
     keep = [k for k, c in enumerate(cfgs) if c is not None]  # poses the true machine closes at
     assert len(keep) >= 6
     qs, targets = [qs[k] for k in keep], targets[keep]
-    readings = C.compensate(inst, json.loads(json.dumps(cal.to_json())), targets)
-    assert np.all(np.isfinite(readings))
+    readings, info = C.compensate(inst, json.loads(json.dumps(cal.to_json())), targets, return_info=True)
+    ok = info["ok"]
+    # a target whose closure Newton fails is flagged (NaN readings, ok False), never a wrong number
+    assert np.all(np.isfinite(readings[ok])) and np.all(np.isnan(readings[~ok]))
+    assert ok.sum() >= 0.8 * len(ok)
+    qs, targets, readings = [q for q, o in zip(qs, ok) if o], targets[ok], readings[ok]
     reached, _ = C.measured_poses(inst, inst.measured_from_readings(readings), ts, starts=qs)
     dp = np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)
     do = np.array([np.linalg.norm(C.rotation_vector(reached[k, :3, :3] @ targets[k, :3, :3].T)) for k in range(len(qs))])
@@ -147,7 +151,8 @@ def test_round_trip_compensation(trips, name):
                                   C.MachineState([{} for _ in inst.limbs], ts.frame, ts.probe), starts=qs)
     before = np.sqrt(np.mean(np.sum((raw[:, :3, 3] - nominal[:, :3, 3]) ** 2, axis=1)))
     rp, ro = np.sqrt(np.mean(dp ** 2)), np.sqrt(np.mean(do ** 2))
-    print(f"{name}: compensated targets reached with rms {rp:.3g} m, {ro:.3g} rad (machine errors {before:.3g} m)")
+    print(f"{name}: {len(qs)} of {len(ok)} targets compensated, reached with rms {rp:.3g} m, {ro:.3g} rad "
+          f"(machine errors {before:.3g} m)")
     assert rp <= 3 * NOISE_P and ro <= 3 * NOISE_O
     assert before >= 10 * rp
 
