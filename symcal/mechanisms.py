@@ -28,6 +28,8 @@ class Mechanism:
 
     name: str
     limbs: tuple
+    #: Nominal probe/target point in platform coordinates (spec key ``target``), or None.
+    target: tuple | None = None
 
     @classmethod
     def define(cls, name: str, limbs, *, source: str = "") -> "Mechanism":

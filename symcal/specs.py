@@ -50,6 +50,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import dataclasses
+import math
 import os
 import re
 import tomllib
@@ -62,7 +64,7 @@ from .mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catal
 
 __all__ = ["load_spec", "parse_spec", "resolve", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
 
-TOP_KEYS = ("name", "limbs")
+TOP_KEYS = ("name", "limbs", "target")
 LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name")
 MAX_NAME = 64
 MAX_COPIES = 12
@@ -264,9 +266,24 @@ def _build(data: dict, source: str) -> Mechanism:
         k = len(limbs) + 1
         limbs += [limb.renamed(f"L{k + c}:{limb.name}") for c in range(copies)]
     try:
-        return Mechanism.define(name, limbs)
+        mech = Mechanism.define(name, limbs)
     except SpecError as e:
         raise _error(source, "limbs", str(e), type(e)) from e
+    return _with_target(mech, data, source)
+
+
+# --- calibration: the nominal probe/target point (optional top-level key) -------------------------
+def _with_target(mech: Mechanism, data: dict, source: str) -> Mechanism:
+    """``target = [x, y, z]``: the nominal probe/target point in platform coordinates (metres)."""
+    if "target" not in data:
+        return mech
+    t = data["target"]
+    if not isinstance(t, list) or len(t) != 3:
+        raise _error(source, "target", f"expected [x, y, z] (the probe point in platform coordinates), got {_describe(t)}")
+    vals = [_check_number(source, f"target[{k + 1}]", v) for k, v in enumerate(t)]
+    if any(not math.isfinite(float(v)) or abs(float(v)) > 1e3 for v in vals):
+        raise _error(source, "target", "coordinates must be finite and at most 1000 m in magnitude")
+    return dataclasses.replace(mech, target=tuple(float(v) for v in vals))
 
 
 def _limb(table, source: str, where: str) -> tuple[Limb, int]:

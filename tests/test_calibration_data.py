@@ -286,3 +286,18 @@ def test_cli_bad_data(tmp_path, capsys, args, text):
     assert main(["calibrate", "3-RPS", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and text in err and "Traceback" not in err
+
+
+def test_spec_target_is_the_nominal_probe_point():
+    from symcal.errors import SpecError
+    from symcal.specs import parse_spec
+
+    text = 'name = "t"\ntarget = [0.01, 0.0, 0.05]\n[[limbs]]\ncatalog = "RPS"\ncopies = 3\n'
+    mech = parse_spec(text)
+    assert mech.target == (0.01, 0.0, 0.05)
+    assert np.array_equal(C.nominal_target(mech), [0.01, 0.0, 0.05])
+    assert np.array_equal(C.nominal_target(catalog_mechanism("3-RPS")), [0.0, 0.0, 0.0])
+    for bad in ("[1, 2]", '[1, "a", 2]', "[1e9, 0, 0]"):
+        with pytest.raises(SpecError) as exc:
+            parse_spec(text.replace("[0.01, 0.0, 0.05]", bad))
+        assert "target" in str(exc.value) and "\n" not in str(exc.value)
