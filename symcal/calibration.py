@@ -66,8 +66,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import DataError, GeometryError, SingularError, SpecError, SymcalError
-from .geometry import FLOAT, Instance, build_instance, inverse_transform, limb_frames, rotation_from_vector
+from .errors import DataError, SingularError, SpecError, SymcalError
+from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import parallel_fk
 from .mechanisms import Mechanism
@@ -1011,7 +1011,6 @@ def calibrate_measurements(
                         f"add poses that move every actuated joint")
 
     conv = []
-    meas_fit = (measured[fit], data.positions[fit], None if rotations is None else rotations[fit])
 
     def stage(name, anchor, labels, idx, starts=None, tol=None, max_nfev=None):
         say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")

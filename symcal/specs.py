@@ -48,9 +48,8 @@ True
 
 from __future__ import annotations
 
-import difflib
-import math
 import dataclasses
+import difflib
 import math
 import os
 import re
