@@ -59,7 +59,8 @@ def test_result_json_and_summary(results):
 def test_eq18_is_worse_conditioned(results, rps_eq18):
     m = results["3-RPS"]
     assert rps_eq18.n_parameters == 45 + 12 and m.n_parameters == 39
-    print(f"condition number 3-RPS: minimal (39) {m.condition_number:.3g}, eq18 (45) {rps_eq18.condition_number:.3g}")
+    print(f"condition number 3-RPS: minimal ({m.n_parameters}) {m.condition_number:.3g}, "
+          f"eq18 + frame + probe ({rps_eq18.n_parameters}) {rps_eq18.condition_number:.3g}")
     assert rps_eq18.condition_number > 1e3 * m.condition_number
 
 
