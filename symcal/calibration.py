@@ -1114,8 +1114,12 @@ def calibrate_measurements(
     # -- held-out rms, before (registration only) and after
     say(f"validation on {len(held)} held-out poses")
 
-    def diffs(state, idx):
-        T, cc = measured_poses(inst, measured[idx], state, starts=[list(cfgs[k].q) for k in idx])
+    def diffs(state, idx, closed=None):
+        if closed is not None:  # configurations already closed under this state's machine
+            cc = closed
+            T = np.array([_predicted(c, state) for c in cc]).reshape(-1, 4, 4)
+        else:
+            T, cc = measured_poses(inst, measured[idx], state, starts=[list(cfgs[k].q) for k in idx])
         out, failed = [], []
         for j, k in enumerate(idx):
             if cc[j] is None:
@@ -1124,10 +1128,13 @@ def calibrate_measurements(
             out.append(_pose_difference(T[j], data.positions[k], None if rotations is None else rotations[k]))
         return np.array(out).reshape(-1, 6), failed
 
-    hb, fb = diffs(reg, held)
+    # "before" is the nominal machine: its closures are the nominal ones; "after" on the fitted poses: the
+    # closures of the final fit
+    hb, fb = diffs(reg, held, [cfgs[k] for k in held])
     ha, fa = diffs(fine, held)
-    fb_, _ = diffs(reg, fit)
-    fa_, _ = diffs(fine, fit)
+    fb_, _ = diffs(reg, fit, [cfgs[k] for k in fit])
+    final_cfgs = pr.configs(res.x)
+    fa_, _ = diffs(fine, fit, final_cfgs) if all(c is not None for c in final_cfgs) else diffs(fine, fit)
     P, O = slice(0, 3), slice(3, 6)
     metrics = {
         "held_out_poses": len(held),
