@@ -39,6 +39,8 @@ class Mechanism:
     limbs: tuple
     geometry: object = field(default=None, compare=False, repr=False)
     origin: str = field(default="", compare=False)
+    #: Nominal probe/target point in platform coordinates (spec key ``target``), or None.
+    target: tuple | None = field(default=None, compare=False)
 
     @classmethod
     def define(cls, name: str, limbs, *, source: str = "", origin: str = "") -> "Mechanism":

@@ -55,6 +55,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import os
@@ -73,7 +74,7 @@ from .mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catal
 
 __all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
 
-TOP_KEYS = ("name", "limbs", "platform")
+TOP_KEYS = ("name", "limbs", "platform", "target")
 LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name",
              "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length", "crank_joints")
 MAX_NAME = 64
@@ -284,7 +285,21 @@ def _build(data: dict, source: str) -> Mechanism:
         mech = Mechanism.define(name, limbs, origin=source)
     except SpecError as e:
         raise _error(source, "limbs", str(e), type(e)) from e
-    return attach_geometry(mech, data, source)
+    return _with_target(attach_geometry(mech, data, source), data, source)
+
+
+# --- calibration: the nominal probe/target point (optional top-level key) -------------------------
+def _with_target(mech: Mechanism, data: dict, source: str) -> Mechanism:
+    """``target = [x, y, z]``: the nominal probe/target point in platform coordinates (metres)."""
+    if "target" not in data:
+        return mech
+    t = data["target"]
+    if not isinstance(t, list) or len(t) != 3:
+        raise _error(source, "target", f"expected [x, y, z] (the probe point in platform coordinates), got {_describe(t)}")
+    vals = [_check_number(source, f"target[{k + 1}]", v) for k, v in enumerate(t)]
+    if any(not math.isfinite(float(v)) or abs(float(v)) > 1e3 for v in vals):
+        raise _error(source, "target", "coordinates must be finite and at most 1000 m in magnitude")
+    return dataclasses.replace(mech, target=tuple(float(v) for v in vals))
 
 
 def _limb(table, source: str, where: str) -> tuple[Limb, int]:

@@ -635,9 +635,10 @@ def test_calibrate_counts_are_bounded(tmp_path):
 
 
 def test_cli_config_bounds_match_the_library():
-    from symcal import cli, rank
+    from symcal import calibration, cli, rank
 
     assert (cli.MIN_CONFIGS, cli.MAX_CONFIGS) == (rank.MIN_CONFIGS, rank.MAX_CONFIGS)
+    assert (cli.MAX_POSES, cli.MAX_VALIDATION) == (calibration.MAX_POSES, calibration.MAX_VALIDATION)
 
 
 # ---- 8. README ------------------------------------------------------------------------
