@@ -27,7 +27,7 @@ from symcal.geometry import build_instance
 from symcal.sampling import sample_configurations
 from symcal.mechanisms import catalog_mechanism
 from symcal.parameters import Parameter
-from symcal.specs import parse_spec
+from symcal.specs import load_spec, parse_spec
 
 MECHANISMS = ["3-RPS", "3-UPS&UP"]
 SEED = 0
@@ -259,6 +259,8 @@ from symcal.kinematics import inverse_kinematics as symcal_inverse_kinematics  #
 from symcal.rank import true_rank  # noqa: E402
 
 FAMILIES = ["6-UPS", "3-RPS", "3-PRS", "6-PUS"]
+#: The example specs of real machines (given geometry, issue 10) of each family.
+GIVEN = {"6-UPS": "hexapod_ups.toml", "3-RPS": "tripod_rps.toml", "3-PRS": "tripod_prs.toml", "6-PUS": "hexapod_pus.toml"}
 TOL = 1e-10
 
 
@@ -271,12 +273,19 @@ def machine_modules(tmp_path_factory):
 
     def get(name: str, kind: str):
         if (name, kind) not in cache:
-            mech = mechanism(name)
-            if name not in ranks:
-                ranks[name] = true_rank(mech, seed=SEED)
-            tr = ranks[name]
-            inst = tr.instance if kind == "random" else per_copy_instance(mech)
-            src = render_module(mech, seed=SEED, source=f"test:{name}", rank=replace(tr, instance=inst))
+            if kind == "given":  # a real machine's geometry from its spec: the module is emitted as the CLI does
+                mech = load_spec(ROOT / "examples" / GIVEN[name])
+                tr = true_rank(mech, seed=SEED)
+                assert tr.instance.to_json()["instance"]["geometry"] == "given"
+                inst = tr.instance
+                src = render_module(mech, seed=SEED, source=f"test:{GIVEN[name]}")
+            else:
+                mech = mechanism(name)
+                if name not in ranks:
+                    ranks[name] = true_rank(mech, seed=SEED)
+                tr = ranks[name]
+                inst = tr.instance if kind == "random" else per_copy_instance(mech)
+                src = render_module(mech, seed=SEED, source=f"test:{name}", rank=replace(tr, instance=inst))
             stem = re.sub(r"\W", "_", f"{name}_{kind}")
             mod = _load(src, tmp_path_factory.mktemp("machine") / f"{stem}.py")
             cache[name, kind] = inst, sample_configurations(inst, 8, seed=3), src, mod
@@ -297,7 +306,7 @@ def _module_errors(mod, inst, scale, seed):
     return values, per_limb
 
 
-@pytest.mark.parametrize("kind", ["random", "per-copy"])
+@pytest.mark.parametrize("kind", ["random", "per-copy", "given"])
 @pytest.mark.parametrize("name", FAMILIES)
 def test_machine_module_agrees_with_library(machine_modules, name, kind):
     inst, samples, _, mod = machine_modules(name, kind)
