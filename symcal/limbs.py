@@ -109,11 +109,12 @@ def expand_joints(joints: str, max_joints: int = MAX_JOINTS) -> tuple[str, ...]:
     ``max_joints``: :data:`MAX_JOINTS` for a limb, :data:`MAX_SERIAL_JOINTS` for a serial robot)."""
     if not isinstance(joints, str) or not joints:
         raise SpecError(f"joints must be a non-empty string of R, P, U, S, got {joints!r}")
-    if len(joints) > MAX_JOINTS:  # more letters than joints allowed: no need to look further
+    if len(joints) > max_joints:  # more letters than joints allowed: no need to look further
         shown = repr(joints) if len(joints) <= 20 else repr(joints[:20]) + "..."
+        what = "serial robot" if max_joints > MAX_JOINTS else "limb"
         raise SpecError(
-            f"limb {shown} has {len(joints)} letters, so at least {len(joints)} one-DOF joints; "
-            f"at most {MAX_JOINTS} are allowed"
+            f"{what} {shown} has {len(joints)} letters, so at least {len(joints)} one-DOF joints; "
+            f"at most {max_joints} are allowed"
         )
     kinds: list[str] = []
     for pos, letter in enumerate(joints, 1):

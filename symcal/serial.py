@@ -97,15 +97,17 @@ def symcal_rank(robot, params, instance, samples, position_only: bool = False, t
     return {"rank": r, "gap": gap, "columns": len(params), "lost": [p.name for p in sel.dropped]}
 
 
-def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool = False, target=None,
+def analyze_robot(robot, configs: int | None = None, seed: int = 0, position_only: bool = False, target=None,
                   timing: bool = False, progress=None, algorithm: str = "forward") -> dict:
     """The JSON-ready report of a serial robot (``kind == "serial"``).
 
     Parameters
     ----------
     robot : SerialRobot
-    configs : int
-        Sampled configurations of the numeric ranks (both paths).
+    configs : int, optional
+        Sampled configurations of the numeric ranks (both paths); default 40 (at least
+        ``n + 3``, so that 6 rows per configuration can never cap a rank).  Fewer than
+        ``n + 3`` raise :class:`~symcal.errors.SampleSizeError`.
     seed : int
     position_only : bool
         Also the position-only counts (at ``target``, default the tool origin).
@@ -126,6 +128,16 @@ def analyze_robot(robot, configs: int = 40, seed: int = 0, position_only: bool =
     params = tuple(check.certified)
     say("numeric ranks on the URDF geometry")
     inst = robot.instance(seed)
+    # every count has at most 6 (n + 2) columns (the referee's): enough configurations that 6 rows
+    # each can never cap a rank, with one configuration to spare
+    needed = robot.limb.n + 3
+    if configs is None:
+        configs = max(40, needed)
+    elif configs < needed:
+        from .errors import SampleSizeError
+
+        raise SampleSizeError(f"--configs {configs} is too few to measure the rank of a {robot.limb.n}-joint robot: "
+                              f"use at least {needed} (--configs {needed})")
     samples = sample_configurations(inst, configs, seed)
     full = symcal_rank(robot, params, inst, samples)
     complete = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples)  # 5n + 7 columns: a gap to judge
