@@ -186,6 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--no-cse", action="store_true")
+    e.add_argument("--calibration", metavar="JSON",
+                   help="calibration.json of symcal calibrate: also emit the calibrated machine and compensate()")
     _add_common(e)
 
     c = sub.add_parser("calibrate", help="identify machine, measurement frame and probe from measured poses (or --simulate)",
@@ -336,15 +338,41 @@ def _cmd_emit(args, say):
     from .report import analyze_located
     from .specs import resolve
 
-    out = _check_output(args.output, [args.target])
+    out = _check_output(args.output, [args.target] + ([args.calibration] if args.calibration else []))
     target = resolve(args.target)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
+    calibration = spec_hash = None
+    if args.calibration:
+        from .calibration import spec_fingerprint
+
+        calibration = _read_calibration(args.calibration)
+        spec_hash = spec_fingerprint(args.target)
     analyze_located(target)
-    say(f"generating the module for {target.name}")
+    say(f"generating the module for {target.name}" + (f" calibrated by {args.calibration}" if calibration else ""))
     with located(f"{target.origin}: limbs" if target.origin else ""):
-        text = render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target)
+        text = render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target, calibration=calibration,
+                             spec_hash=spec_hash, calibration_source=args.calibration)
     _write(out, text, args.output)
+
+
+def _read_calibration(path):
+    """The parsed calibration.json at ``path``; one-line SpecError on a missing file or bad JSON."""
+    import os
+
+    from .errors import SpecError
+
+    if not os.path.exists(path):
+        raise SpecError(f"{escape_text(path)}: calibration file does not exist")
+    if not os.path.isfile(path):
+        raise SpecError(f"{escape_text(path)}: not a regular file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except UnicodeDecodeError:
+        raise SpecError(f"{escape_text(path)}: not UTF-8 text (expected a calibration.json)") from None
+    except json.JSONDecodeError as exc:
+        raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
 
 
 def _mechanism(target_text):

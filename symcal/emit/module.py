@@ -44,13 +44,14 @@ from ..frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
 from ..geometry import Instance
 from ..kinematics import CLOSED_FORM_PATTERNS, ik_pattern
 from ..mechanisms import Mechanism
-from ..parameters import KINDS, Parameter
+from ..parameters import KINDS, Parameter, all_parameters
 from ..rank import TrueRank, true_rank
 from .environment import python_environment, symcal_version
 
 __all__ = [
     "IDENTIFIER",
     "TEMPLATE",
+    "CalibrationData",
     "Entry",
     "Kernel",
     "LimbData",
@@ -59,6 +60,7 @@ __all__ = [
     "Term",
     "limb_twists",
     "local_limb_twists",
+    "calibration_data",
     "module_record",
     "render_module",
     "runtime_source",
@@ -360,6 +362,42 @@ class ModuleRecord:
     ops: int
     ops_unsimplified: int
     runtime_source: str  # symcal/subproblems.py, embedded verbatim
+    calibration: "CalibrationData | None" = None  # emit --calibration: the calibrated machine, baked as data
+
+
+@dataclass(frozen=True)
+class CalibrationData:
+    """A validated ``calibration.json`` as literals for ``module.py.jinja`` (``repr`` output).
+
+    Attributes
+    ----------
+    spec_literal, spec_hash_literal, source_literal : str
+        The calibrated spec's name and hash, and the calibration file (for the preamble).
+    position_only : bool
+        The calibration had no orientation data (the probe rotation is not identified).
+    noise_position, noise_orientation : str
+        The stated noise (m, rad; float literals): the weights of ``compensate``.
+    errors : tuple of (str, tuple of (str, str))
+        Per limb key (``"L1"``) the identified deviations ``(name literal, value literal)``,
+        by parameter name (``"dtheta1"``), in the order of Eq. (1).
+    slots : tuple of (int, int, int, str, str)
+        ``(limb index, link j, kind index, limb key, name literal)`` of every deviation:
+        where it is added in the link tables of the generated module.
+    measurement_frame, probe : tuple
+        4 rows of 4 float literals: the base frame in tracker coordinates, the probe
+        in platform coordinates.
+    """
+
+    spec_literal: str
+    spec_hash_literal: str
+    source_literal: str
+    position_only: bool
+    noise_position: str
+    noise_orientation: str
+    errors: tuple
+    slots: tuple
+    measurement_frame: tuple
+    probe: tuple
 
 
 class _KernelPrinter(NumPyPrinter):
@@ -458,12 +496,137 @@ def _limb_parameters(li) -> tuple:
     return tuple(out)
 
 
+#: Largest |R R^T - I| and |last row - (0, 0, 0, 1)| of a rigid transform in calibration.json.
+RIGID_TOL = 1e-9
+#: Largest identified deviation accepted from calibration.json (m or rad): beyond it the
+#: MDH+beta model of small deviations is not what was calibrated.
+MAX_DEVIATION = 0.5
+
+
+def _rigid(M, where: str) -> np.ndarray:
+    try:
+        A = np.array(M, dtype=float)
+    except (TypeError, ValueError):
+        raise SpecError(f"{where}: expected a 4x4 matrix of numbers") from None
+    if A.shape != (4, 4) or not np.all(np.isfinite(A)):
+        raise SpecError(f"{where}: expected a finite 4x4 matrix, got shape {A.shape}")
+    R = A[:3, :3]
+    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
+    bottom = float(np.max(np.abs(A[3] - [0.0, 0.0, 0.0, 1.0])))
+    if off > RIGID_TOL or bottom > RIGID_TOL or np.linalg.det(R) <= 0.0:
+        raise SpecError(f"{where}: not a rigid transform (|R R^T - I| = {off:.1e}, last row off by {bottom:.1e}, "
+                        f"det R = {np.linalg.det(R):.3g})")
+    return A
+
+
+def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec_hash: str | None = None,
+                     source: str | None = None) -> CalibrationData:
+    """Validate a ``calibration.json`` dict against the mechanism and return its literals.
+
+    Parameters
+    ----------
+    calibration : dict
+        The parsed ``calibration.json`` (:meth:`symcal.calibration.Calibration.to_json`).
+    mechanism : Mechanism
+        The mechanism the module is generated for; its name must be the calibrated spec's.
+    instance : Instance
+        The numeric instance emitted (limb count, joint counts).
+    spec_hash : str, optional
+        The hash of the spec given to ``emit`` (:func:`symcal.calibration.spec_fingerprint`);
+        when given it must equal the calibration's ``spec.hash``.
+    source : str, optional
+        The calibration file's name, prefixed to every error message.
+
+    Raises
+    ------
+    SpecError
+        One line naming the file and the key: not a symcal calibration, another spec
+        (name or hash), unknown limb keys or parameter names, non-finite or implausibly
+        large deviations (> :data:`MAX_DEVIATION`), a measurement frame or probe that is
+        not a rigid 4x4 transform.
+    """
+    from ..calibration import CALIBRATION_FORMAT
+
+    where = (source or "calibration") + ": "
+    if not isinstance(calibration, dict):
+        raise SpecError(f"{where}expected a JSON object (a calibration.json written by symcal calibrate)")
+    if calibration.get("format") != CALIBRATION_FORMAT:
+        raise SpecError(f"{where}format: not a symcal calibration (expected {CALIBRATION_FORMAT!r}, "
+                        f"got {calibration.get('format')!r})")
+    spec = calibration.get("spec")
+    if not isinstance(spec, dict) or not isinstance(spec.get("name"), str) or not isinstance(spec.get("hash"), str):
+        raise SpecError(f"{where}spec: expected {{\"name\": ..., \"hash\": ...}}")
+    if spec["name"] != mechanism.name:
+        raise SpecError(f"{where}spec.name: the calibration is of {spec['name']!r}, not of {mechanism.name!r}; "
+                        f"refusing to emit another machine's calibration")
+    if spec_hash is not None and spec["hash"] != spec_hash:
+        raise SpecError(f"{where}spec.hash: the spec differs from the one calibrated ({spec['hash']} != {spec_hash}); "
+                        f"refusing: recalibrate with this spec or give the calibrated one")
+    position_only = calibration.get("position_only")
+    if not isinstance(position_only, bool):
+        raise SpecError(f"{where}position_only: expected true or false, got {position_only!r}")
+    noise = calibration.get("noise")
+    if not isinstance(noise, dict):
+        raise SpecError(f"{where}noise: expected {{\"position\": m, \"orientation\": rad}}")
+    for name in ("position", "orientation"):
+        value = noise.get(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+            raise SpecError(f"{where}noise.{name}: expected a finite number >= 0, got {value!r:.40}")
+    errors = calibration.get("errors")
+    if not isinstance(errors, dict):
+        raise SpecError(f"{where}errors: expected an object of limbs (\"L1\": {{\"dtheta1\": value, ...}})")
+    keys = [f"L{i + 1}" for i in range(len(instance.limbs))]
+    unknown = [k for k in errors if k not in keys]
+    if unknown:
+        raise SpecError(f"{where}errors.{unknown[0]!s:.40}: unknown limb key (expected {keys[0]}..{keys[-1]})")
+    literals, slots = [], []
+    for i, (key, li) in enumerate(zip(keys, instance.limbs)):
+        values = errors.get(key, {})
+        if not isinstance(values, dict):
+            raise SpecError(f"{where}errors.{key}: expected an object of parameter names to values")
+        allowed = {p.name: p for p in all_parameters(li.n)}
+        limb = []
+        for name, value in values.items():
+            if name not in allowed:
+                raise SpecError(f"{where}errors.{key}.{name!s:.40}: unknown parameter (limb {key} has "
+                                f"{li.n} joints: dtheta0..dd{li.n + 1})")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise SpecError(f"{where}errors.{key}.{name}: expected a finite number, got {value!r:.40}")
+            if abs(value) > MAX_DEVIATION:
+                raise SpecError(f"{where}errors.{key}.{name}: {value!r} is not a small deviation "
+                                f"(|value| > {MAX_DEVIATION})")
+            limb.append((allowed[name], float(value)))
+        limb.sort(key=lambda pv: pv[0].sort_key)
+        literals.append((key, tuple((_literal(p.name), _literal(v)) for p, v in limb)))
+        slots += [(i, p.index, KINDS.index(p.kind), key, _literal(p.name)) for p, _ in limb]
+    matrices = {}
+    for block in ("measurement_frame", "probe"):
+        value = calibration.get(block)
+        if not isinstance(value, dict) or "matrix" not in value:
+            raise SpecError(f"{where}{block}: expected an object with a 4x4 \"matrix\"")
+        matrices[block] = _matrix_literal(_rigid(value["matrix"], f"{where}{block}.matrix"))
+    return CalibrationData(
+        spec_literal=_literal(spec["name"]),
+        spec_hash_literal=_literal(spec["hash"]),
+        source_literal=_literal(source),
+        position_only=position_only,
+        noise_position=_literal(float(noise["position"])),
+        noise_orientation=_literal(float(noise["orientation"])),
+        errors=tuple(literals),
+        slots=tuple(slots),
+        measurement_frame=matrices["measurement_frame"],
+        probe=matrices["probe"],
+    )
+
+
 def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
-                  rank=None) -> ModuleRecord:
+                  rank=None, calibration=None, spec_hash: str | None = None,
+                  calibration_source: str | None = None) -> ModuleRecord:
     """The typed record of a generated module (see :func:`render_module`).
 
     ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank` result for the
-    same mechanism and seed.
+    same mechanism and seed; ``calibration``, ``spec_hash`` and
+    ``calibration_source`` go to :func:`calibration_data`.
     """
     if not isinstance(mechanism, Mechanism):
         raise SpecError(f"a generated module needs a Mechanism, got {type(mechanism).__name__}")
@@ -549,6 +712,8 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         ops=sum(k.ops for k in kernels),
         ops_unsimplified=sum(k.ops_unsimplified for k in kernels),
         runtime_source=runtime_source(),
+        calibration=None if calibration is None else calibration_data(
+            calibration, mechanism, inst, spec_hash=spec_hash, source=calibration_source),
     )
 
 
@@ -559,7 +724,8 @@ def runtime_source() -> str:
 
 
 def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
-                  rank=None) -> str:
+                  rank=None, calibration=None, spec_hash: str | None = None,
+                  calibration_source: str | None = None) -> str:
     """Generate a standalone numpy module of the mechanism's identification model.
 
     Parameters
@@ -576,6 +742,16 @@ def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     rank : TrueRank, optional
         A precomputed :func:`~symcal.rank.true_rank` result for the same
         mechanism and seed (its ``instance`` is the one emitted).
+    calibration : dict, optional
+        A ``calibration.json`` dict (:func:`symcal.calibration.calibrate_measurements`):
+        the module then also holds the calibrated machine (``CALIBRATION``,
+        ``calibrated_forward_kinematics``, ``calibrated_inverse_kinematics``,
+        ``compensate``, and ``errors="calibrated"`` in the nominal functions).
+        Without it the output is the same as before, byte for byte.
+    spec_hash : str, optional
+        Hash of the spec being emitted; must match the calibration's (:func:`calibration_data`).
+    calibration_source : str, optional
+        The calibration file's name (preamble, error messages).
 
     Returns
     -------
@@ -593,5 +769,6 @@ def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     SpecError
         If ``mechanism`` is not a :class:`Mechanism` or an argument is malformed.
     """
-    record = module_record(mechanism, seed=seed, cse=cse, source=source, rank=rank)
+    record = module_record(mechanism, seed=seed, cse=cse, source=source, rank=rank, calibration=calibration,
+                           spec_hash=spec_hash, calibration_source=calibration_source)
     return python_environment().get_template(TEMPLATE).render(module=record)
