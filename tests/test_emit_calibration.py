@@ -1,0 +1,193 @@
+"""`symcal emit SPEC --calibration calibration.json`: the generated module of the calibrated machine.
+
+simulate -> calibrate -> emit --calibration -> the module's compensate() against the library's
+``calibration.compensate`` (an independent solver: scipy least_squares on the library's MDH+beta
+closure) and through the TRUE machine of the simulation; bad calibration files exit 2 in one line.
+"""
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+from symcal import calibration as C
+from symcal.cli import main
+from symcal.emit.module import render_module
+from symcal.errors import SpecError
+from symcal.geometry import build_instance
+from symcal.mechanisms import catalog_mechanism
+from symcal.sampling import sample_configurations
+
+NOISE_P, NOISE_O = 1e-5, 2e-6
+POSES = {"3-RPS": 60, "6-UPS": 100}
+
+
+def _load(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            mech = catalog_mechanism(name)
+            inst = build_instance(mech, seed=0)
+            data, truth = C.simulate_measurements(mech, POSES[name], seed=0, noise_position=NOISE_P,
+                                                  noise_orientation=NOISE_O, instance=inst)
+            cal = C.calibrate_measurements(mech, data, NOISE_P, NOISE_O, instance=inst).to_json()
+            d = tmp_path_factory.mktemp("emitcal")
+            (d / "calibration.json").write_text(json.dumps(cal), encoding="utf-8")
+            out = d / "machine.py"
+            assert main(["emit", name, "--calibration", str(d / "calibration.json"), "-o", str(out)]) == 0
+            cache[name] = (mech, inst, truth, json.loads((d / "calibration.json").read_text()), out,
+                           _load(out, f"calibrated_{name.replace('-', '_')}"))
+        return cache[name]
+
+    return get
+
+
+def _targets(inst, truth, n=10, seed=99):
+    """Poses of the measured frame the TRUE machine reaches (tracker frame), with their configurations."""
+    ts = C.truth_state(truth, inst)
+    S = sample_configurations(inst, n, seed=seed)
+    qs = [[s[k] for s in S] for k in range(n)]
+    targets, cfgs = C.measured_poses(inst, np.array([inst.measured_values(q) for q in qs]), ts, starts=qs)
+    keep = [k for k, c in enumerate(cfgs) if c is not None]
+    assert len(keep) >= 6
+    return [qs[k] for k in keep], targets[keep], ts
+
+
+@pytest.mark.parametrize("name", list(POSES))
+def test_calibrated_forward_kinematics_matches_library(calibrated, name):
+    """The module's calibrated measured-frame poses = the library's MDH+beta closure under the calibration."""
+    mech, inst, truth, cal, _, m = calibrated(name)
+    qs, _, _ = _targets(inst, truth)
+    readings = np.array([inst.measured_values(q) for q in qs]) - inst.measured_values(inst.home) + inst.home_readings
+    poses, _, ok = m.calibrated_forward_kinematics(readings, return_ok=True)
+    assert ok.all()
+    lib, cfgs = C.measured_poses(inst, inst.measured_from_readings(readings), C.load_calibration(cal, inst), starts=qs)
+    assert all(c is not None for c in cfgs)
+    assert np.max(np.abs(poses - lib)) < 1e-9
+    # the module's own inverse: back to the readings
+    back, ok = m.compensate(poses, return_ok=True)
+    assert ok.all() and np.max(np.abs(back - readings)) < 1e-9
+    assert m.CALIBRATION["spec"] == mech.name and m.CALIBRATION["spec_hash"] == cal["spec"]["hash"]
+    assert np.array_equal(np.array(m.CALIBRATION["measurement_frame"]), np.array(cal["measurement_frame"]["matrix"]))
+
+
+@pytest.mark.parametrize("name", list(POSES))
+def test_compensate_matches_library_and_reaches_true_targets(calibrated, name):
+    mech, inst, truth, cal, _, m = calibrated(name)
+    qs, targets, ts = _targets(inst, truth)
+    lib, info = C.compensate(inst, cal, targets, return_info=True)
+    readings, ok = m.compensate(targets, return_ok=True)
+    assert ok.all() and info["ok"].all()
+    print(f"{name}: module vs library compensation readings differ by {np.max(np.abs(readings - lib)):.2e}")
+    assert np.max(np.abs(readings - lib)) < 1e-9
+    reached, cfgs = C.measured_poses(inst, inst.measured_from_readings(readings), ts, starts=qs)
+    assert all(c is not None for c in cfgs)
+    dp = np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)
+    do = np.array([np.linalg.norm(C.rotation_vector(r[:3, :3] @ t[:3, :3].T)) for r, t in zip(reached, targets)])
+    nominal, _ = C.measured_poses(inst, np.array([inst.measured_values(q) for q in qs]),
+                                  C.MachineState([{} for _ in inst.limbs], ts.frame, ts.probe), starts=qs)
+    before = np.sqrt(np.mean(np.sum((nominal[:, :3, 3] - targets[:, :3, 3]) ** 2, axis=1)))
+    rp, ro = np.sqrt(np.mean(dp ** 2)), np.sqrt(np.mean(do ** 2))
+    print(f"{name}: {len(qs)} targets reached through the true machine with rms {rp:.3g} m (max {dp.max():.3g}), "
+          f"{ro:.3g} rad (max {do.max():.3g}); nominal readings miss by {before:.3g} m")
+    assert rp <= 3 * NOISE_P and ro <= 3 * NOISE_O
+    assert before >= 10 * rp
+
+
+def test_point_targets_and_nominal_model_kept(calibrated):
+    mech, inst, truth, cal, _, m = calibrated("3-RPS")
+    qs, targets, ts = _targets(inst, truth, n=6, seed=98)
+    readings, ok = m.compensate(targets[:, :3, 3], return_ok=True)
+    lib = C.compensate(inst, cal, targets[:, :3, 3])
+    assert ok.all() and np.max(np.abs(readings - lib)) < 1e-9
+    # the nominal model is the module without --calibration, unchanged
+    plain = render_module(mech, seed=0, source="3-RPS")
+    assert "CALIBRATION" not in plain and "def compensate" not in plain
+    r = np.array([inst.measured_values(q) for q in qs]) - inst.measured_values(inst.home) + inst.home_readings
+    nominal, _ = m.forward_kinematics(r)
+    lib_nominal, _ = C.measured_poses(inst, inst.measured_from_readings(r), C.MachineState(
+        [{} for _ in inst.limbs], np.eye(4), np.eye(4)), starts=qs)
+    assert np.max(np.abs(nominal - lib_nominal)) < 1e-9
+    calibrated_platform, _ = m.forward_kinematics(r, errors="calibrated")
+    assert np.max(np.abs(calibrated_platform[:, :3, 3] - nominal[:, :3, 3])) > 1e-5  # the errors are applied
+    with pytest.raises(ValueError, match="calibrated"):
+        m.forward_kinematics(r, errors="nominal")
+
+
+def test_emit_calibration_is_deterministic(calibrated, tmp_path):
+    mech, inst, truth, cal, out, _ = calibrated("3-RPS")
+    again = tmp_path / "again.py"
+    path = out.parent / "calibration.json"
+    assert main(["emit", "3-RPS", "--calibration", str(path), "-o", str(again)]) == 0
+    assert again.read_bytes() == out.read_bytes()
+
+
+def _bad(cal, edit):
+    d = json.loads(json.dumps(cal))
+    edit(d)
+    return d
+
+
+def _set(*keys, value):
+    def edit(d):
+        for k in keys[:-1]:
+            d = d[k]
+        d[keys[-1]] = value
+    return edit
+
+
+BAD = [
+    (lambda d: d.update(format="x"), "format: not a symcal calibration"),
+    (_set("spec", "name", value="3-PRS"), "spec.name: the calibration is of '3-PRS'"),
+    (_set("spec", "hash", value="sha256:00"), "spec.hash: the spec differs from the one calibrated"),
+    (_set("errors", "L1", "dq7", value=0.001), "errors.L1.dq7: unknown parameter"),
+    (_set("errors", "L1", "dd2'); import os; ('", value=0.001), "unknown parameter"),
+    (_set("errors", "L9", value={}), "errors.L9: unknown limb key"),
+    (_set("errors", "L1", "dd2", value="0.1"), "errors.L1.dd2: expected a finite number"),
+    (_set("errors", "L1", "dd2", value=3.0), "errors.L1.dd2: 3.0 is not a small deviation"),
+    (_set("measurement_frame", "matrix", value=[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
+     "measurement_frame.matrix: not a rigid transform"),
+    (_set("probe", "matrix", value=[[1, 0, 0], [0, 1, 0], [0, 0, 1]]), "probe.matrix: expected a finite 4x4 matrix"),
+    (_set("noise", "position", value=-1), "noise.position: expected a finite number >= 0"),
+]
+
+
+@pytest.mark.parametrize("edit, text", BAD)
+def test_bad_calibration_file_exit_2_one_line(calibrated, tmp_path, capsys, edit, text):
+    mech, inst, truth, cal, _, _ = calibrated("3-RPS")
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(_bad(cal, edit)), encoding="utf-8")
+    out = tmp_path / "m.py"
+    assert main(["emit", "3-RPS", "--calibration", str(path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and text in err and str(path) in err and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content, text", [(None, "calibration file does not exist"), ("{", "not JSON (line 1"),
+                                           (b"\xff\xfe", "not UTF-8")])
+def test_unreadable_calibration_file(tmp_path, capsys, content, text):
+    path = tmp_path / "c.json"
+    if isinstance(content, str):
+        path.write_text(content)
+    elif content is not None:
+        path.write_bytes(content)
+    assert main(["emit", "3-RPS", "--calibration", str(path), "-o", str(tmp_path / "m.py")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and text in err and "Traceback" not in err
+
+
+def test_calibration_of_another_mechanism_is_refused_by_the_api(calibrated):
+    mech, inst, truth, cal, _, _ = calibrated("3-RPS")
+    with pytest.raises(SpecError, match="refusing"):
+        render_module(catalog_mechanism("3-PRS"), calibration=cal, calibration_source="c.json")
