@@ -3,6 +3,7 @@ round trips, outliers and failed closures, calibration.json, the CLI."""
 
 import io
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,11 +15,21 @@ from symcal.geometry import build_instance
 from symcal.mechanisms import catalog_mechanism
 from symcal.measurements import Measurements, format_measurements, read_measurements
 from symcal.sampling import sample_configurations
+from symcal.specs import resolve
 
 NOISE_P, NOISE_O = 1e-5, 2e-6
 # Targets of the round trips: built-in mechanisms (random instances).  Given-geometry example specs
 # (branch `machine`) are added here by path; the poses are enough for the combined minimal set.
-TARGETS = {"3-RPS": (60, 120), "3-PRS": (60, 120), "6-UPS": (100, 120)}  # poses: full pose, position only
+# examples/tripod_prs.toml and examples/hexapod_ups.toml are not here: on the loaded 2-core test machine
+# one of their round trips takes over 60 s (see the branch `comp` report).
+TARGETS = {"3-RPS": (60, 120), "3-PRS": (60, 120), "6-UPS": (100, 120),
+           "examples/tripod_rps.toml": (60, 120)}  # poses: full pose, position only
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _target(name):
+    """A built-in mechanism, or a given-geometry example spec by its path in the repository."""
+    return resolve(str(ROOT / name)) if name.endswith(".toml") else catalog_mechanism(name)
 
 
 # --------------------------------------------------------------------------------------
@@ -79,7 +90,7 @@ def test_format_reads_back():
 # --------------------------------------------------------------------------------------
 
 def _round_trip(name, position_only, tmp_path_factory):
-    mech = catalog_mechanism(name)
+    mech = _target(name)
     inst = build_instance(mech, seed=0)
     n = TARGETS[name][1 if position_only else 0]
     data, truth = C.simulate_measurements(mech, n, seed=0, noise_position=NOISE_P, noise_orientation=NOISE_O,
