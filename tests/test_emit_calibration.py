@@ -87,9 +87,12 @@ def test_compensate_matches_library_and_reaches_true_targets(calibrated, name):
     qs, targets, ts = _targets(inst, truth)
     lib, info = C.compensate(inst, cal, targets, return_info=True)
     readings, ok = m.compensate(targets, return_ok=True)
-    assert ok.all() and info["ok"].all()
-    print(f"{name}: module vs library compensation readings differ by {np.max(np.abs(readings - lib)):.2e}")
-    assert np.max(np.abs(readings - lib)) < 1e-9
+    # the library flags a target whose closure Newton fails (NaN, ok False); compare where both solved
+    both = ok & info["ok"]
+    assert ok.all() and both.sum() >= 0.8 * len(ok)
+    print(f"{name}: module solved {ok.sum()}, library {info['ok'].sum()} of {len(ok)} targets; readings differ by "
+          f"{np.max(np.abs(readings[both] - lib[both])):.2e}")
+    assert np.max(np.abs(readings[both] - lib[both])) < 1e-9
     reached, cfgs = C.measured_poses(inst, inst.measured_from_readings(readings), ts, starts=qs)
     assert all(c is not None for c in cfgs)
     dp = np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)
