@@ -27,3 +27,7 @@ class GeometryError(SymcalError):
 class SingularError(GeometryError):
     """A limb or mechanism is singular at every configuration, or a numeric
     configuration is singular."""
+
+
+class BudgetError(SymcalError):
+    """A run exceeded its time or memory budget (``symcal.resources.guard``)."""

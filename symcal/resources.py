@@ -1,0 +1,206 @@
+"""Resource guard: a time and memory budget, progress, and a prompt Ctrl-C.
+
+The exact derivations call :func:`checkpoint` between their (short) steps.
+Under :func:`guard` a checkpoint raises :class:`~symcal.errors.BudgetError`
+once the wall time or the resident set size exceeds the budget, and
+:func:`stage` forwards progress messages (at most one per second) to the
+caller's callback.
+
+A call into python-flint or sympy's C code cannot be interrupted from Python: a
+signal handler, and so ``KeyboardInterrupt``, only runs when the call returns.
+The guard therefore also starts a watchdog thread.  It learns of SIGINT at once
+(through :func:`signal.set_wakeup_fd`, which the interpreter's C-level handler
+writes to immediately) and of an exceeded budget by polling; it first asks the
+main thread to stop, and if the main thread has not reacted within a grace
+period of 0.5 s it prints the one-line message itself and ends the process
+(exit code 130 for Ctrl-C, 2 for the budget).
+
+>>> with guard(seconds=60, memory_bytes=None):
+...     checkpoint()
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from contextlib import contextmanager
+
+from .errors import BudgetError
+
+GRACE = 0.5  # seconds the main thread gets to stop by itself
+POLL = 0.1  # watchdog polling interval
+
+_state = {"deadline": None, "memory": None, "seconds": None, "progress": None, "last": 0.0, "t0": 0.0,
+          "exceeded": None}
+
+
+def rss_bytes() -> int:
+    """Resident set size of this process (Linux ``/proc``; 0 where unavailable)."""
+    try:
+        with open("/proc/self/statm", "rb") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident set size of this process so far."""
+    import resource
+
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kb * 1024 if sys.platform != "darwin" else kb
+
+
+def _budget_message() -> str | None:
+    st = _state
+    if st["deadline"] is not None and time.monotonic() > st["deadline"]:
+        return (f"time budget of {st['seconds']:g} s exceeded; the exact derivation was stopped "
+                f"(raise it with --budget-seconds)")
+    if st["memory"] is not None:
+        rss = rss_bytes()
+        if rss > st["memory"]:
+            return (f"memory budget of {st['memory'] / 2**30:.3g} GB exceeded ({rss / 2**30:.2f} GB resident); "
+                    f"the exact derivation was stopped (raise it with --budget-memory)")
+    return None
+
+
+def checkpoint() -> None:
+    """Raise :class:`BudgetError` if the active budget is exceeded (cheap; a no-op
+    outside :func:`guard`)."""
+    st = _state
+    if st["deadline"] is None and st["memory"] is None:
+        return
+    msg = st["exceeded"] or _budget_message()
+    if msg:
+        st["exceeded"] = msg
+        raise BudgetError(msg)
+
+
+def stage(message: str) -> None:
+    """Report progress of a long step (forwarded at most once per second)."""
+    st = _state
+    cb = st["progress"]
+    checkpoint()
+    if cb is None:
+        return
+    now = time.monotonic()
+    if now - st["last"] >= 1.0:
+        st["last"] = now
+        cb(message)
+
+
+class _Watchdog(threading.Thread):
+    """Watches SIGINT (wakeup fd) and the budget while the main thread computes."""
+
+    def __init__(self, rfd: socket.socket):
+        super().__init__(name="symcal-watchdog", daemon=True)
+        self.rfd = rfd
+        self.stop = threading.Event()
+        self.handled = threading.Event()  # the main thread ran its SIGINT handler
+        self.budget_interrupt = False  # the watchdog interrupted the main thread for the budget
+
+    def run(self):
+        import _thread
+
+        pending = None  # (exit code, message, since)
+        while not self.stop.is_set():
+            sigint = False
+            try:
+                data = self.rfd.recv(64)
+                sigint = any(b == signal.SIGINT for b in data)
+            except (BlockingIOError, socket.timeout):
+                pass
+            except OSError:
+                return
+            if self.stop.is_set():
+                return
+            now = time.monotonic()
+            if pending is None:
+                if sigint:
+                    pending = (130, "symcal: interrupted", now)
+                else:
+                    msg = _budget_message()
+                    if msg:
+                        _state["exceeded"] = msg
+                        self.budget_interrupt = True
+                        pending = (2, f"symcal: error: {msg}", now)
+                        _thread.interrupt_main()  # the guard turns this KeyboardInterrupt into BudgetError
+                continue
+            # the main thread unwinds once it has run its handler; give it longer then
+            limit = 5.0 if self.handled.is_set() else GRACE
+            if now - pending[2] > limit and not self.stop.is_set():
+                # the main thread is inside a long C call: end the process ourselves
+                try:
+                    sys.stderr.write(pending[1] + "\n")
+                    sys.stderr.flush()
+                finally:
+                    os._exit(pending[0])
+
+
+@contextmanager
+def guard(seconds: float | None = None, memory_bytes: int | None = None, progress=None, watchdog: bool = True):
+    """Run a block under a time and memory budget.
+
+    Parameters
+    ----------
+    seconds : float, optional
+        Wall-time budget from entry.
+    memory_bytes : int, optional
+        Resident-set-size budget.
+    progress : callable, optional
+        Receives the messages of :func:`stage`.
+    watchdog : bool
+        Start the watchdog thread (main thread only): Ctrl-C and the budget act
+        within about a second even inside a long C call.
+
+    Raises
+    ------
+    BudgetError
+        When the budget is exceeded at a checkpoint (or the watchdog interrupted
+        the main thread for it).
+    """
+    st = _state
+    saved = dict(st)
+    now = time.monotonic()
+    st.update(deadline=None if seconds is None else now + seconds, seconds=seconds, memory=memory_bytes,
+              progress=progress, last=now, t0=now, exceeded=None)
+    dog = None
+    old_fd = old_handler = None
+    sock_pair = None
+    if watchdog and threading.current_thread() is threading.main_thread():
+        try:
+            r, w = socket.socketpair()
+            r.settimeout(POLL)
+            w.setblocking(False)
+            old_fd = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+            sock_pair = (r, w)
+            dog = _Watchdog(r)
+
+            def _on_sigint(signum, frame):
+                dog.handled.set()
+                raise KeyboardInterrupt
+
+            old_handler = signal.signal(signal.SIGINT, _on_sigint)
+            dog.start()
+        except (ValueError, OSError):  # not the main thread of the main interpreter
+            dog = None
+    try:
+        yield
+    except KeyboardInterrupt:
+        if dog is not None and dog.budget_interrupt and st["exceeded"]:
+            raise BudgetError(st["exceeded"]) from None
+        raise
+    finally:
+        if dog is not None:
+            dog.stop.set()
+            signal.signal(signal.SIGINT, old_handler)
+            signal.set_wakeup_fd(old_fd if old_fd is not None else -1)
+            dog.join(timeout=1.0)
+            for s in sock_pair:
+                s.close()
+        st.clear()
+        st.update(saved)
