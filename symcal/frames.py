@@ -92,6 +92,11 @@ def link_transforms(limb: Limb, with_errors: bool = False) -> list[sp.Matrix]:
 class LocalFrames:
     """Poses of ``K_0 .. K_{n+2}`` in the reference frame ``K_m``, exactly.
 
+    The poses are computed once with python-flint polynomials (``fposes``, the
+    normal forms of :class:`~symcal.exact.TrigRing`); the sympy view
+    (``poses`` and the methods without the ``f`` prefix) is made from them on
+    demand.
+
     Attributes
     ----------
     ring : TrigRing
@@ -100,85 +105,132 @@ class LocalFrames:
         nominal value.
     m : int
         Index of the reference frame.
-    poses : list
-        ``poses[k]`` is the 4×4 pose of ``K_k`` in ``K_m`` (nested lists of ring
-        elements).
+    fposes : list
+        ``fposes[k]`` is the 4×4 pose of ``K_k`` in ``K_m`` (nested lists of flint
+        normal forms).
     """
 
-    def __init__(self, limb: Limb, m: int | None = None):
+    def __init__(self, limb: Limb, m: int | None = None, ring: TrigRing | None = None):
         self.limb = limb
         n = limb.n
-        angles, lengths = [], []
-        for j in range(n + 2):
-            for kind in ("theta", "d", "a", "alpha") if j <= n else ("theta", "d"):
-                p = Parameter(kind, j)
-                v = limb.nominal_value(p)
-                if v == "joint":
-                    (angles if kind == "theta" else lengths).append(f"q{j}")
-                elif v is None:
-                    (angles if kind in ("theta", "alpha") else lengths).append(p.nominal_name)
-        self.ring = R = TrigRing(angles, lengths)
+        if ring is None:
+            angles, lengths = frame_variables(limb)
+            ring = TrigRing(angles, lengths)
+        self.ring = R = ring
         self.m = best_reference(limb) if m is None else m
-        self._A = [self._link(j) for j in range(n + 2)]
-        self._Ainv = [self._link_inverse(j) for j in range(n + 2)]
+        A = [self._link(j) for j in range(n + 2)]
+        Ainv = [self._link_inverse(j, A[j]) for j in range(n + 2)]
         poses: list = [None] * (n + 3)
         poses[self.m] = _identity(R)
         for k in range(self.m + 1, n + 3):
-            poses[k] = R.matmul(poses[k - 1], self._A[k - 1])
+            poses[k] = R.fmatmul(poses[k - 1], A[k - 1])
         for k in range(self.m - 1, -1, -1):
-            poses[k] = R.matmul(poses[k + 1], self._Ainv[k])
-        self.poses = poses
+            poses[k] = R.fmatmul(poses[k + 1], Ainv[k])
+        self.fposes = poses
+        self._cache: dict = {}
+
+    @property
+    def poses(self) -> list:
+        """``poses[k]``: the 4×4 pose of ``K_k`` in ``K_m`` (sympy ring elements)."""
+        if "poses" not in self._cache:
+            R = self.ring
+            self._cache["poses"] = [[[R.from_flint(e) for e in row] for row in P] for P in self.fposes]
+        return self._cache["poses"]
 
     # -- elementary transforms in the ring ----------------------------------------------
     def _cs(self, p: Parameter):
         R, v = self.ring, self.limb.nominal_value(p)
         if v == "joint":
-            return R.cos(f"q{p.index}"), R.sin(f"q{p.index}")
+            return R.fcos(f"q{p.index}"), R.fsin(f"q{p.index}")
         if v is None:
-            return R.cos(p.nominal_name), R.sin(p.nominal_name)
-        return R.const(sp.cos(v)), R.const(sp.sin(v))
+            return R.fcos(p.nominal_name), R.fsin(p.nominal_name)
+        return R.fconst(sp.cos(v)), R.fconst(sp.sin(v))
 
     def _len(self, p: Parameter):
         R, v = self.ring, self.limb.nominal_value(p)
         if v == "joint":
-            return R.gen(f"q{p.index}")
+            return R.fgen(f"q{p.index}")
         if v is None:
-            return R.gen(p.nominal_name)
-        return R.const(v)
+            return R.fgen(p.nominal_name)
+        return R.fconst(v)
 
     def _link(self, j: int):
         R = self.ring
+        z, one = R.fzero, R.fone
         ct, st = self._cs(Parameter("theta", j))
         d = self._len(Parameter("d", j))
         if j == self.limb.n + 1:
-            return [[ct, -st, R.zero, R.zero], [st, ct, R.zero, R.zero], [R.zero, R.zero, R.one, d], [R.zero] * 3 + [R.one]]
+            return [[ct, -st, z, z], [st, ct, z, z], [z, z, one, d], [z, z, z, one]]
         a = self._len(Parameter("a", j))
         ca, sa = self._cs(Parameter("alpha", j))
         # Rz(θ) Tz(d) Tx(a) Rx(α)   (β = 0 nominally)
         return [
             [ct, -st * ca, st * sa, a * ct],
             [st, ct * ca, -ct * sa, a * st],
-            [R.zero, sa, ca, d],
-            [R.zero, R.zero, R.zero, R.one],
+            [z, sa, ca, d],
+            [z, z, z, one],
         ]
 
-    def _link_inverse(self, j: int):
-        A = self._link(j)
+    def _link_inverse(self, j: int, A):
+        R = self.ring
         Rt = [[A[c][r] for c in range(3)] for r in range(3)]
         p = [A[r][3] for r in range(3)]
-        t = [-(Rt[r][0] * p[0] + Rt[r][1] * p[1] + Rt[r][2] * p[2]) for r in range(3)]
-        t = [self.ring.reduce(x) for x in t]
-        return [Rt[0] + [t[0]], Rt[1] + [t[1]], Rt[2] + [t[2]], [self.ring.zero] * 3 + [self.ring.one]]
+        t = [R.freduce(-(Rt[r][0] * p[0] + Rt[r][1] * p[1] + Rt[r][2] * p[2])) for r in range(3)]
+        return [Rt[0] + [t[0]], Rt[1] + [t[1]], Rt[2] + [t[2]], [R.fzero] * 3 + [R.fone]]
 
-    # -- frame features ---------------------------------------------------------------
+    # -- frame features (flint) -------------------------------------------------------
+    def forigin(self, k: int) -> list:
+        """``A_k`` in ``K_m`` (flint)."""
+        return [self.fposes[k][r][3] for r in range(3)]
+
+    def faxis(self, k: int, which: str) -> list:
+        """Unit vector ``u_k`` (x), ``v_k`` (y) or ``w_k`` (z) of ``K_k`` in ``K_m`` (flint)."""
+        c = {"u": 0, "v": 1, "w": 2}[which]
+        return [self.fposes[k][r][c] for r in range(3)]
+
+    def fline_twist(self, point: list, direction: list) -> list:
+        return self.ring.fcross(point, direction) + list(direction)
+
+    def fjoint_twist(self, j: int) -> list:
+        """Unit twist of joint ``j`` about the origin of ``K_m`` (flint)."""
+        key = ("joint", j)
+        if key not in self._cache:
+            w = self.faxis(j, "w")
+            if self.limb.kinds[j - 1] == "R":
+                self._cache[key] = self.fline_twist(self.forigin(j), w)
+            else:
+                self._cache[key] = list(w) + [self.ring.fzero] * 3
+        return list(self._cache[key])
+
+    def ferror_twist(self, p: Parameter) -> list:
+        """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m`` (flint)."""
+        key = ("error", p)
+        if key not in self._cache:
+            kind, j = p.kind, p.index
+            z = [self.ring.fzero] * 3
+            if kind == "theta":
+                tw = self.fline_twist(self.forigin(j), self.faxis(j, "w"))
+            elif kind == "d":
+                tw = self.faxis(j, "w") + z
+            elif kind == "a":
+                tw = self.faxis(j + 1, "u") + z
+            else:
+                which = "u" if kind == "alpha" else "v"
+                tw = self.fline_twist(self.forigin(j + 1), self.faxis(j + 1, which))
+            self._cache[key] = tw
+        return list(self._cache[key])
+
+    # -- frame features (sympy) -------------------------------------------------------
+    def _sym(self, vec: list) -> list:
+        return [self.ring.from_flint(e) for e in vec]
+
     def origin(self, k: int) -> list:
         """``A_k`` in ``K_m``."""
-        return [self.poses[k][r][3] for r in range(3)]
+        return self._sym(self.forigin(k))
 
     def axis(self, k: int, which: str) -> list:
         """Unit vector ``u_k`` (x), ``v_k`` (y) or ``w_k`` (z) of ``K_k`` in ``K_m``."""
-        c = {"u": 0, "v": 1, "w": 2}[which]
-        return [self.poses[k][r][c] for r in range(3)]
+        return self._sym(self.faxis(k, which))
 
     def line_twist(self, point: list, direction: list) -> list:
         """``(r × s; s)`` about the origin of ``K_m``."""
@@ -186,26 +238,30 @@ class LocalFrames:
 
     def joint_twist(self, j: int) -> list:
         """Unit twist of joint ``j`` about the origin of ``K_m``."""
-        w = self.axis(j, "w")
-        if self.limb.kinds[j - 1] == "R":
-            return self.line_twist(self.origin(j), w)
-        return list(w) + [self.ring.zero] * 3
+        return self._sym(self.fjoint_twist(j))
 
     def error_twist(self, p: Parameter) -> list:
         """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m``."""
-        kind, j = p.kind, p.index
-        if kind == "theta":
-            return self.line_twist(self.origin(j), self.axis(j, "w"))
-        if kind == "d":
-            return self.axis(j, "w") + [self.ring.zero] * 3
-        if kind == "a":
-            return self.axis(j + 1, "u") + [self.ring.zero] * 3
-        which = "u" if kind == "alpha" else "v"
-        return self.line_twist(self.origin(j + 1), self.axis(j + 1, which))
+        return self._sym(self.ferror_twist(p))
+
+
+def frame_variables(limb: Limb) -> tuple[list, list]:
+    """``(angles, lengths)``: the variables of a limb's frames — joint variables
+    and the symbolic nominal values, base to end."""
+    angles, lengths = [], []
+    for j in range(limb.n + 2):
+        for kind in ("theta", "d", "a", "alpha") if j <= limb.n else ("theta", "d"):
+            p = Parameter(kind, j)
+            v = limb.nominal_value(p)
+            if v == "joint":
+                (angles if kind == "theta" else lengths).append(f"q{j}")
+            elif v is None:
+                (angles if kind in ("theta", "alpha") else lengths).append(p.nominal_name)
+    return angles, lengths
 
 
 def _identity(R: TrigRing):
-    return [[R.one if r == c else R.zero for c in range(4)] for r in range(4)]
+    return [[R.fone if r == c else R.fzero for c in range(4)] for r in range(4)]
 
 
 def best_reference(limb: Limb) -> int:
@@ -233,9 +289,11 @@ def local_frames(limb: Limb) -> LocalFrames:
     makes those joints' twists pure rotations.  Identical limb definitions share
     one derivation."""
     best = None
+    angles, lengths = frame_variables(limb)
+    R = TrigRing(angles, lengths)
     for m in range(1, limb.n + 2):
-        L = LocalFrames(limb, m)
-        size = sum(len(e.terms()) for j in range(1, limb.n + 1) for e in L.joint_twist(j))
+        L = LocalFrames(limb, m, ring=R)
+        size = sum(len(e) for j in range(1, limb.n + 1) for e in L.fjoint_twist(j))
         key = (size, m != best_reference(limb), m)
         if best is None or key < best[0]:
             best = (key, L)
