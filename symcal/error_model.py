@@ -34,6 +34,7 @@ from .errors import GeometryError, SpecError
 from .frames import local_frames
 from .limbs import Limb
 from .parameters import Parameter, all_parameters
+from .resources import checkpoint, stage
 
 ALGORITHMS = ("forward", "backward")
 
@@ -234,13 +235,14 @@ def _stacked_values(limb: Limb, params, rng, configs: int):
 
     L = local_frames(limb)
     R = L.ring
-    cols = [L.error_twist(p) for p in params]
+    cols = [L.ferror_twist(p) for p in params]  # flint: the same values as the sympy elements
     base = modular_point(R, rng)
     dims = {x: (base[2 * i + 1], base[2 * i]) for i, x in enumerate(R.angles) if not x.startswith("q")}
     off = 2 * len(R.angles)
     dims.update({x: base[off + i] for i, x in enumerate(R.lengths) if not x.startswith("q")})
     rows = []
     for _ in range(configs):
+        checkpoint()
         pt = modular_point(R, rng, fixed=dims)
         vals = [[evaluate_mod(e, pt) for e in col] for col in cols]
         rows += [[vals[c][r] for c in range(len(cols))] for r in range(6)]
@@ -259,6 +261,7 @@ def serial_check(limb: Limb, algorithm: str = "forward", seed: int = 0) -> Seria
     from .exact import PRIME, nullspace_mod, pivots_mod, rational_reconstruct
 
     model = minimal_model(limb, algorithm)
+    stage(f"limb {limb.name}: serial certification")
     full = 4 * limb.n_r + 2 * limb.n_p + 6
     paper = list(model.encoder_offsets) + list(model.structural)
     step2 = [p for p, why in model.redundant if "step 2" in why]

@@ -36,6 +36,7 @@ from .frames import local_frames
 from .limbs import Limb
 from .mechanisms import Mechanism
 from .parameters import Parameter
+from .resources import stage
 from .wrenches import WrenchSystem, limb_wrenches
 
 
@@ -47,7 +48,9 @@ def zero_reason(param: Parameter, wrench_type: str, wrench, twist, ring) -> str:
     if wrench_type == "force":
         if t == "free":
             return "translation normal to the force"
-        cross = ring.cross(wrench[:3], twist[3:])
+        f = [ring.to_flint(e) for e in wrench[:3]]
+        s = [ring.to_flint(e) for e in twist[3:]]
+        cross = ring.fcross(f, s)
         if all(e == 0 for e in cross):
             return "rotation axis parallel to the force line (coplanar)"
         return "rotation axis intersects the force line (coplanar)"
@@ -101,6 +104,13 @@ def analyze_limb(limb: Limb, algorithm: str = "forward") -> LimbAnalysis:
 
     Every one of the ``5n + 7`` parameters is tested (so repaired models can be
     judged too); cached per limb definition, so identical limbs cost once.
+
+    Each product is first evaluated at a random point of the variety over
+    GF(2^61 − 1): a non-zero value proves that it is not an identity (a
+    polynomial that vanishes on the whole torus vanishes at every point of the
+    variety over the prime field too).  Only the products that vanish there are
+    multiplied out, and their normal form decides.  A ``zero`` verdict is
+    therefore always an exact identity; the random point only saves work.
     """
     model = minimal_model(limb, algorithm)
     check = serial_check(limb, algorithm)
@@ -110,20 +120,25 @@ def analyze_limb(limb: Limb, algorithm: str = "forward") -> LimbAnalysis:
     products, reasons = {}, {}
     from .parameters import all_parameters
 
-    for p in all_parameters(limb.n):
-        tw = L.error_twist(p)
+    wvecs = [w.flint_vector() for w in ws.all]
+    wvals = [R.values(v) for v in wvecs]
+    params = all_parameters(limb.n)
+    for i, p in enumerate(params):
+        stage(f"limb {limb.name}: Eq. 13 products, parameter {i + 1}/{len(params)}")
+        tw = L.ferror_twist(p)
+        tv = R.values(tw)
         nz, why = [], []
-        for w in ws.all:
-            val = R.dot(w.vector, tw)
-            nz.append(val != 0)
-            if val == 0:
-                why.append(zero_reason(p, w.screw_type, list(w.vector), tw, R))
+        for w, wv, wf in zip(ws.all, wvals, wvecs):
+            zero = R.fdot_is_zero(wf, tw, (wv, tv))
+            nz.append(not zero)
+            if zero:
+                why.append(zero_reason(p, w.screw_type, wf, tw, R))
         products[p] = tuple(nz)
         reasons[p] = tuple(why)
     offset_visible = None
     if limb.actuated:
-        ta = L.error_twist(limb.joint_variable(limb.actuated))
-        offset_visible = R.dot(ws.actuation.vector, ta) != 0
+        ta = L.ferror_twist(limb.joint_variable(limb.actuated))
+        offset_visible = not R.fdot_is_zero(ws.actuation.flint_vector(), ta)
     return LimbAnalysis(limb, model, check, ws, products, reasons, offset_visible)
 
 

@@ -23,15 +23,16 @@ constant squared norm is normalised to unit length.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import sympy as sp
 
 from .errors import SingularError
-from .exact import TrigRing, in_span, nullspace
+from .exact import PRIME, TrigRing, fnullspace, in_span
 from .frames import LocalFrames, local_frames
 from .limbs import Limb
+from .resources import stage
 
 
 @dataclass(frozen=True)
@@ -40,9 +41,10 @@ class LimbWrench:
 
     kind: str  # "actuation" | "constraint"
     screw_type: str  # "force" | "couple" | "screw"
-    vector: tuple  # six ring elements
+    vector: tuple  # six ring elements (sympy)
     frame: int
     ring: TrigRing
+    fvector: tuple = field(default=(), compare=False, repr=False)  # the same, python-flint
 
     def coordinates(self) -> tuple[str, ...]:
         """Plücker (ray) coordinates as strings, in ``K_m`` about its origin."""
@@ -62,6 +64,10 @@ class LimbWrench:
     def moment(self):
         return list(self.vector[3:])
 
+    def flint_vector(self) -> list:
+        """The six entries as python-flint normal forms."""
+        return list(self.fvector) if self.fvector else [self.ring.to_flint(e) for e in self.vector]
+
 
 @dataclass(frozen=True)
 class WrenchSystem:
@@ -80,17 +86,19 @@ class WrenchSystem:
 
 
 def screw_type(R: TrigRing, w) -> str:
+    """``"couple"``, ``"force"`` (zero pitch) or ``"screw"``, decided exactly."""
+    w = [R.to_flint(e) for e in w]
     f, m = w[:3], w[3:]
     if all(e == 0 for e in f):
         return "couple"
-    return "force" if R.is_zero(R.dot(f, m)) else "screw"
+    return "force" if R.fdot_is_zero(f, m) else "screw"
 
 
 def _combine(R: TrigRing, coeffs, vectors):
-    out = [R.zero] * 6
+    out = [R.fzero] * 6
     for c, v in zip(coeffs, vectors):
         if c != 0:
-            out = [R.reduce(a + c * b) for a, b in zip(out, v)]
+            out = [R.freduce(a + c * b) for a, b in zip(out, v)]
     return out
 
 
@@ -99,37 +107,41 @@ def _couples_in(R: TrigRing, basis):
     if not basis:
         return []
     rows = [[b[c] for b in basis] for c in range(3)]
-    lam, _ = nullspace(R, rows)
+    lam, _ = fnullspace(R, rows)
     out = []
     for l in lam:
         v = _combine(R, l, basis)
         if any(e != 0 for e in v):
-            out.append(R.primitive(v))
+            out.append(R.fprimitive(v))
     return out
 
 
 def _make_pure(R: TrigRing, w, couples):
     """Add a multiple of a couple so that ``w`` becomes a pure force (zero pitch)."""
-    if screw_type(R, w) != "screw":
+    if not couples or screw_type(R, w) != "screw":
         return w
     f, m = w[:3], w[3:]
-    fm = R.dot(f, m)
+    fm = R.fdot(f, m)
     for c in couples:
-        fc = R.dot(f, c[3:])
+        fc = R.fdot(f, c[3:])
         if fc != 0:
-            return R.primitive([R.reduce(fc * a - fm * b) for a, b in zip(w, c)])
+            return R.fprimitive([R.freduce(fc * a - fm * b) for a, b in zip(w, c)])
     return w
 
 
 def _normalise(R: TrigRing, w):
-    w = R.primitive(w)
+    w = R.fprimitive(w)
     part = w[:3] if any(e != 0 for e in w[:3]) else w[3:]
-    n2 = R.dot(part, part)
-    if n2 != 0 and n2.is_ground:
-        val = sp.Rational(n2.LC.numerator, n2.LC.denominator)
-        root = sp.sqrt(val)
+    v0, v1 = R.values(part, 0), R.values(part, 1)
+    if v0 is not None and v1 is not None and sum(a * a for a in v0) % PRIME != sum(a * a for a in v1) % PRIME:
+        return w  # |part|² takes two values: not a constant, nothing to normalise
+    n2 = R.fdot(part, part)
+    if n2 != 0 and n2.is_constant():
+        c = n2.leading_coefficient()
+        root = sp.sqrt(sp.Rational(int(c.p), int(c.q)))
         if root.is_Rational:
-            w = [R.reduce(e * R.const(1 / root)) for e in w]
+            inv = R.fconst(1 / root)
+            w = [R.freduce(e * inv) for e in w]
     return w
 
 
@@ -138,6 +150,7 @@ def _purify(R: TrigRing, basis):
     couples = _couples_in(R, basis)
     chosen = list(couples)
     for b in basis:
+        stage("constraint wrenches")
         if not in_span(R, chosen, b):
             chosen.append(b)
     out = [_normalise(R, c) for c in couples]
@@ -150,6 +163,12 @@ def _purify(R: TrigRing, basis):
 def limb_wrenches(limb: Limb) -> WrenchSystem:
     """Derive the wrench system of Eq. (7) for a limb, exactly.
 
+    The null spaces are computed by :func:`~symcal.exact.fnullspace`
+    (fraction-free elimination on half-angle numerators, pivot rows chosen
+    modulo a prime, every other row verified exactly), so each wrench is the
+    canonical representative of its direction: the result does not depend on
+    how it was computed.
+
     Raises
     ------
     SingularError
@@ -159,8 +178,9 @@ def limb_wrenches(limb: Limb) -> WrenchSystem:
     """
     L: LocalFrames = local_frames(limb)
     R = L.ring
-    twists = {j: L.joint_twist(j) for j in range(1, limb.n + 1)}
-    C, rank_all = nullspace(R, [twists[j] for j in range(1, limb.n + 1)])
+    stage(f"limb {limb.name}: wrenches")
+    twists = {j: L.fjoint_twist(j) for j in range(1, limb.n + 1)}
+    C, rank_all = fnullspace(R, [twists[j] for j in range(1, limb.n + 1)])
     if rank_all < limb.n:
         raise SingularError(
             f"{limb.name}: the {limb.n} joint twists span only {rank_all} dimensions at every configuration "
@@ -169,17 +189,17 @@ def limb_wrenches(limb: Limb) -> WrenchSystem:
     constraints = _purify(R, C)
     actuation = None
     if limb.actuated:
-        V, rank_p = nullspace(R, [twists[j] for j in limb.passive])
+        V, rank_p = fnullspace(R, [twists[j] for j in limb.passive])
         if len(V) != len(C) + 1:
             raise SingularError(f"{limb.name}: the actuated joint {limb.actuated} is dependent on the passive joints")
         a = limb.actuated
         cand = None
         if limb.kinds[a - 1] == "P":
-            w = L.axis(a, "w")
+            w = L.faxis(a, "w")
             rows = []
             for comp in range(3):
-                rows.append([R.cross(v[:3], w)[comp] for v in V])
-            lam, _ = nullspace(R, rows)
+                rows.append([R.fcross(v[:3], w)[comp] for v in V])
+            lam, _ = fnullspace(R, rows)
             for l in lam:
                 x = _combine(R, l, V)
                 if any(e != 0 for e in x[:3]):
@@ -189,7 +209,10 @@ def limb_wrenches(limb: Limb) -> WrenchSystem:
             cand = next(v for v in V if not in_span(R, C, v))
         couples = [c for c in constraints if screw_type(R, c) == "couple"]
         actuation = _normalise(R, _make_pure(R, cand, couples))
-    mk = lambda kind, v: LimbWrench(kind, screw_type(R, v), tuple(v), L.m, R)
+
+    def mk(kind, v):
+        return LimbWrench(kind, screw_type(R, v), tuple(R.from_flint(e) for e in v), L.m, R, tuple(v))
+
     return WrenchSystem(
         limb=limb,
         actuation=mk("actuation", actuation) if actuation else None,
