@@ -32,9 +32,7 @@ import time
 from dataclasses import dataclass
 from functools import lru_cache
 
-import sympy as sp
-
-from .exact import nullspace
+from .exact import fnullspace, product_relations, ratio, readable
 from .frames import local_frames
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from .identification import minimal_selection, stacked_matrix, stacked_rank
@@ -42,6 +40,7 @@ from .instance import build_instance, sample_configurations
 from .limbs import Limb
 from .mechanisms import Mechanism
 from .parameters import Parameter
+from .resources import stage
 
 
 @dataclass(frozen=True)
@@ -120,59 +119,58 @@ def _preference(analysis: LimbAnalysis, cols) -> list[int]:
 def limb_dependencies(limb: Limb) -> tuple:
     """Exact limb-level null space of the Eq. (8) projection.
 
-    Columns are :func:`model_columns`; returns ``(columns, basis)`` where each
-    basis vector holds exact ring coefficients (polynomials in the nominal
+    Columns are :func:`model_columns`; returns ``(columns, basis, rank)`` where
+    each basis vector holds exact ring coefficients (polynomials in the nominal
     dimensions) of a combination that does no work on the limb's wrenches at
-    every configuration of the limb."""
+    every configuration of the limb.
+
+    Computed by :func:`~symcal.exact.product_relations`: the rank is bounded
+    from below at random configurations over a prime field, each candidate
+    null vector is verified as an identity in all variables, and the basis is
+    the reduced-row-echelon one (pivot columns from the left) — it does not
+    depend on how it was found."""
     a = analyze_limb(limb)
     cols = model_columns(a)
     L = local_frames(limb)
     R = L.ring
-    ws = a.wrenches.all
-    names = [str(g) for g in R.ring.gens]
-    joint_idx = [i for i, nm in enumerate(names) if nm in {f"s_q{j}" for j in range(1, limb.n + 1)}
-                 | {f"c_q{j}" for j in range(1, limb.n + 1)} | {f"q{j}" for j in range(1, limb.n + 1)}]
-    jset = set(joint_idx)
-    rows: dict = {}
-    for ci, p in enumerate(cols):
-        tw = L.error_twist(p)
-        for k, w in enumerate(ws):
-            prod = R.dot(w.vector, tw)
-            for monom, coeff in prod.terms():
-                jm = tuple(monom[i] for i in joint_idx)
-                dm = tuple(0 if i in jset else e for i, e in enumerate(monom))
-                key = (k, jm)
-                row = rows.setdefault(key, [R.zero] * len(cols))
-                row[ci] = row[ci] + R.ring({dm: coeff})
-    mat = [list(r) for r in rows.values()]
-    uniq = []
-    seen = set()
-    for r in mat:
-        t = tuple(str(e) for e in r)
-        if t not in seen and any(e != 0 for e in r):
-            seen.add(t)
-            uniq.append(r)
-    basis, rank = nullspace(R, uniq) if uniq else ([], 0)
-    return cols, tuple(tuple(b) for b in basis), rank
+    stage(f"limb {limb.name}: exact dependencies")
+    joint_names = {f"s_q{j}" for j in range(1, limb.n + 1)} | {f"c_q{j}" for j in range(1, limb.n + 1)} \
+        | {f"q{j}" for j in range(1, limb.n + 1)}
+    joint_idx = [i for i, nm in enumerate(R.names) if nm in joint_names]
+    basis, rank = product_relations(R, [w.flint_vector() for w in a.wrenches.all],
+                                    [L.ferror_twist(p) for p in cols], joint_idx)
+    return cols, tuple(tuple(R.from_flint(e) for e in b) for b in basis), rank
 
 
 def _exact_relation(limb: Limb, kept: list, p: Parameter):
     """Exact coefficients c (strings) with col_p = Σ c_k col_k over the limb's
-    motion, or None when no such identity exists."""
+    motion, or None when no such identity exists.
+
+    The coefficients are ratios of ring elements with their common factors
+    cancelled exactly (:func:`~symcal.exact.ratio`), printed as
+    :func:`~symcal.exact.readable` does (a cosmetic ``trigsimp`` of short
+    expressions).  Cached per limb definition, kept set and parameter."""
+    out = _exact_relation_cached(limb, tuple(kept), p)
+    return dict(out) if out is not None else None
+
+
+@lru_cache(maxsize=1024)
+def _exact_relation_cached(limb: Limb, kept: tuple, p: Parameter):
     cols, basis, _ = limb_dependencies(limb)
     if not basis:
         return None
     R = local_frames(limb).ring
+    fb = [[R.to_flint(e) for e in b] for b in basis]
     idx = {q: i for i, q in enumerate(cols)}
     # find a combination of basis vectors with zero weight outside kept ∪ {p} and non-zero at p
     sub = [q for q in cols if q not in kept and q != p]
-    rows = [[b[idx[q]] for b in basis] for q in sub] if sub else []
+    rows = [[b[idx[q]] for b in fb] for q in sub] if sub else []
     if rows:
-        lam, _ = nullspace(R, rows)
+        lam, _ = fnullspace(R, rows)
     else:
-        lam = [[R.one if i == j else R.zero for i in range(len(basis))] for j in range(len(basis))]
+        lam = [[R.fone if i == j else R.fzero for i in range(len(fb))] for j in range(len(fb))]
     for l in lam:
-        v = [R.reduce(sum((l[t] * basis[t][i] for t in range(len(basis))), R.zero)) for i in range(len(cols))]
+        v = [R.freduce(sum((l[t] * fb[t][i] for t in range(len(fb)) if l[t] != 0), R.fzero)) for i in range(len(cols))]
         cp = v[idx[p]]
         if cp == 0:
             continue
@@ -180,9 +178,8 @@ def _exact_relation(limb: Limb, kept: list, p: Parameter):
         for q in kept:
             c = v[idx[q]]
             if c != 0:
-                expr = sp.simplify(-R.to_expr(c) / R.to_expr(cp))
-                out[q.name] = str(expr)
-        return out
+                out[q.name] = readable(ratio(R, -c, cp))
+        return tuple(out.items())
     return None
 
 
