@@ -36,6 +36,33 @@ class _Progress:
 def _add_common(p):
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--progress", action="store_true", help="print progress on stderr even when it is not a terminal")
+    p.add_argument("--budget-seconds", type=_budget_seconds, default=60.0, metavar="S",
+                   help="stop with exit code 2 after S seconds of wall time (default 60; 0: no limit)")
+    p.add_argument("--budget-memory", type=_budget_bytes, default=2 << 30, metavar="SIZE",
+                   help="stop with exit code 2 past SIZE resident memory, e.g. 2G, 512M (default 2G; 0: no limit)")
+
+
+def _budget_seconds(text: str) -> float | None:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text!r}")
+    return v or None
+
+
+def _budget_bytes(text: str) -> int | None:
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}
+    t = text.strip().upper().removesuffix("B")
+    unit = t[-1:] if t[-1:] in units and t[-1:] else ""
+    try:
+        v = float(t[: len(t) - len(unit)]) * units[unit]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a size such as 2G or 512M, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a size >= 0, got {text!r}")
+    return int(v) or None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,24 +214,37 @@ def main(argv=None) -> int:
         ap.print_help()
         return 2
     say = _Progress(args.progress or sys.stderr.isatty())
-    try:
-        COMMANDS[args.command](args, say)
-    except SymcalError as exc:
-        if args.debug:
-            raise
-        msg = " ".join(str(exc).split())
-        print(f"symcal: error: {msg}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("symcal: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
-        if args.debug:
-            raise
-        print(f"symcal: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug and report it)",
-              file=sys.stderr)
-        return 1
-    return 0
+    from . import resources
+
+    # Run as the program (argv None): the command runs in a child process that the
+    # parent can stop at once (Ctrl-C, budget), even inside a long C call.
+    isolated = argv is None and resources.can_isolate()
+
+    def run() -> int:
+        try:
+            with resources.guard(seconds=args.budget_seconds, memory_bytes=None if isolated else args.budget_memory,
+                                 progress=say, watchdog=not isolated):
+                COMMANDS[args.command](args, say)
+        except SymcalError as exc:
+            if args.debug:
+                raise
+            msg = " ".join(str(exc).split())
+            print(f"symcal: error: {msg}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("symcal: interrupted", file=sys.stderr)
+            return 130
+        except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
+            if args.debug:
+                raise
+            print(f"symcal: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (rerun with --debug and report it)",
+                  file=sys.stderr)
+            return 1
+        return 0
+
+    if isolated:
+        return resources.run_isolated(run, seconds=args.budget_seconds, memory_bytes=args.budget_memory)
+    return run()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,14 +6,17 @@ once the wall time or the resident set size exceeds the budget, and
 :func:`stage` forwards progress messages (at most one per second) to the
 caller's callback.
 
-A call into python-flint or sympy's C code cannot be interrupted from Python: a
-signal handler, and so ``KeyboardInterrupt``, only runs when the call returns.
-The guard therefore also starts a watchdog thread.  It learns of SIGINT at once
-(through :func:`signal.set_wakeup_fd`, which the interpreter's C-level handler
-writes to immediately) and of an exceeded budget by polling; it first asks the
-main thread to stop, and if the main thread has not reacted within a grace
-period of 0.5 s it prints the one-line message itself and ends the process
-(exit code 130 for Ctrl-C, 2 for the budget).
+A call into python-flint cannot be interrupted from Python: a signal handler,
+and so ``KeyboardInterrupt``, only runs when the call returns, and python-flint
+keeps the GIL, so no other thread of the process runs meanwhile either.  The
+command line therefore runs each command in a forked child process
+(:func:`run_isolated`): the parent only waits, so it acts on Ctrl-C at once
+(it kills the child and exits with code 130) and enforces the budget with a
+hard stop (the child is killed 0.5 s after its deadline if it has not stopped
+by itself at a checkpoint, or as soon as its resident set exceeds the memory
+budget; exit code 2, one line on stderr).  :func:`guard` alone (for API users)
+also starts a watchdog thread that interrupts long *Python* loops without
+checkpoints.
 
 >>> with guard(seconds=60, memory_bytes=None):
 ...     checkpoint()
@@ -55,16 +58,19 @@ def peak_rss_bytes() -> int:
     return kb * 1024 if sys.platform != "darwin" else kb
 
 
+def _size(n: int) -> str:
+    return f"{n / 2**30:.3g} GB" if n >= 2**30 else f"{n / 2**20:.0f} MB"
+
+
 def _budget_message() -> str | None:
     st = _state
     if st["deadline"] is not None and time.monotonic() > st["deadline"]:
-        return (f"time budget of {st['seconds']:g} s exceeded; the exact derivation was stopped "
-                f"(raise it with --budget-seconds)")
+        return f"time budget of {st['seconds']:g} s exceeded; the run was stopped (raise it with --budget-seconds)"
     if st["memory"] is not None:
         rss = rss_bytes()
         if rss > st["memory"]:
-            return (f"memory budget of {st['memory'] / 2**30:.3g} GB exceeded ({rss / 2**30:.2f} GB resident); "
-                    f"the exact derivation was stopped (raise it with --budget-memory)")
+            return (f"memory budget of {_size(st['memory'])} exceeded ({_size(rss)} resident); "
+                    f"the run was stopped (raise it with --budget-memory)")
     return None
 
 
@@ -167,7 +173,7 @@ def guard(seconds: float | None = None, memory_bytes: int | None = None, progres
     saved = dict(st)
     now = time.monotonic()
     st.update(deadline=None if seconds is None else now + seconds, seconds=seconds, memory=memory_bytes,
-              progress=progress, last=now, t0=now, exceeded=None)
+              progress=progress, last=-1.0, t0=now, exceeded=None)
     dog = None
     old_fd = old_handler = None
     sock_pair = None
@@ -204,3 +210,102 @@ def guard(seconds: float | None = None, memory_bytes: int | None = None, progres
                 s.close()
         st.clear()
         st.update(saved)
+
+
+# ---------------------------------------------------------------------------------------
+# Process isolation for the command line
+# ---------------------------------------------------------------------------------------
+
+def can_isolate() -> bool:
+    """Is :func:`run_isolated` available (a POSIX ``fork`` and Linux ``/proc``)?"""
+    return hasattr(os, "fork") and os.path.exists("/proc/self/statm")
+
+
+def _rss_of(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/statm", "rb") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to kill this (child) process when its parent dies."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def run_isolated(fn, seconds: float | None = None, memory_bytes: int | None = None, poll: float = 0.05) -> int:
+    """Run ``fn()`` (which returns an exit code) in a forked child and wait.
+
+    The parent handles Ctrl-C (the child ignores SIGINT): it kills the child
+    and returns 130 after printing ``symcal: interrupted``.  It kills the child
+    and returns 2 with a one-line message when the child runs ``GRACE`` seconds
+    past ``seconds`` (the child's own :func:`checkpoint` normally stops it first,
+    with the same message) or its resident set exceeds ``memory_bytes``.  The
+    child's exit code is returned otherwise (``128 + signal`` if it was killed).
+    Latency: about ``poll`` seconds, whatever the child is doing."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    t0 = time.monotonic()
+    pid = os.fork()
+    if pid == 0:  # child
+        code = 1
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            _die_with_parent()
+            code = fn()
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except BaseException:  # noqa: BLE001 - report and exit like an uncaught exception
+            import traceback
+
+            traceback.print_exc()
+            code = 1
+        finally:
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            finally:
+                os._exit(code if isinstance(code, int) else 1)
+    deadline = None if seconds is None else t0 + seconds + GRACE
+    msg = None
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                code = os.waitstatus_to_exitcode(status)
+                return 128 - code if code < 0 else code
+            now = time.monotonic()
+            if deadline is not None and now > deadline:
+                msg = f"time budget of {seconds:g} s exceeded; the run was stopped (raise it with --budget-seconds)"
+            elif memory_bytes is not None:
+                rss = _rss_of(pid)
+                if rss > memory_bytes:
+                    msg = (f"memory budget of {_size(memory_bytes)} exceeded ({_size(rss)} resident); "
+                           f"the run was stopped (raise it with --budget-memory)")
+            if msg:
+                break
+            time.sleep(poll)
+    except KeyboardInterrupt:
+        _kill(pid)
+        sys.stderr.write("symcal: interrupted\n")
+        sys.stderr.flush()
+        return 130
+    _kill(pid)
+    sys.stderr.write(f"symcal: error: {msg}\n")
+    sys.stderr.flush()
+    return 2
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ProcessLookupError, ChildProcessError):
+        pass
