@@ -727,7 +727,7 @@ def _minors_nullspace(R: TrigRing, rows: list, ncols: int):
     return basis, list(P)
 
 
-def fnullspace(R: TrigRing, rows: list[list], seed: int = 0) -> tuple[list[list], int]:
+def fnullspace(R: TrigRing, rows: list[list], seed: int = 0, coefficients: bool = False) -> tuple[list[list], int]:
     """:func:`nullspace` with flint polynomials in and out.
 
     Method.  Random points of the variety over GF(PRIME) pick rows that are
@@ -759,9 +759,9 @@ def fnullspace(R: TrigRing, rows: list[list], seed: int = 0) -> tuple[list[list]
     V2 = [_values(row, pt2) for row in rows]
     result = None
     if ncols > MINORS_MAX_COLUMNS and all(v is not None for v in V1):
-        result = _support_nullspace(R, rows, V1, V2, pt2, ncols)
+        result = _support_nullspace(R, rows, V1, V2, pt2, ncols, coefficients)
     if result is None:
-        result = _dense_nullspace(R, rows, V1, V2, pt2, ncols)
+        result = _dense_nullspace(R, rows, V1, V2, pt2, ncols, coefficients)
     basis, rk = result
     return [R.fprimitive(v) for v in basis], rk
 
@@ -847,19 +847,29 @@ class _TooLarge(Exception):
     """A minor grew past ``MINOR_MAX_TERMS``: it carries a large content."""
 
 
-def _exact_null_vectors(R: TrigRing, rows: list, ncols: int):
+def _exact_null_vectors(R: TrigRing, rows: list, ncols: int, coefficients: bool = False):
     """Reduced-row-echelon null vectors of ``rows`` (exact) and the pivot columns.
 
-    All three methods give the same vectors up to scale (the basis depends only
-    on the row space); they differ in speed.  Few columns: the maximal minors,
-    unless one grows past ``MINOR_MAX_TERMS`` terms (a sign of a large common
-    factor), then elimination on half-angle numerators with primitive rows.
-    Many columns: fraction-free elimination."""
+    All methods give the same vectors up to scale (the basis depends only on
+    the row space); they differ in speed.  Few columns: the maximal minors,
+    unless one grows past ``MINOR_MAX_TERMS`` terms.  For coefficient rows
+    (``coefficients``) a minor vector whose content does not cancel as plain
+    polynomials (still more than ``CONTENT_MAX_TERMS`` terms an entry) is
+    replaced by elimination on half-angle numerators with primitive rows, which
+    then removes the content as it goes.  Otherwise fraction-free elimination."""
     if ncols <= MINORS_MAX_COLUMNS:
         try:
             small = _minors_nullspace(R, rows, ncols)
         except _TooLarge:
-            return _t_nullspace(R, rows, ncols)
+            small = None
+            if coefficients:
+                return _t_nullspace(R, rows, ncols)
+        if small and coefficients:
+            basis, pcols = small
+            basis = [t_primitive(v) for v in basis]
+            if any(len(e) > CONTENT_MAX_TERMS for v in basis for e in v):
+                return _t_nullspace(R, rows, ncols)
+            return basis, pcols
         if small:
             return small
     M, pivots, D = _fraction_free_rref(R, rows, ncols)
@@ -876,7 +886,7 @@ def _exact_null_vectors(R: TrigRing, rows: list, ncols: int):
     return basis, pcols
 
 
-def _dense_nullspace(R: TrigRing, rows, V1, V2, pt2, ncols):
+def _dense_nullspace(R: TrigRing, rows, V1, V2, pt2, ncols, coefficients=False):
     echelon = _ModRows()
     chosen: list[int] = []
     for i, vals in enumerate(V1):
@@ -886,14 +896,14 @@ def _dense_nullspace(R: TrigRing, rows, V1, V2, pt2, ncols):
         if len(echelon.rows) == ncols:
             break
     while True:
-        basis, pcols = _exact_null_vectors(R, [rows[i] for i in chosen], ncols)
+        basis, pcols = _exact_null_vectors(R, [rows[i] for i in chosen], ncols, coefficients)
         failed = _first_failing_row(R, rows, V2, pt2, basis, skip=chosen)
         if failed is None:
             return basis, len(pcols)
         chosen = sorted(chosen + [failed])  # an independent row: the rank grows
 
 
-def _support_nullspace(R: TrigRing, rows, V1, V2, pt2, ncols):
+def _support_nullspace(R: TrigRing, rows, V1, V2, pt2, ncols, coefficients=False):
     """Null space of a matrix with many columns, one sparse vector at a time.
 
     The reduced-row-echelon basis modulo PRIME gives, for each free column
@@ -925,7 +935,7 @@ def _support_nullspace(R: TrigRing, rows, V1, V2, pt2, ncols):
                     break
         if len(pick) != len(S) - 1:
             return None
-        vs, _ = _exact_null_vectors(R, [[rows[i][j] for j in S] for i in pick], len(S))
+        vs, _ = _exact_null_vectors(R, [[rows[i][j] for j in S] for i in pick], len(S), coefficients)
         if len(vs) != 1:
             return None
         v = [R.fzero] * ncols
@@ -988,7 +998,8 @@ def in_span(R: TrigRing, basis: list[list], vec: list) -> bool:
 
 PRIME = (1 << 61) - 1
 MINORS_MAX_COLUMNS = 8  # up to this many columns null spaces come from all maximal minors
-MINOR_MAX_TERMS = 6000  # ... unless a minor grows past this size (then half-angle elimination)
+MINOR_MAX_TERMS = 60000  # ... unless a minor grows past this size
+CONTENT_MAX_TERMS = 2000  # coefficient rows: a null vector still this large after its gcd carries hidden content
 
 
 def modular_point(R: TrigRing, rng, fixed: dict | None = None) -> list[int]:
@@ -1225,7 +1236,7 @@ def product_relations(R: TrigRing, wrenches: Sequence, twists: Sequence, joint_v
                     blk = r[k * len(S):(k + 1) * len(S)]
                     if any(e != 0 for e in blk):
                         sub_rows.append(blk)
-            vs, _ = fnullspace(R, sub_rows) if sub_rows else ([[R.fone if i == j else R.fzero for i in range(len(S))]
+            vs, _ = fnullspace(R, sub_rows, coefficients=True) if sub_rows else ([[R.fone if i == j else R.fzero for i in range(len(S))]
                                                                  for j in range(len(S))], 0)
             if len(vs) != 1:
                 ok = False
@@ -1256,5 +1267,5 @@ def product_relations(R: TrigRing, wrenches: Sequence, twists: Sequence, joint_v
             blk = r[k * ncols:(k + 1) * ncols]
             if any(e != 0 for e in blk):
                 stacked.append(blk)
-    return fnullspace(R, stacked) if stacked else ([[R.fone if i == j else R.fzero for i in range(ncols)]
+    return fnullspace(R, stacked, coefficients=True) if stacked else ([[R.fone if i == j else R.fzero for i in range(ncols)]
                                                      for j in range(ncols)], 0)
