@@ -1,7 +1,8 @@
 """Audit symcal's exact decisions numerically, in 50-digit arithmetic.
 
-For catalog limbs and random valid limbs (<= 5 one-DOF joints), every exact
-decision is re-checked at random configurations and dimensions with mpmath
+For catalog limbs, fully generic limbs (every nominal dimension symbolic, up to
+6 one-DOF joints: RRRRR, RRRRRR, generic UPS/RPS, PRRRRR, RPRPRR ...) and random
+valid limbs (<= 5 one-DOF joints), every exact decision is re-checked at random configurations and dimensions with mpmath
 (mp.dps = 50), evaluating each ring element with ``TrigRing.evaluate``:
 
 * reciprocal products wrench . error twist (identifiability.products): a claimed
@@ -33,6 +34,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 ZERO_TOL = 1e-40
 NONZERO_TOL = 1e-30
+
+# fully generic limbs: no conditions, no nominal values (U/S imply their own)
+GENERIC = [("RRRRR", None), ("RRRRRR", 1), ("PRRRRR", 1), ("RPRPRR", 2), ("RRPRRR", 3), ("RRRRRP", 6),
+           ("UPS", 3), ("RPS", 2), ("PUS", 1), ("UPU", 3), ("SPR", 4), ("UPR", 3), ("PRS", 1), ("RRRPR", 4),
+           ("RRPPRR", 1)]
 
 
 class Timeout(Exception):
@@ -195,12 +201,16 @@ def main(argv=None):
     ap.add_argument("--box", type=float, default=20.0, help="time box per limb derivation, seconds")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-generic", action="store_true", help="skip the fully generic limbs")
     args = ap.parse_args(argv)
 
     from symcal.limbs import CATALOG
 
     rng = random.Random(args.seed)
     jobs = [(f"catalog {k}", k, args.points, args.box, args.seed * 1000 + i) for i, k in enumerate(CATALOG)]
+    if not args.no_generic:
+        jobs += [(f"generic {j} a{a}", (j, a, [], {}), args.points, args.box, args.seed * 1000 + 50 + i)
+                 for i, (j, a) in enumerate(GENERIC)]
     for i in range(args.random):
         spec = random_limb_spec(rng)
         jobs.append((f"random#{i} {spec!r}", spec, args.points, args.box, args.seed * 1000 + 100 + i))
@@ -214,7 +224,8 @@ def main(argv=None):
             total.update(counts)
             bad += b
     dt = time.perf_counter() - t0
-    print(f"audit_exactness: {len(jobs)} limbs ({len(CATALOG)} catalog + {args.random} random), "
+    ngen = 0 if args.no_generic else len(GENERIC)
+    print(f"audit_exactness: {len(jobs)} limbs ({len(CATALOG)} catalog + {ngen} generic + {args.random} random), "
           f"{args.points} points each, mp.dps=50, {dt:.1f} s")
     print("  limbs: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())))
     decisions = sum(total[k] for k in ("zero products", "non-zero products", "wrench reciprocity", "actuation visible", "conditions", "dependency vectors"))

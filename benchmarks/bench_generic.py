@@ -1,8 +1,8 @@
 """Time and peak memory of the exact analysis of fully generic limbs (issue 12).
 
-Every case runs in a fresh subprocess; the parent polls its resident set size
-(``/proc/<pid>/status`` VmRSS, every 20 ms) and kills it past ``--max-seconds``
-or ``--max-gb``.  Two kinds of case:
+Every case runs in a fresh subprocess; the parent polls the memory of its
+process tree (proportional set size from ``/proc/<pid>/smaps_rollup``, every
+20 ms) and kills it past ``--max-seconds`` or ``--max-gb``.  Two kinds of case:
 
 * ``limb``: the exact analysis of one limb through the API, cold: the minimal
   model (§2.2) with its serial certification, the wrenches (Eq. 7), the Eq. 13
@@ -74,20 +74,23 @@ def _child_limb(joints: str, actuated):
     }))
 
 
-def _rss_kb(pid: int) -> int:
-    """Resident set size of ``pid`` and all its descendants (the CLI computes in a
-    forked child)."""
+def _mem_kb(pid: int) -> int:
+    """Memory of ``pid`` and all its descendants (the CLI computes in a forked
+    child): the sum of their proportional set sizes (Pss, shared pages counted
+    once), else of their resident set sizes."""
     total = 0
     try:
-        with open(f"/proc/{pid}/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    total += int(line.split()[1])
+        try:
+            with open(f"/proc/{pid}/smaps_rollup") as fh:
+                total = next(int(line.split()[1]) for line in fh if line.startswith("Pss:"))
+        except (OSError, StopIteration):
+            with open(f"/proc/{pid}/status") as fh:
+                total = next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
         with open(f"/proc/{pid}/task/{pid}/children") as fh:
             kids = [int(x) for x in fh.read().split()]
-    except (OSError, ValueError):
+    except (OSError, ValueError, StopIteration):
         return total
-    return total + sum(_rss_kb(k) for k in kids)
+    return total + sum(_mem_kb(k) for k in kids)
 
 
 def run(cmd, max_seconds: float, max_kb: int, env=None):
@@ -99,7 +102,7 @@ def run(cmd, max_seconds: float, max_kb: int, env=None):
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tempfile.gettempdir())
     peak, killed = 0, None
     while p.poll() is None:
-        peak = max(peak, _rss_kb(p.pid))
+        peak = max(peak, _mem_kb(p.pid))
         if time.perf_counter() - t0 > max_seconds:
             killed = f"killed after {max_seconds:.0f} s"
         elif peak > max_kb:
@@ -135,8 +138,8 @@ def main(argv=None):
     print(f"source tree: {root}")
     max_kb = int(args.max_gb * 2**20)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (wall times inflate with load; "
-          f"CPU = user + system time of the process tree)")
-    print(f"\n{'limb (API: exact analysis + deps)':<34} {'wall':>7} {'CPU':>7} {'peak RSS':>9}  result")
+          f"CPU = user + system time of the process tree; peak memory = Pss of the tree)")
+    print(f"\n{'limb (API: exact analysis + deps)':<34} {'wall':>7} {'CPU':>7} {'peak mem':>9}  result")
     for label, joints, act in LIMBS:
         if only and label not in only:
             continue
@@ -148,7 +151,7 @@ def main(argv=None):
             d = json.loads(out.strip().splitlines()[-1])
             res = f"analyze {d['analyze']:.2f} s + deps {d['dependencies']:.2f} s; {d['summary']}"
         print(f"{label:<34} {dt:>6.2f}s {cpu:>6.2f}s {peak / 1024:>7.0f}MB  {res}", flush=True)
-    print(f"\n{'symcal analyze TARGET --json':<34} {'wall':>7} {'CPU':>7} {'peak RSS':>9}  result")
+    print(f"\n{'symcal analyze TARGET --json':<34} {'wall':>7} {'CPU':>7} {'peak mem':>9}  result")
     with tempfile.TemporaryDirectory() as tmp:
         for target in CLI:
             if only and f"cli:{target}" not in only:

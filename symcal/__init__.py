@@ -13,7 +13,7 @@ The pipeline, one module per step::
 (60, 45)
 """
 
-from .errors import ContradictionError, GeometryError, SingularError, SpecError, SymcalError
+from .errors import BudgetError, ContradictionError, GeometryError, SingularError, SpecError, SymcalError
 from .error_model import MinimalModel, minimal_model, serial_check
 from .identifiability import analyze_limb, analyze_mechanism
 from .limbs import Condition, Limb, catalog_limb
@@ -39,7 +39,7 @@ def build_report(*args, **kwargs):
 
 
 __all__ = [
-    "Condition", "ContradictionError", "GeometryError", "Limb", "Mechanism", "MinimalModel", "Parameter",
+    "BudgetError", "Condition", "ContradictionError", "GeometryError", "Limb", "Mechanism", "MinimalModel", "Parameter",
     "SingularError", "SpecError", "SymcalError", "Twist", "Wrench", "all_parameters", "analyze_limb",
     "analyze_mechanism", "build_report", "catalog_limb", "catalog_mechanism", "limb_wrenches", "load_spec",
     "minimal_model", "parse_spec", "resolve", "serial_check", "true_rank",
