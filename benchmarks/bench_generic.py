@@ -46,6 +46,8 @@ LIMBS = [
     ("UPU a3 generic", "UPU", 3),
     ("SPR a4 generic", "SPR", 4),
     ("RRRPR a4", "RRRPR", 4),
+    ("RRPPRR a1 (adjacent P)", "RRPPRR", 1),
+    ("RPPPRR a3 (adjacent P, worst)", "RPPPRR", 3),
 ]
 
 SPECS = {
@@ -98,8 +100,10 @@ def run(cmd, max_seconds: float, max_kb: int, env=None):
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    # cwd elsewhere: `python -m symcal` must import the tree on PYTHONPATH, not ./symcal
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tempfile.gettempdir())
+    # cwd elsewhere: `python -m symcal` must import the tree on PYTHONPATH, not ./symcal;
+    # output to files, not pipes (a full pipe would block the run)
+    fout, ferr = tempfile.TemporaryFile(), tempfile.TemporaryFile()
+    p = subprocess.Popen(cmd, stdout=fout, stderr=ferr, env=env, cwd=tempfile.gettempdir())
     peak, killed = 0, None
     while p.poll() is None:
         peak = max(peak, _mem_kb(p.pid))
@@ -111,8 +115,11 @@ def run(cmd, max_seconds: float, max_kb: int, env=None):
             p.kill()
             break
         time.sleep(0.02)
-    out, err = p.communicate()
+    p.wait()
     dt = time.perf_counter() - t0
+    fout.seek(0)
+    ferr.seek(0)
+    out, err = fout.read(), ferr.read()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return dt, cpu, peak, p.returncode, out.decode(), err.decode(), killed

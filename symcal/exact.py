@@ -13,7 +13,7 @@ polynomial vanishes at **every** real configuration and every value of the
 dimensions if and only if its normal form is the zero polynomial.  No float and
 no sample point decides anything.
 
-Two representations of the same ring, one canonical each:
+Two representations of the same ring:
 
 * **(s, c) normal forms** — the public one.  Elements are sympy ``PolyElement``
   objects (``ring``); the heavy arithmetic runs on python-flint ``fmpq_mpoly``
@@ -24,12 +24,19 @@ Two representations of the same ring, one canonical each:
   degree ``≤ D_x`` in ``(s_x, c_x)`` is ``N(t)/Π(1 + t_x²)^{D_x}`` with a plain
   polynomial ``N`` of degree ``≤ 2 D_x`` in ``t_x``, and the map is a bijection
   between the two spaces (both have dimension ``2 D_x + 1``).  ``Q[t, lengths]``
-  is a unique factorisation domain without relations, so there a zero test is
-  "is the polynomial zero", and gcds, primitive parts and fraction-free
-  elimination behave as in any polynomial ring.  Exact linear algebra
-  (:func:`nullspace`, :meth:`TrigRing.primitive`) runs there; results are
-  mapped back to normal forms.  In the quotient ring itself common factors hide
-  (``s·s = (1 − c)(1 + c)``) and eliminations swell without bound.
+  is a unique factorisation domain without relations: there gcds and primitive
+  parts are true ones.  In the quotient ring common factors hide
+  (``s·s = (1 − c)(1 + c)``), so :meth:`TrigRing.primitive` takes the gcd of a
+  vector's half-angle numerators and maps it back: the result depends only on
+  the direction of the vector.
+
+Exact linear algebra (:func:`nullspace`, :func:`product_relations`) picks rows
+and supports at random points of the variety over GF(2^61 − 1), computes the
+null vectors exactly (minors reduced to normal form, fraction-free elimination
+of representatives, or elimination of half-angle numerators), and verifies
+every row as an identity.  The random points decide how much work is done,
+never what the answer is (:func:`_variety_point` states why a non-zero value
+there is a proof and a zero value is not).
 
 >>> R = TrigRing(angles=["q1"], lengths=["a"])
 >>> c, s = R.cos("q1"), R.sin("q1")
@@ -44,6 +51,7 @@ False
 
 from __future__ import annotations
 
+import math
 import random
 from functools import lru_cache
 from typing import Sequence
@@ -311,8 +319,6 @@ class TrigRing:
         if not coeffs:
             return list(vec)
         num, den = 0, 1
-        import math
-
         for c in coeffs:
             num = math.gcd(num, int(c.p))
             den = den * int(c.q) // math.gcd(den, int(c.q))

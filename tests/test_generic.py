@@ -283,3 +283,22 @@ def test_generic_results_do_not_depend_on_the_order_of_rows():
     assert ra == rb == 5 and a == b
     assert limb_wrenches(limb).constraints[0].fvector == tuple(
         limb_wrenches(Limb.define("RRRRR", name="again")).constraints[0].fvector)
+
+
+@pytest.mark.parametrize("text,dof,eq9,eq18", [
+    # six generic 6R legs: N = 24 each, no parameter passes Eq. 13 (the oracle above: RRRRRR a1)
+    ('name = "6-RRRRRR"\n[[limbs]]\njoints = "RRRRRR"\nactuated = 1\ncopies = 6\n', 6, 6 + 6 * 24, 6 * (30 - 5 - 0)),
+    # conditions = []: only the U/S implications hold; N0 = 3 per generic UPS (oracle: UPS a3)
+    ('name = "g6-UPS"\n[[limbs]]\njoints = "UPS"\nactuated = 3\nconditions = []\ncopies = 6\n', 6, 6 + 6 * 22,
+     6 * (4 * 5 + 2 + 6 - 5 - 3)),
+    ('name = "g3-RPS"\n[[limbs]]\njoints = "RPS"\nactuated = 2\nconditions = []\ncopies = 3\n', 3, 3 + 3 * 19,
+     3 * (4 * 4 + 2 + 6 - 4 - 2)),
+])
+def test_generic_mechanism_specs_are_accepted_and_analysed(text, dof, eq9, eq18):
+    from symcal.identifiability import analyze_mechanism
+    from symcal.specs import parse_spec
+
+    mech = parse_spec(text)
+    assert mech.dof == dof and len(mech.distinct_limbs()) == 1
+    ma = analyze_mechanism(mech)
+    assert (ma.non_redundant, ma.eq18) == (eq9, eq18)
