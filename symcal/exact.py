@@ -140,8 +140,11 @@ class TrigRing:
         return self.ring(QQ(int(v.p), int(v.q)))
 
     def fconst(self, value):
-        """:meth:`const` in the flint context."""
-        v = sp.nsimplify(value)
+        """:meth:`const` in the flint context (exact: a Rational is taken as it is;
+        ``nsimplify`` would round a tiny one such as 10**-35 to 0)."""
+        v = sp.sympify(value)
+        if not v.is_Rational:  # e.g. cos(pi/2); floats are not accepted
+            v = sp.nsimplify(v) if not v.has(sp.Float) else v
         if not v.is_Rational:
             raise ValueError(f"not a rational constant: {value!r}")
         return self.fctx.constant(flint.fmpq(int(v.p), int(v.q)))
