@@ -346,11 +346,15 @@ ISSUE12 = [
     ("calibrate: --validation 10000 refused", ["calibrate", "3-RPS", "--simulate", "--validation", "10000"], _refused("between 1 and"), {}),
     ("latex: body-only fits a portrait article", ("python", FIT), _ok, {}),
     ("plot: joint axes and wrenches drawn", ("python", PLOT), _ok, {}),
-    # the exact analysis of fully generic limbs (another branch's work): result or a clean refusal, within the guard
-    ("exact: RRRRR", ["analyze", "RRRRR", "--quiet"], lambda c, o, e: c in (0, 2), {"slow": True}),
-    ("exact: UPS conditions = []", ["analyze", "ups_generic.toml", "--quiet", "--no-rank"], lambda c, o, e: c in (0, 2), {"slow": True}),
-    ("exact: RPS conditions = []", ["analyze", "rps_generic.toml", "--quiet", "--no-rank"], lambda c, o, e: c in (0, 2), {"slow": True}),
-    ("exact: RRRRRR x6", ["analyze", "r6x6.toml", "--quiet", "--no-rank"], lambda c, o, e: c in (0, 2), {"slow": True}),
+    # the exact analysis of fully generic limbs: a result, within the guard
+    ("exact: RRRRR", ["analyze", "RRRRR", "--quiet"], lambda c, o, e: c == 0, {"slow": True}),
+    ("exact: UPS conditions = []", ["analyze", "ups_generic.toml", "--quiet", "--no-rank"], lambda c, o, e: c == 0, {"slow": True}),
+    ("exact: RPS conditions = []", ["analyze", "rps_generic.toml", "--quiet", "--no-rank"], lambda c, o, e: c == 0, {"slow": True}),
+    ("exact: RRRRRR x6", ["analyze", "r6x6.toml", "--quiet", "--no-rank"], lambda c, o, e: c == 0, {"slow": True}),
+    ("budget: RRRRRR x6 in 1 s", ["analyze", "r6x6.toml", "--quiet", "--budget-seconds", "1"],
+     lambda c, o, e: c == 2 and "time budget of 1 s exceeded" in e and e.count("\n") == 1, {}),
+    ("budget: 50M memory", ["analyze", "6-UPS", "--quiet", "--budget-memory", "50M"],
+     lambda c, o, e: c == 2 and "memory budget" in e and e.count("\n") == 1, {}),
 ]
 
 
