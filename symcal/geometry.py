@@ -86,6 +86,7 @@ class LimbInstance:
     home: np.ndarray
     measured: tuple
     _ftable: list | None = field(default=None, repr=False, compare=False)
+    _fslots: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def n(self) -> int:
@@ -343,6 +344,8 @@ def limb_frames(li: LimbInstance, q, errors: dict, bk=None, base=None) -> list:
         Pose of ``K_0`` (default the limb's mounting ``li.base``).
     """
     bk = FLOAT if bk is None else bk
+    if bk.kind == "float":
+        return _float_frames(li, q, errors, li.base if base is None else base)
     n = li.n
     F = [li.base if base is None else base]
     for j, row in enumerate(_table(li, bk)):
@@ -356,6 +359,66 @@ def limb_frames(li: LimbInstance, q, errors: dict, bk=None, base=None) -> list:
                     v = v + bk.scalar(e)
             vals.append(v)
         A = mdh_matrix(bk, *vals) if j <= n else tool_matrix(bk, *vals)
+        F.append(F[-1] @ A)
+    return F
+
+
+def _float_slots(li: LimbInstance) -> tuple:
+    """Per transform ``j = 0..n+1``: the float parameter values (the joint slot 0.0),
+    the index of the joint variable's slot (or None), the nominal names of the
+    slots, and ``(cos, sin)`` of the nominal θ, α, β (``math``); cached on the limb
+    (none of it depends on the copy's placement)."""
+    cached = li._fslots
+    if cached is None:
+        rows = []
+        for j, row in enumerate(_table(li, FLOAT)):
+            values = tuple(0.0 if v is None else float(v) for v in row)
+            angles = (values[0],) if len(values) == 2 else (values[0], values[3], values[4])
+            rows.append((values, next((k for k, v in enumerate(row) if v is None), None),
+                         tuple(f"{kind}{j}" for kind in _KINDS_LINK[:len(row)]),
+                         tuple((math.cos(t), math.sin(t)) for t in angles)))
+        cached = tuple(rows)
+        object.__setattr__(li, "_fslots", cached)
+    return cached
+
+
+def _float_frames(li: LimbInstance, q, errors: dict, base) -> list:
+    """:func:`limb_frames` for float64: the same operations in the same order as
+    :func:`mdh_matrix` / :func:`tool_matrix` (``math`` trigonometry, one float product
+    per entry), so the frames are bitwise those of the generic path, built with one
+    array per limb instead of nested lists per link."""
+    cos, sin = math.cos, math.sin
+    n = li.n
+    flat = []
+    for j, (row, slot, names, trig) in enumerate(_float_slots(li)):
+        vals = list(row)
+        moved = [False] * len(vals)
+        if slot is not None:
+            vals[slot] = q[j - 1]
+            moved[slot] = True
+        if errors:
+            for k, name in enumerate(names):
+                e = errors.get(name)
+                if e is not None:
+                    vals[k] = vals[k] + float(e)
+                    moved[k] = True
+        if j <= n:
+            th, d, a, al, be = vals
+            ct, st = (cos(th), sin(th)) if moved[0] else trig[0]
+            ca, sa = (cos(al), sin(al)) if moved[3] else trig[1]
+            cb, sb = (cos(be), sin(be)) if moved[4] else trig[2]
+            r02, r12 = st * sa, -ct * sa
+            flat += (cb * ct - sb * r02, -st * ca, sb * ct + cb * r02, a * ct,
+                     cb * st - sb * r12, ct * ca, sb * st + cb * r12, a * st,
+                     cb * 0.0 - sb * ca, sa, sb * 0.0 + cb * ca, d,
+                     0.0, 0.0, 0.0, 1.0)
+        else:
+            th, d = vals
+            ct, st = (cos(th), sin(th)) if moved[0] else trig[0]
+            flat += (ct, -st, 0.0, 0.0, st, ct, 0.0, 0.0, 0.0, 0.0, 1.0, d, 0.0, 0.0, 0.0, 1.0)
+    links = np.array(flat, dtype=float).reshape(-1, 4, 4)
+    F = [base]
+    for A in links:
         F.append(F[-1] @ A)
     return F
 

@@ -130,9 +130,21 @@ def _system(inst: Instance, qs, P, errs, bk, jacobian: bool = True):
         pe = F[-1][:3, 3]
         for k in range(3):
             J[6 * i + k, k] = -bk.one
-            ek = np.array([bk.zero] * 3, dtype=E.dtype)
-            ek[k] = bk.one
-            J[6 * i + 3: 6 * i + 6, 3 + k] = -_vee_skew(E @ _skew(ek))
+        if bk.kind == "float":
+            # -vee(E [e_k]x): [e_k]x has entries 0, +-1, so E [e_k]x is E's columns, signed
+            # and permuted, exactly; the same differences and halvings as _vee_skew
+            r0 = 6 * i + 3
+            J[r0, 3], J[r0 + 1, 3], J[r0 + 2, 3] = (
+                -((E[2, 2] - -E[1, 1]) / 2), -((-E[0, 1] - 0.0) / 2), -((0.0 - E[0, 2]) / 2))
+            J[r0, 4], J[r0 + 1, 4], J[r0 + 2, 4] = (
+                -((0.0 - E[1, 0]) / 2), -((E[0, 0] - -E[2, 2]) / 2), -((-E[1, 2] - 0.0) / 2))
+            J[r0, 5], J[r0 + 1, 5], J[r0 + 2, 5] = (
+                -((-E[2, 0] - 0.0) / 2), -((0.0 - E[2, 1]) / 2), -((E[1, 1] - -E[0, 0]) / 2))
+        else:
+            for k in range(3):
+                ek = np.array([bk.zero] * 3, dtype=E.dtype)
+                ek[k] = bk.one
+                J[6 * i + 3: 6 * i + 6, 3 + k] = -_vee_skew(E @ _skew(ek))
         for j in li.passive:
             w, a = F[j][:3, 2], F[j][:3, 3]
             if li.limb.kinds[j - 1] == "R":
