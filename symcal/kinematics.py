@@ -105,17 +105,15 @@ def _pose_residual(T, P):
     return np.concatenate([T[:3, 3] - P[:3, 3], _vee_skew(T[:3, :3] @ P[:3, :3].T)])
 
 
-def _system(inst: Instance, qs, P, errs, bk, jacobian: bool = True):
+def _system(inst: Instance, qs, P, errs, bk, jacobian: bool = True, frames=None):
     """Stacked closure residuals (6l,) and, optionally, their Jacobian
     (6l × (6 + Σ passive)) w.r.t. the platform increment ``(δp; δω)`` and the
-    passive joints (limb order, base to platform)."""
+    passive joints (limb order, base to platform).  ``frames``: the limbs' frames
+    at ``qs`` from an earlier call (they are not recomputed)."""
     l = len(inst.limbs)
-    res, frames = [], []
-    for li, q, e in zip(inst.limbs, qs, errs):
-        F = limb_frames(li, q, e, bk)
-        frames.append(F)
-        res.append(_pose_residual(F[-1], P))
-    r = np.concatenate(res)
+    if frames is None:
+        frames = [limb_frames(li, q, e, bk) for li, q, e in zip(inst.limbs, qs, errs)]
+    r = np.concatenate([_pose_residual(F[-1], P) for F in frames])
     if not jacobian:
         return r, None, frames
     npas = sum(len(li.passive) for li in inst.limbs)
@@ -196,18 +194,21 @@ def _solve(J, r, bk):
     return np.array([x[k] for k in range(len(r))], dtype=object)
 
 
-def _newton(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30):
-    """Damped Newton on the closure residuals; returns (qs, P, residual norm)."""
-    r, J, _ = _system(inst, qs, P, errs, bk)
+def _newton(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30, state: list | None = None):
+    """Damped Newton on the closure residuals; returns (qs, P, residual norm).
+    ``state``, a list, receives the Jacobian and the frames at the solution."""
+    r, J, F = _system(inst, qs, P, errs, bk)
     nr = _norm(r, bk)
     for _ in range(max_iter):
         if nr <= tol:
+            if state is not None:
+                state[:] = [J, F]
             return qs, P, nr
         dx = _solve(J, r, bk)
         t = 1.0
         while t >= 1.0 / 64:
             q2, P2 = _apply(inst, qs, P, dx, t, bk)
-            r2, _, _ = _system(inst, q2, P2, errs, bk, jacobian=False)
+            r2, _, F2 = _system(inst, q2, P2, errs, bk, jacobian=False)
             n2 = _norm(r2, bk)
             if n2 < nr:
                 break
@@ -215,9 +216,11 @@ def _newton(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30):
         else:
             raise SingularError(f"closure Newton stalled at residual {float(nr):.3g}")
         qs, P = q2, P2
-        r, J, _ = _system(inst, qs, P, errs, bk)
+        r, J, F = _system(inst, qs, P, errs, bk, frames=F2)
         nr = _norm(r, bk)
     if nr <= tol:
+        if state is not None:
+            state[:] = [J, F]
         return qs, P, nr
     raise SingularError(f"closure did not converge in {max_iter} Newton steps (residual {float(nr):.3g})")
 
@@ -284,7 +287,8 @@ def parallel_fk(
     errs = errors_per_limb(inst, errors)
     P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
     a0 = inst.measured_values(qs)
-    qs, P, _ = _newton(inst, qs, P, errs, FLOAT, tol)
+    state = []
+    qs, P, _ = _newton(inst, qs, P, errs, FLOAT, tol, state=state)
     # adaptive continuation: tangent predictor, Newton corrector, halve the step on failure
     done, h, min_h = 0.0, None, None
     span = float(np.max(np.abs(target - a0), initial=0.0))
@@ -296,9 +300,10 @@ def parallel_fk(
         a = a0 + (target - a0) * (done + step)
         da = (target - a0) * step
         try:
-            dx = _tangent(inst, qs, P, errs, da)
+            dx = _tangent(inst, qs, P, errs, da, state)
             guess_q, guess_P = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
-            new_q, new_P, _ = _newton(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12)
+            new_state = []
+            new_q, new_P, _ = _newton(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12, state=new_state)
         except SingularError as exc:
             h = step / 2
             if h < min_h:
@@ -306,15 +311,19 @@ def parallel_fk(
                     f"{inst.name}: forward kinematics failed at {100 * done:.0f}% of the way to the target: {exc}"
                 ) from None
             continue
-        qs, P, done = new_q, new_P, done + step
+        qs, P, done, state = new_q, new_P, done + step, new_state
         h = min(2 * step, max_step / span)
     return Configuration(tuple(qs), P)
 
 
-def _tangent(inst: Instance, qs, P, errs, da):
+def _tangent(inst: Instance, qs, P, errs, da, state=None):
     """First-order change of (platform, passive joints) for a change ``da`` of the
-    measured joints: ``−J⁻¹ J_a da`` (J_a by the same twist formulas)."""
-    _, J, frames = _system(inst, qs, P, errs, FLOAT)
+    measured joints: ``−J⁻¹ J_a da`` (J_a by the same twist formulas).  ``state``:
+    ``[J, frames]`` at ``(qs, P)`` from :func:`_newton` (not recomputed)."""
+    if state:
+        J, frames = state
+    else:
+        _, J, frames = _system(inst, qs, P, errs, FLOAT)
     rhs = np.zeros(J.shape[0])
     k = 0
     for i, (li, F) in enumerate(zip(inst.limbs, frames)):
