@@ -45,7 +45,10 @@ from symcal.mechanisms import catalog_mechanism  # noqa: E402
 from symcal.rank import true_rank  # noqa: E402
 from symcal.sampling import sample_configurations  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+import symcal  # noqa: E402
+
+#: The tree whose code is measured (the symcal imported: PYTHONPATH chooses it), for the CLI rows too.
+ROOT = Path(symcal.__file__).resolve().parent.parent
 CLI_ROWS = [
     ("symcal analyze 6-UPS (cold CLI)", ["analyze", "6-UPS"]),
     ("6-RUS spec: analyze examples/hexapod_rus.toml", ["analyze", str(ROOT / "examples" / "hexapod_rus.toml")]),
@@ -102,13 +105,15 @@ def identification_rows(bandwidth: float, directory: Path, batch: int, repeat: i
         module.identification_matrix(q[:1024])  # warm up
         wall, cpu = _median_timing(lambda: module.identification_matrix(q), repeat)
         print(f"  emitted identification_matrix {name:6s} B = {batch:.0e}: {batch / wall:12,.0f} /s "
-              f"({100 * batch / wall / limit:5.1f}% of the limit {limit:,.0f}/s; wall {wall:.3f} s, CPU {cpu:.3f} s)")
+              f"({100 * batch / wall / limit:5.1f}% of the limit {limit:,.0f}/s; wall {wall:.3f} s, CPU {cpu:.3f} s: "
+              f"{batch / cpu:,.0f} per CPU second)")
         if "out" in inspect.signature(module.identification_matrix).parameters:
             out = np.empty((batch, 6, n_par))
             out[:] = 0.0
             wall, cpu = _median_timing(lambda: module.identification_matrix(q, out=out), repeat)
             print(f"  emitted identification_matrix {name:6s} B = {batch:.0e}, out=: {batch / wall:12,.0f} /s "
-                  f"({100 * batch / wall / limit:5.1f}% of the limit; wall {wall:.3f} s, CPU {cpu:.3f} s)")
+                  f"({100 * batch / wall / limit:5.1f}% of the limit; wall {wall:.3f} s, CPU {cpu:.3f} s: "
+                  f"{batch / cpu:,.0f} per CPU second)")
 
 
 def _readings(module, instance, count: int, seed: int) -> np.ndarray:
@@ -133,7 +138,7 @@ def fk_rows(directory: Path, batches, repeat: int) -> None:
 
         wall, cpu = _median_timing(run, repeat if batch <= 10_000 else 1)
         print(f"  emitted forward_kinematics 3-RPS B = {batch:>7,d}: {batch / wall:10,.0f} /s "
-              f"(wall {wall:.3f} s, CPU {cpu:.3f} s; {failed[-1]} rows did not close)")
+              f"(wall {wall:.3f} s, CPU {cpu:.3f} s: {batch / cpu:,.0f} per CPU second; {failed[-1]} rows did not close)")
 
 
 def cli_rows(repeat: int) -> None:
@@ -165,6 +170,7 @@ def main(argv=None) -> None:
     ap.add_argument("--copy-mib", type=int, default=512)
     ap.add_argument("--only", nargs="*", choices=["im", "fk", "cli"], default=["im", "fk", "cli"])
     args = ap.parse_args(argv)
+    print(f"code under test: {ROOT}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, BLAS threads "
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}, load average {os.getloadavg()[0]:.2f}, "
           f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}")

@@ -73,7 +73,8 @@ def _old_identification_matrix(mod, joints):
     out = np.empty((joints.shape[0], 6, len(mod.PARAMETERS)))
     condition = np.empty(joints.shape[0])
     q = np.ascontiguousarray(joints.T)
-    twists = [kernel(q[j0:j1]) for kernel, (j0, j1) in zip(mod._KERNELS, mod._LIMB_JOINTS)]
+    twists = [kernel(q[j0:j1], values)
+              for kernel, (j0, j1), values in zip(mod._KERNELS, mod._LIMB_JOINTS, mod._NOMINAL_VALUES)]
     for b in range(joints.shape[0]):
         wrenches, blocks, row, limb_condition = np.empty((6, 6)), [], 0, 1.0
         for i, (passive, errors) in enumerate(twists):

@@ -363,6 +363,9 @@ class ModuleRecord:
     ops_unsimplified: int
     runtime_source: str  # symcal/subproblems.py, embedded verbatim
     calibration: "CalibrationData | None" = None  # emit --calibration: the calibrated machine, baked as data
+    #: Limbs whose kernels are the same code (copies of a limb type): per group the
+    #: 0-based limb indices, the first one's kernel is emitted and evaluated for all.
+    groups: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -691,7 +694,15 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
     if home_reading.shape != (len(actuated_columns),):
         raise SpecError(f"home_reading: expected {len(actuated_columns)} values, got {home_reading.shape}")
+    signatures, groups = {}, []
+    for i, k in enumerate(kernels):
+        key = (k.inputs, k.nominal, k.terms, k.passive, k.errors, k.n_passive, k.n_errors)
+        if key not in signatures:
+            signatures[key] = len(groups)
+            groups.append([])
+        groups[signatures[key]].append(i)
     return ModuleRecord(
+        groups=tuple(tuple(g) for g in groups),
         version=version,
         version_literal=_literal(version),
         template=TEMPLATE,
