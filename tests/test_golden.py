@@ -28,7 +28,8 @@ def _golden(target: str) -> Path:
 
 
 def test_every_golden_file_has_a_target():
-    assert sorted(p.name for p in GOLDEN.glob("*.json")) == sorted(_golden(t).name for t in TARGETS)
+    reports = [p.name for p in GOLDEN.glob("*.json") if p.name != "module_numbers.json"]  # that one: test_module_kernels
+    assert sorted(reports) == sorted(_golden(t).name for t in TARGETS)
 
 
 @pytest.mark.parametrize("target", TARGETS)
