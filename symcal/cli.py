@@ -520,7 +520,14 @@ def _cmd_list(args, say):
     lines.append("mechanisms:")
     for k, parts in MECHANISMS.items():
         alias = [a.lower() for a, v in ALIASES.items() if v == k]
-        lines.append(f"  {k:<9} " + " + ".join(f"{c}x{n}" for n, c, _ in parts) + (f"  (alias {', '.join(alias)})" if alias else ""))
+        if isinstance(parts, dict):  # beyond the paper's family (issue 15)
+            desc = " + ".join(f"{d['copies']}x{d['name']}" + (f" held {', '.join(d['held'])}" if d.get("held") else "")
+                              for d in parts["limbs"])
+            desc += "".join([f", motion {parts['motion']}" if parts.get("motion") else "",
+                             ", overconstrained" if parts.get("overconstrained") else ""])
+        else:
+            desc = " + ".join(f"{c}x{n}" for n, c, _ in parts)
+        lines.append(f"  {k:<9} " + desc + (f"  (alias {', '.join(alias)})" if alias else ""))
     _print("\n".join(lines))
 
 

@@ -110,11 +110,14 @@ class LocalFrames:
         normal forms).
     """
 
-    def __init__(self, limb: Limb, m: int | None = None, ring: TrigRing | None = None):
+    def __init__(self, limb: Limb, m: int | None = None, ring: TrigRing | None = None, relations=()):
         self.limb = limb
+        #: ``{dependent joint: Relation}`` (:class:`symcal.motion.Relation`): on a
+        #: variety, ``q_b = κ + Σ c_a q_a`` replaces ``cos q_b, sin q_b``.
+        self.relations = {r.dependent: r for r in relations}
         n = limb.n
         if ring is None:
-            angles, lengths = frame_variables(limb)
+            angles, lengths = frame_variables(limb, relations)
             ring = TrigRing(angles, lengths)
         self.ring = R = ring
         self.m = best_reference(limb) if m is None else m
@@ -140,6 +143,8 @@ class LocalFrames:
     # -- elementary transforms in the ring ----------------------------------------------
     def _cs(self, p: Parameter):
         R, v = self.ring, self.limb.nominal_value(p)
+        if v == "joint" and p.index in self.relations:
+            return self.relations[p.index].cos_sin(R)
         if v == "joint":
             return R.fcos(f"q{p.index}"), R.fsin(f"q{p.index}")
         if v is None:
@@ -245,18 +250,24 @@ class LocalFrames:
         return self._sym(self.ferror_twist(p))
 
 
-def frame_variables(limb: Limb) -> tuple[list, list]:
+def frame_variables(limb: Limb, relations=()) -> tuple[list, list]:
     """``(angles, lengths)``: the variables of a limb's frames — joint variables
-    and the symbolic nominal values, base to end."""
+    and the symbolic nominal values, base to end.  On a variety (``relations``,
+    :class:`symcal.motion.Relation`) the dependent joint variables are left out
+    and the symbolic offsets ``κ`` of the relations are added as angles."""
+    dependent = {r.dependent for r in relations}
     angles, lengths = [], []
     for j in range(limb.n + 2):
         for kind in ("theta", "d", "a", "alpha") if j <= limb.n else ("theta", "d"):
             p = Parameter(kind, j)
             v = limb.nominal_value(p)
             if v == "joint":
+                if j in dependent:
+                    continue
                 (angles if kind == "theta" else lengths).append(f"q{j}")
             elif v is None:
                 (angles if kind in ("theta", "alpha") else lengths).append(p.nominal_name)
+    angles += [r.offset_name for r in relations if r.offset_name]
     return angles, lengths
 
 
@@ -279,6 +290,18 @@ def best_reference(limb: Limb) -> int:
         return total
 
     return min(range(1, n + 2), key=lambda m: (cost(m), m))
+
+
+def exact_frames(limb: Limb) -> LocalFrames:
+    """The frames on which the exact wrench and Eq. (13) decisions are made: the
+    free limb's (:func:`local_frames`), or, for a limb whose conditions are held
+    by the mechanism (``limb.has_variety``), the frames on that variety
+    (:func:`symcal.motion.variety_frames`)."""
+    if not limb.has_variety:
+        return local_frames(limb)
+    from .motion import variety_frames  # deferred: motion builds on this module
+
+    return variety_frames(limb)
 
 
 @lru_cache(maxsize=256)

@@ -407,6 +407,10 @@ def _draw_limb(limb: Limb, rng):
     home = np.array(
         [_draw_angle(rng) if k == "R" else float(rng.uniform(*PRISMATIC_HOME)) for k in limb.kinds], dtype=float
     )
+    if limb.has_variety:  # conditions held by the closure: put home on the limb's variety
+        from .motion import limb_variety  # deferred: motion builds on frames
+
+        home = limb_variety(limb).home(home)
     return nominal, exact, home
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 from .error_model import MinimalModel, SerialCheck, minimal_model, serial_check
-from .frames import local_frames
+from .frames import exact_frames
 from .limbs import Limb
 from .mechanisms import Mechanism
 from .parameters import Parameter
@@ -115,7 +115,7 @@ def analyze_limb(limb: Limb, algorithm: str = "forward") -> LimbAnalysis:
     model = minimal_model(limb, algorithm)
     check = serial_check(limb, algorithm)
     ws = limb_wrenches(limb)
-    L = local_frames(limb)
+    L = exact_frames(limb)
     R = L.ring
     products, reasons = {}, {}
     from .parameters import all_parameters

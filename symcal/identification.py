@@ -261,12 +261,13 @@ def _mdh_blocks(inst: Instance, qs, params, bk, c=None):
         Ws.append(Wi)
         Ls.append(Wi.T @ E if ps else np.zeros((Wi.shape[1], 0), dtype=Wi.dtype))
     W = np.hstack(Ws)
-    if W.shape != (6, 6):
+    over = W.shape[1] > 6 and inst.mechanism is not None and inst.mechanism.overconstrained
+    if W.shape != (6, 6) and not over:
         raise GeometryError(
             f"{inst.name}: the limbs give {W.shape[1]} wrenches of actuation and constraint, not 6 (over- or under-constrained)"
         )
     total = sum(L.shape[1] for L in Ls)
-    Lam = np.zeros((6, total), dtype=W.dtype)
+    Lam = np.zeros((W.shape[1], total), dtype=W.dtype)
     if bk.kind == "mp":
         Lam[:, :] = mpmath.mpf(0)
     r0 = c0 = 0
@@ -274,6 +275,18 @@ def _mdh_blocks(inst: Instance, qs, params, bk, c=None):
         Lam[r0: r0 + L.shape[0], c0: c0 + L.shape[1]] = L
         r0 += L.shape[0]
         c0 += L.shape[1]
+    if over:  # redundant constraints: the least-squares closure (symcal.overconstrained)
+        if bk.kind != "float":
+            raise SpecError(f"{inst.name}: the high-precision mode is not supported for overconstrained mechanisms yet")
+        sw = np.linalg.svd(W, compute_uv=False)
+        cw = float(sw[0] / sw[5]) if sw[5] > 0 else float("inf")
+        if not np.isfinite(cw) or cw > W_COND_MAX:
+            raise SingularError(
+                f"{inst.name}: the wrenches of actuation and constraint do not span the 6 wrench dimensions here "
+                f"(σ_1/σ_6 = {cw:.3g})"
+            )
+        G = np.linalg.lstsq(W.T, Lam, rcond=None)[0] if total else np.zeros((6, 0))
+        return W, Ls, G
     if bk.kind == "float":
         cw = np.linalg.cond(W)
         if not np.isfinite(cw) or cw > W_COND_MAX:
@@ -469,8 +482,16 @@ class Referee:
                 col += 1
             B[rows, c0: c0 + C.shape[1]] = C
             c0 += C.shape[1]
-        if A.shape[0] != A.shape[1]:
-            raise GeometryError(f"referee: closure system is {A.shape[0]}x{A.shape[1]}, not square")
+        if A.shape[0] < A.shape[1]:
+            raise GeometryError(f"referee: closure system is {A.shape[0]}x{A.shape[1]}, under-determined")
+        if A.shape[0] > A.shape[1]:
+            # more closure equations than unknowns (redundant constraints): the least-squares
+            # closure, min Σ_i ‖ξ − J_{p,i} δq_i − C_i η_i‖² over (ξ, δq)
+            sv = np.linalg.svd(A, compute_uv=False)
+            cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+            if not np.isfinite(cond) or cond > W_COND_MAX:
+                raise SingularError(f"referee: the closure system is singular here (cond = {cond:.3g})")
+            return np.linalg.lstsq(A, B, rcond=None)[0][:6]
         cond = np.linalg.cond(A)
         if not np.isfinite(cond) or cond > W_COND_MAX:
             raise SingularError(f"referee: the closure system is singular here (cond = {cond:.3g})")
@@ -595,6 +616,10 @@ def stacked_matrix(instance: Instance, samples, params=None, model: str = "mdh")
     A = np.vstack(rows)
     bounds = np.cumsum([0] + counts)
     slices = [slice(int(bounds[k]), int(bounds[k + 1])) for k in range(len(counts))]
+    if projections is not None and instance.mechanism is not None and instance.mechanism.overconstrained:
+        # least-squares closure: G = pinv(W^T) diag(Λ_i) does not split into the limbs' Λ_i;
+        # a limb's share is the rank of its columns of G (as for the referee)
+        projections = [A[:, sl] for sl in slices]
     return A, labels, slices, projections
 
 

@@ -175,6 +175,8 @@ def _norm(r, bk):
 
 
 def _solve(J, r, bk):
+    if bk.kind == "float" and J.shape[0] != J.shape[1]:
+        return overdetermined_solve(J, r)
     if bk.kind == "float":
         c = np.linalg.cond(J)
         if not np.isfinite(c) or c > SINGULAR_COND:
@@ -182,6 +184,23 @@ def _solve(J, r, bk):
         return np.linalg.solve(J, -r)
     x = mpmath.lu_solve(mpmath.matrix(J.tolist()), mpmath.matrix([-v for v in r]))
     return np.array([x[k] for k in range(len(r))], dtype=object)
+
+
+def overdetermined_solve(J, r):
+    """Least-squares step ``argmin ‖J x + r‖`` of an overconstrained closure
+    (more residual rows than unknowns: redundant constraints, :mod:`symcal.overconstrained`).
+    For a nominal mechanism the system is consistent and the step is Newton's.
+
+    Raises
+    ------
+    SingularError
+        If ``J`` does not have full column rank (condition number above the limit).
+    """
+    s = np.linalg.svd(J, compute_uv=False)
+    c = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+    if not np.isfinite(c) or c > SINGULAR_COND:
+        raise SingularError(f"closure Jacobian is singular (condition number {c:.3g})")
+    return np.linalg.lstsq(J, -r, rcond=None)[0]
 
 
 def _newton(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30):

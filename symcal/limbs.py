@@ -213,6 +213,12 @@ class Limb:
     name: str = field(default="", compare=False)
     origin: str = field(default="", compare=False)
     notes: tuple = field(default=(), compare=False)
+    #: Conditions the mechanism's closure holds, not the free limb (spec key ``held``):
+    #: they hold on a variety of the joint variables (:mod:`symcal.motion`).
+    held: tuple = ()
+    #: The platform motion the mechanism imposes on this limb's end frame
+    #: (``""``, ``"translational"`` or ``"planar"``; spec key ``motion``).
+    motion: str = ""
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -228,6 +234,8 @@ class Limb:
         nominal_by: Mapping[str, str] | None = None,
         origin: str = "",
         notes: Iterable[str] = (),
+        held: Iterable[str | Condition] = (),
+        motion: str = "",
     ) -> "Limb":
         """Define a limb and resolve its nominal geometry.
 
@@ -248,6 +256,13 @@ class Limb:
             catalog's coincidence; reported as ``fixed_by``.
         origin, notes
             See the class attributes.
+        held
+            Conditions held by the mechanism's closure (e.g. ``["w1 = w5"]`` in
+            Tsai's 3-UPU): not imposed on the free limb, they define the variety
+            of joint values on which the exact tests run (:mod:`symcal.motion`).
+        motion
+            ``"translational"`` (the end frame's orientation is constant) or
+            ``"planar"``, as the mechanism imposes it; ``""`` for none.
         serial
             A serial robot's chain: up to :data:`MAX_SERIAL_JOINTS` joints (a limb
             of a mechanism has at most :data:`MAX_JOINTS`).
@@ -278,6 +293,24 @@ class Limb:
                     f"condition '{cond.ascii}' refers to w{cond.k}, but {joints!r} has axes w0..w{n + 1} only"
                 )
             conds.setdefault(cond, "given")
+        held_conds: list[Condition] = []
+        for c in held:
+            cond = c if isinstance(c, Condition) else Condition.parse(c)
+            if cond.k > n + 1:
+                raise SpecError(f"held condition '{cond.ascii}' refers to w{cond.k}, but {joints!r} has axes w0..w{n + 1} only")
+            if cond in conds:
+                raise SpecError(f"held condition '{cond.ascii}' is also a condition of the limb; give it once")
+            if cond.k == cond.i + 1:
+                raise SpecError(
+                    f"held condition '{cond.ascii}' relates adjacent axes, whose angle no joint changes; "
+                    f"make it a condition of the limb"
+                )
+            if cond not in held_conds:
+                held_conds.append(cond)
+        if motion not in ("", "translational", "planar"):
+            raise SpecError(f"motion must be 'translational' or 'planar', got {motion!r}")
+        if serial and (held_conds or motion):
+            raise SpecError("a serial robot has no closure: held conditions and motion apply to limbs of a mechanism")
         fixed: dict[str, sp.Expr] = {}
         fixed_by: dict[str, str] = {}
 
@@ -359,11 +392,26 @@ class Limb:
             name=name or joints,
             origin=origin,
             notes=tuple(notes),
+            held=tuple(sorted(held_conds)),
+            motion=motion,
         )
 
     def renamed(self, name: str) -> "Limb":
         return Limb(self.joints, self.kinds, self.actuated, self.conditions, self.fixed_items, self.fixed_by_items, name,
-                    self.origin, self.notes)
+                    self.origin, self.notes, self.held, self.motion)
+
+    def with_motion(self, motion: str) -> "Limb":
+        """The same limb with the platform motion ``motion`` imposed by its mechanism."""
+        if motion not in ("", "translational", "planar"):
+            raise SpecError(f"motion must be 'translational' or 'planar', got {motion!r}")
+        return Limb(self.joints, self.kinds, self.actuated, self.conditions, self.fixed_items, self.fixed_by_items,
+                    self.name, self.origin, self.notes, self.held, motion)
+
+    @property
+    def has_variety(self) -> bool:
+        """Do the exact tests run on a variety of the joint variables (held
+        conditions, or a translational platform) rather than on the free limb?"""
+        return bool(self.held) or self.motion == "translational"
 
     # -- derived facts ---------------------------------------------------------------------
     @property
@@ -424,7 +472,8 @@ class Limb:
     @property
     def key(self) -> tuple:
         """Identity of the definition (name excluded): identical limbs share derivations."""
-        return (self.kinds, self.actuated, self.conditions, self.fixed_items)
+        base = (self.kinds, self.actuated, self.conditions, self.fixed_items)
+        return base + (self.held, self.motion) if (self.held or self.motion) else base
 
     def describe(self) -> str:
         act = f", actuated joint {self.actuated}" if self.actuated else ", passive"

@@ -41,20 +41,35 @@ class Mechanism:
     origin: str = field(default="", compare=False)
     #: Nominal probe/target point in platform coordinates (spec key ``target``), or None.
     target: tuple | None = field(default=None, compare=False)
+    #: The claimed platform motion (spec key ``motion``): ``""``, ``"translational"`` or
+    #: ``"planar"``; checked on the numeric instance (:func:`symcal.motion.check_motion`).
+    motion: str = ""
+    #: Overconstrained (spec key ``overconstrained = true``): the G-K count is below the
+    #: DOF; the mobility is checked on the instance by the Dai-Huang-Lipkin count
+    #: (:mod:`symcal.overconstrained`).
+    overconstrained: bool = False
 
     @classmethod
-    def define(cls, name: str, limbs, *, source: str = "", origin: str = "") -> "Mechanism":
+    def define(cls, name: str, limbs, *, source: str = "", origin: str = "", motion: str = "",
+               overconstrained: bool = False) -> "Mechanism":
         """Build and validate a mechanism from limbs (copies already expanded).
 
         ``source`` prefixes the messages; ``origin`` is kept on the mechanism.
+        ``motion`` (``"translational"`` or ``"planar"``) is imposed on every limb
+        (:meth:`Limb.with_motion`); ``overconstrained=True`` accepts a G-K count
+        below the DOF (redundant constraints, counted on the instance).
 
         Raises
         ------
         SpecError
             If the limbs do not make a mechanism of the accepted families.
         """
-        limbs = tuple(limbs)
         where = f"{source}: " if source else ""
+        if motion not in ("", "translational", "planar"):
+            raise SpecError(f"{where}motion must be 'translational' or 'planar', got {motion!r}")
+        if not isinstance(overconstrained, bool):
+            raise SpecError(f"{where}overconstrained must be true or false, got {overconstrained!r}")
+        limbs = tuple(l.with_motion(motion) if motion and l.motion != motion else l for l in limbs)
         if not limbs:
             raise SpecError(f"{where}a mechanism needs at least one limb")
         if len(limbs) > 12:
@@ -67,6 +82,15 @@ class Mechanism:
         gk = 6 - constraints
         if f == 0:
             raise SpecError(f"{where}no limb is actuated")
+        if overconstrained:
+            if gk >= f:
+                raise SpecError(
+                    f"{where}overconstrained = true, but the G-K count 6 - sum(6 - n_i) = {gk} is not below the "
+                    f"{f} actuated limb(s): no constraint is redundant"
+                )
+            if any(not l.actuated for l in limbs):
+                raise SpecError(f"{where}an overconstrained mechanism with a passive limb is not supported yet")
+            return cls(name, limbs, origin=origin, motion=motion, overconstrained=True)
         if gk != f:
             raise SpecError(
                 f"{where}DOF does not follow: {f} actuated limb(s) but the G-K count 6 - sum(6 - n_i) = {gk} "
@@ -84,7 +108,7 @@ class Mechanism:
             raise SpecError(f"{where}at most one passive limb is supported (paper family 2), got {len(passive)}")
         if passive and any(l.n < 6 for l in limbs if l.actuated):
             raise SpecError(f"{where}a passive limb goes with unconstrained (6-joint) active limbs only (paper family 2)")
-        return cls(name, limbs, origin=origin)
+        return cls(name, limbs, origin=origin, motion=motion)
 
     @property
     def dof(self) -> int:
@@ -104,6 +128,15 @@ def _copies(limb: Limb, count: int, start: int) -> list[Limb]:
 
 
 def _build(name, parts):
+    if isinstance(parts, dict):  # beyond the paper's family: limbs defined here
+        limbs, k = [], 1
+        for d in parts["limbs"]:
+            base = Limb.define(d["joints"], d["actuated"], d["conditions"], d.get("nominal", {}), name=d["name"],
+                               held=d.get("held", ()), nominal_by={kk: "catalog coincidence" for kk in d.get("nominal", {})})
+            limbs += _copies(base, d["copies"], k)
+            k += d["copies"]
+        return Mechanism.define(name, limbs, motion=parts.get("motion", ""),
+                                overconstrained=parts.get("overconstrained", False))
     limbs, k = [], 1
     for limb_name, count, actuated in parts:
         base = catalog_limb(limb_name, actuated)
@@ -118,8 +151,32 @@ MECHANISMS = {
     "6-UPS": (("UPS", 6, "default"),),
     "3-PRS": (("PRS", 3, "default"),),
     "3-UPU": (("UPU", 3, "default"),),
+    # Beyond the paper's family (issue 15): conditions held by the closure, overconstrained.
+    # Tsai's translational 3-UPU: the catalog UPU limb plus w1 = w5, held by the closure.
+    "3-UPU-T": {
+        "motion": "translational",
+        "limbs": [dict(joints="UPU", actuated=3, copies=3, name="UPU-T",
+                       conditions=CATALOG["UPU"].conditions, nominal=dict(CATALOG["UPU"].nominal),
+                       held=("w1 = w5",))],
+    },
+    # Delta modelled as 3-R-UU: the motor axis parallel to the first U axis, the two
+    # U's inner axes parallel (w3 = w4), and the parallelogram's condition w2 = w5 held
+    # by the closure (the platform keeps its orientation).
+    "DELTA": {
+        "motion": "translational",
+        "limbs": [dict(joints="RUU", actuated=1, copies=3, name="RUU",
+                       conditions=("w1 = w2", "w2 perp w3", "w3 = w4", "w4 perp w5"), held=("w2 = w5",))],
+    },
+    # Planar 3-RRR in space (overconstrained): all axes and the platform's z axis parallel.
+    "3-RRR": {
+        "motion": "planar",
+        "overconstrained": True,
+        "limbs": [dict(joints="RRR", actuated=1, copies=3, name="RRR",
+                       conditions=("w1 = w2", "w2 = w3", "w3 = w4"))],
+    },
 }
-ALIASES = {"TRICEPT": "3-UPS&UP", "GOUGH-STEWART": "6-UPS", "HEXAPOD": "6-UPS"}
+ALIASES = {"TRICEPT": "3-UPS&UP", "GOUGH-STEWART": "6-UPS", "HEXAPOD": "6-UPS", "TSAI": "3-UPU-T",
+           "3-RUU": "DELTA", "PLANAR-3RRR": "3-RRR"}
 
 
 def catalog_names() -> list[str]:
@@ -128,7 +185,8 @@ def catalog_names() -> list[str]:
 
 def catalog_mechanism(name: str) -> Mechanism:
     """A built-in mechanism: ``3-RPS``, ``3-UPS&UP`` (alias ``tricept``), ``6-UPS``,
-    ``3-PRS``, ``3-UPU``."""
+    ``3-PRS``, ``3-UPU``; beyond the paper's family ``3-UPU-T`` (Tsai, alias ``tsai``),
+    ``DELTA`` (3-R-UU) and ``3-RRR`` (planar, overconstrained)."""
     key = name.upper()
     key = ALIASES.get(key, key)
     if key not in MECHANISMS:

@@ -36,7 +36,7 @@ from functools import lru_cache
 import numpy as np
 
 from .exact import fnullspace, product_relations, ratio, readable
-from .frames import local_frames
+from .frames import exact_frames
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from .identification import minimal_selection, stacked_matrix, stacked_rank
 from .errors import GeometryError, SampleSizeError, SpecError
@@ -107,6 +107,10 @@ class TrueRank:
     sigma_min_ratio: float | None = None
     columns: int = 0
     rows: int = 0
+    #: The claimed motion checked on the instance (:func:`symcal.motion.check_motion`), or None.
+    motion_check: dict | None = None
+    #: Overconstrained: the Dai-Huang-Lipkin count (:func:`symcal.overconstrained.redundant_constraints`), or None.
+    constraints: dict | None = None
 
     @property
     def agree(self) -> bool:
@@ -240,7 +244,7 @@ def limb_dependencies(limb: Limb) -> tuple:
     depend on how it was found."""
     a = analyze_limb(limb)
     cols = model_columns(a)
-    L = local_frames(limb)
+    L = exact_frames(limb)
     R = L.ring
     stage(f"limb {limb.name}: exact dependencies")
     joint_names = {f"s_q{j}" for j in range(1, limb.n + 1)} | {f"c_q{j}" for j in range(1, limb.n + 1)} \
@@ -268,7 +272,7 @@ def _exact_relation_cached(limb: Limb, kept: tuple, p: Parameter):
     cols, basis, _ = limb_dependencies(limb)
     if not basis:
         return None
-    R = local_frames(limb).ring
+    R = exact_frames(limb).ring
     fb = [[R.to_flint(e) for e in b] for b in basis]
     idx = {q: i for i, q in enumerate(cols)}
     # find a combination of basis vectors with zero weight outside kept ∪ {p} and non-zero at p
@@ -408,15 +412,48 @@ def true_rank(
         gap_mp = stacked_rank(inst, samples, params, model="mdh", precision="mp").gap
         gap_mp = None if not math.isfinite(gap_mp) else gap_mp
     projections = stacked[3]
+    motion_check = None
+    if mechanism.motion:
+        say(f"checking the claimed motion '{mechanism.motion}' on the instance")
+        from .motion import check_motion
+
+        motion_check = check_motion(inst, mechanism.motion, samples, where=mechanism.origin or mechanism.name)
+    constraint_count = None
+    global_sel = None
+    if mechanism.overconstrained:
+        from .overconstrained import redundant_constraints
+
+        constraint_count = redundant_constraints(inst, samples)
+        # cross-limb dependencies exist under the least-squares closure: one selection over all columns
+        A_all, labels_all = stacked[0], stacked[1]
+        ranks = {}
+        for i, a in enumerate(analysis.limbs):  # encoder offsets of every limb first, then the paper's set
+            for pos, k in enumerate(_preference(a, params[i])):
+                p = params[i][k]
+                cls = 0 if a.limb.is_joint_variable(p) else (1 if p in a.model.structural and p not in a.unidentifiable else 2)
+                ranks[labels_all.index((i, p))] = (cls, i, pos)
+        order = sorted(ranks, key=ranks.get)
+        global_sel = minimal_selection(A_all, labels_all, order, rtol=rep_a.threshold)
     limbs = []
     for i, a in enumerate(analysis.limbs):
         limb_name = mechanism.limbs[i].name
         say(f"truly minimal set of limb {limb_name}")
         cols = params[i]
         lam = projections[i]
-        sel = minimal_selection(lam, cols, _preference(a, cols), rtol=rep_a.threshold)
-        kept = [p for p in cols if p in sel.kept]
-        dropped = [p for p in cols if p in sel.dropped]
+        if global_sel is None:
+            sel = minimal_selection(lam, cols, _preference(a, cols), rtol=rep_a.threshold)
+            kept = [p for p in cols if p in sel.kept]
+            dropped = [p for p in cols if p in sel.dropped]
+        else:
+            kept_g = {p for (j, p) in global_sel.kept if j == i}
+            kept = [p for p in cols if p in kept_g]
+            dropped = [p for p in cols if p not in kept_g]
+
+            class _Sel:  # this limb's view of the global selection (numeric coefficients by "L<k>.name")
+                coefficients = {p: {(f"L{j + 1}." if j != i else "") + q.name: v
+                                    for (j, q), v in global_sel.coefficients.get((i, p), {}).items()}
+                                for p in dropped}
+            sel = _Sel()
         passing = set(cols) - set(a.unidentifiable_certified)
         dependent = tuple(p.name for p in dropped if p in passing)
         exact_rank = None
@@ -431,7 +468,7 @@ def true_rank(
             if combo is not None:
                 deps.append(Dependency(p.name, combo, "exact", "identity at every limb configuration, exact in the dimensions"))
             else:
-                coeffs = {k.name: f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
+                coeffs = {(k if isinstance(k, str) else k.name): f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
                 deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, {gap_text(rep_a.gap)}"))
         limbs.append(
             LimbRank(
@@ -467,6 +504,8 @@ def true_rank(
         sigma_min_ratio=float(s[-1] / s[0]) if full and len(s) and s[0] > 0 else None,
         columns=n_cols,
         rows=6 * used,
+        motion_check=motion_check,
+        constraints=constraint_count,
     )
 
 

@@ -30,7 +30,7 @@ import sympy as sp
 
 from .errors import SingularError
 from .exact import PRIME, TrigRing, fnullspace, in_span
-from .frames import LocalFrames, local_frames
+from .frames import LocalFrames, exact_frames
 from .limbs import Limb
 from .resources import stage
 
@@ -176,7 +176,7 @@ def limb_wrenches(limb: Limb) -> WrenchSystem:
         actuated joint's twist lies in the span of the passive ones (the
         actuator then drives no platform motion).
     """
-    L: LocalFrames = local_frames(limb)
+    L: LocalFrames = exact_frames(limb)
     R = L.ring
     stage(f"limb {limb.name}: wrenches")
     twists = {j: L.fjoint_twist(j) for j in range(1, limb.n + 1)}
