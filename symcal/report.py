@@ -157,6 +157,12 @@ def limb_entry(a: LimbAnalysis, name: str, limb_rank=None, limb: Limb | None = N
         "N_0": a.N_0,
         "eq18": a.eq18,
     }
+    if l.has_variety:  # added keys (issue 15): the exact tests ran on a variety of the joint values
+        from .motion import limb_variety
+
+        entry["held"] = [str(x) for x in l.held]
+        entry["motion"] = l.motion
+        entry["variety"] = [r.to_json() for r in limb_variety(l).relations]
     if limb_rank is not None:
         entry["rank"] = limb_rank.rank
         entry["referee_rank"] = limb_rank.referee_rank
@@ -236,6 +242,11 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
                for i, (a, l) in enumerate(zip(ma.limbs, target.limbs))],
         counts={"non_redundant": ma.non_redundant, "eq18": ma.eq18},
     )
+    if target.motion:
+        rep["motion"] = {"claimed": target.motion}
+    if target.overconstrained:  # Eq. (18) assumes the G-K count; with redundant constraints it is not defined
+        rep["counts"]["eq18_defined"] = False
+        rep["overconstrained"] = {"model": "least-squares closure (Moore-Penrose solution of the stacked Eq. 8)"}
     if tr is not None:
         from .rank import gap_text
 
@@ -261,6 +272,10 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
             "evidence": gap_text(tr.gap) if not tr.full_column_rank else
             f"full column rank: all {tr.columns} columns independent, sigma_min/sigma_max = {tr.sigma_min_ratio:.1e}",
         }
+        if tr.motion_check is not None:
+            rep["motion"].update(checked=tr.motion_check)
+        if tr.constraints is not None:
+            rep["overconstrained"].update(tr.constraints)
         if timing:
             rep["rank_check"]["seconds"] = round(tr.seconds, 3)
         rep["instance"] = tr.instance.to_json()["instance"]
@@ -299,6 +314,11 @@ def format_report(rep: dict) -> str:
         lines.append(f"  fixed angles: {_by_source(angles) or 'none'}")
         for note in e.get("notes", []):
             lines.append(f"  NOTE: {note}")
+        if e.get("variety"):
+            lines.append(f"  held by the mechanism: {', '.join(e['held']) or 'none'}"
+                         + (f"; motion {e['motion']}" if e.get("motion") else ""))
+            lines.append("  exact tests on the variety: " + "; ".join(
+                f"{r['relation']} ({r['why']})" for r in e["variety"]))
         for w in e["wrenches"]:
             lines.append(f"  {w['kind']:<10} {w['type']:<6} in {w['frame']}: ({', '.join(w['plucker'][:3])}; {', '.join(w['plucker'][3:])})")
         rows = [[p, v["role"] + (" (added)" if v["added"] else ""), v["verdict"]] for p, v in e["verdicts"].items()]
@@ -313,7 +333,8 @@ def format_report(rep: dict) -> str:
             lines.append(f"  dependency [{d['decided']}]: {d['parameter']} = {rhs}")
     c = rep["counts"]
     lines.append("")
-    rows = [["Eq. (9)  non-redundant", c["non_redundant"]], ["Eq. (18) paper's identifiable (§2.2 set)", c["eq18"]]]
+    eq18 = c["eq18"] if c.get("eq18_defined", True) else f"({c['eq18']}: not defined, overconstrained)"
+    rows = [["Eq. (9)  non-redundant", c["non_redundant"]], ["Eq. (18) paper's identifiable (§2.2 set)", eq18]]
     if "rank" in c:
         label = "rank of the certified serial model (measured)" if rep["kind"] == "limb" else "true rank over the motion"
         rows.append([label, c["rank"]])
@@ -336,6 +357,17 @@ def format_report(rep: dict) -> str:
         )
         per = ", ".join(f"{e['name']} {e['rank']}" for e in rep["limbs"])
         lines.append(f"per-limb rank: {per}")
+        if "overconstrained" in rep and "rank" in rep["overconstrained"]:
+            o = rep["overconstrained"]
+            lines.append(
+                f"overconstrained: {o['constraint_wrenches']} constraint wrenches of rank {o['rank']}: {o['redundant']} "
+                f"redundant (Dai-Huang-Lipkin), mobility {o['mobility']}, G-K count {o['gk']}; model: {o['model']}; "
+                f"per-limb ranks are the ranks of each limb's columns (they need not add up)"
+            )
+    if "motion" in rep and "checked" in rep["motion"]:
+        m = rep["motion"]["checked"]
+        lines.append(f"motion '{m['motion']}' checked on the instance: deviation {m['deviation']:.1e} over "
+                     f"{m['configurations']} configurations (tolerance {m['tolerance']:g})")
     return "\n".join(lines)
 
 

@@ -74,8 +74,8 @@ from .mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catal
 
 __all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
 
-TOP_KEYS = ("name", "limbs", "platform", "target")
-LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name",
+TOP_KEYS = ("name", "limbs", "platform", "target", "motion", "overconstrained")
+LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name", "held",
              "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length", "crank_joints")
 MAX_NAME = 64
 MAX_COPIES = 12
@@ -281,10 +281,31 @@ def _build(data: dict, source: str) -> Mechanism:
             )
         k = len(limbs) + 1
         limbs += [limb.renamed(f"L{k + c}:{limb.name}") for c in range(copies)]
+    motion = data.get("motion", "")
+    if not isinstance(motion, str) or motion not in ("", "translational", "planar"):
+        raise _error(source, "motion", f"expected \"translational\" or \"planar\", got {_describe(motion)}")
+    over = data.get("overconstrained", False)
+    if not isinstance(over, bool):
+        raise _error(source, "overconstrained", f"expected true or false, got {_describe(over)}")
     try:
-        mech = Mechanism.define(name, limbs, origin=source)
+        mech = Mechanism.define(name, limbs, origin=source, motion=motion, overconstrained=over)
     except SpecError as e:
         raise _error(source, "limbs", str(e), type(e)) from e
+    if motion == "translational" or any(l.held for l in mech.limbs):
+        from .motion import limb_variety
+
+        for i, l in enumerate(mech.limbs):
+            if l.has_variety:
+                try:
+                    limb_variety(l)
+                except SpecError as e:
+                    key = "motion" if motion == "translational" and not l.held else f"limbs.held ({l.name})"
+                    raise _error(source, key, str(e), type(e)) from e
+        if any(k in t for t in tables if isinstance(t, dict) for k in
+               ("axes", "base_joints", "platform_joints")):
+            raise _error(source, "motion" if motion else "limbs.held",
+                         "a given geometry with held conditions or a translational motion is not supported yet "
+                         "(use the random instance: omit the axes)")
     return _with_target(attach_geometry(mech, data, source), data, source)
 
 
@@ -447,9 +468,22 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
     else:
         name = entry_key if "catalog" in table else joints
 
+    held = []
+    if "held" in table:
+        raw = table["held"]
+        if not isinstance(raw, list):
+            raise _error(source, f"{where}.held", f"expected an array of strings such as [\"w1 = w5\"], got {_describe(raw)}")
+        for j, text in enumerate(raw, 1):
+            w = f"{where}.held[{j}]"
+            if not isinstance(text, str) or len(text) > 100:
+                raise _error(source, w, f"expected a condition string such as \"w1 = w5\", got {_describe(text)}")
+            try:
+                held.append(Condition.parse(text))
+            except SpecError as e:
+                raise _error(source, w, str(e), type(e)) from e
     try:
         limb = Limb.define(joints, actuated, conditions, nominal, name=name, nominal_by=nominal_by,
-                           origin=f"{source}: {where}", notes=notes)
+                           origin=f"{source}: {where}", notes=notes, held=held)
     except SpecError as e:
         raise _error(source, where, str(e), type(e)) from e
     return limb, copies
