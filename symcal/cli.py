@@ -373,6 +373,9 @@ def _cmd_emit(args, say):
     target = resolve(args.target)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
+    from .overconstrained import refuse_overconstrained
+
+    refuse_overconstrained(target, "emit")
     calibration = spec_hash = None
     if args.calibration:
         from .calibration import spec_fingerprint
@@ -413,6 +416,9 @@ def _mechanism(target_text):
     target = resolve(target_text)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(target_text)} is a limb; this command needs a mechanism (e.g. 3-RPS or a spec file)")
+    from .overconstrained import refuse_overconstrained
+
+    refuse_overconstrained(target, "simulation and calibration")
     return target
 
 

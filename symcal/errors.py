@@ -88,3 +88,8 @@ class DataError(SymcalError, ValueError):
 
 class BudgetError(SymcalError):
     """A run exceeded its time or memory budget (``symcal.resources.guard``)."""
+
+
+class NotSupportedError(SymcalError):
+    """A request symcal cannot answer yet (e.g. emitting or calibrating an
+    overconstrained mechanism); refused rather than answered approximately."""

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import GeometryError
+from .errors import GeometryError, NotSupportedError
 from .geometry import FLOAT, limb_frames
 from .identification import joint_twist
 
@@ -108,4 +108,21 @@ def redundant_constraints(instance, samples) -> dict:
             "model": "least-squares closure (Moore-Penrose solution of the stacked Eq. 8)"}
 
 
-__all__ = ["constraint_wrenches", "redundant_constraints", "RANK_RTOL"]
+def refuse_overconstrained(mechanism, what: str) -> None:
+    """Refuse ``what`` (``"emit"``, ``"simulate"``, ``"calibrate"``) for an
+    overconstrained mechanism: with geometric errors it does not assemble rigidly,
+    and the forward kinematics, the generated module and the calibration have no
+    least-squares closure yet (only ``analyze`` and ``table`` model it).
+
+    Raises
+    ------
+    NotSupportedError
+    """
+    if getattr(mechanism, "overconstrained", False):
+        raise NotSupportedError(
+            f"{mechanism.name}: {what}: not supported for an overconstrained mechanism yet (with geometric errors it "
+            f"does not assemble rigidly; only analyze and table model its least-squares closure)"
+        )
+
+
+__all__ = ["constraint_wrenches", "redundant_constraints", "refuse_overconstrained", "RANK_RTOL"]
