@@ -1,0 +1,270 @@
+"""Beyond the paper's family (issue 15): conditions held by the closure, a claimed
+platform motion, overconstrained mechanisms.
+
+Oracles: the relations of a variety are derived symbolically and checked here on
+the *numeric* closure (sampled configurations of the instance); the exact Eq. (13)
+verdicts on the variety are checked against the numeric projections; the true
+rank comes from symcal's model and from the independent POE referee.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from symcal.cli import main
+from symcal.errors import ContradictionError, GeometryError, NotSupportedError, SpecError
+from symcal.geometry import FLOAT, build_instance, limb_frames
+from symcal.identifiability import analyze_limb, analyze_mechanism
+from symcal.identification import stacked_matrix
+from symcal.limbs import CATALOG, Limb
+from symcal.mechanisms import Mechanism, catalog_mechanism
+from symcal.motion import check_motion, limb_variety
+from symcal.overconstrained import redundant_constraints, refuse_overconstrained
+from symcal.rank import true_rank
+from symcal.sampling import sample_configurations
+from symcal.specs import load_spec, parse_spec
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+UPU = CATALOG["UPU"]
+
+
+def _upu(**kw):
+    return Limb.define("UPU", 3, UPU.conditions, dict(UPU.nominal), **kw)
+
+
+def _wrap(x):
+    return math.atan2(math.sin(x), math.cos(x))
+
+
+# --------------------------------------------------------------------------------------
+# the variety: derived relations, checked on the numeric closure
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
+def test_derived_relations_hold_over_the_sampled_motion(name):
+    mech = catalog_mechanism(name)
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 10, seed=3)
+    for i, li in enumerate(inst.limbs):
+        rel = limb_variety(li.limb).relations
+        assert rel, "a held condition or a translational platform gives relations"
+        for r in rel:
+            home = r.dependent, sum(c * li.home[a - 1] for a, c in r.terms)
+            const0 = li.home[r.dependent - 1] - home[1]
+            if r.offset_name is None:  # a held condition fixes the constant exactly
+                assert abs(_wrap(const0 - math.radians(r.offset_deg))) < 1e-12
+            for k in range(10):
+                q = S[i][k]
+                const = q[r.dependent - 1] - sum(c * q[a - 1] for a, c in r.terms)
+                assert abs(_wrap(const - const0)) < 1e-9, (name, str(r), k)
+
+
+def test_tsai_held_axes_parallel_over_the_motion():
+    inst = build_instance(catalog_mechanism("3-UPU-T"), seed=1)
+    S = sample_configurations(inst, 8, seed=2)
+    for i, li in enumerate(inst.limbs):
+        for k in range(8):
+            F = limb_frames(li, S[i][k], {}, FLOAT)
+            assert np.dot(F[1][:3, 2], F[5][:3, 2]) == pytest.approx(1.0, abs=1e-12)  # w1 = w5
+
+
+def test_variety_changes_the_exact_verdicts():
+    free, tsai = analyze_limb(_upu()), analyze_limb(_upu(held=["w1 = w5"], motion="translational"))
+    assert [w.screw_type for w in free.wrenches.constraints] == ["force"]
+    assert [w.screw_type for w in tsai.wrenches.constraints] == ["couple"]
+    assert free.unidentifiable == ()
+    assert {p.name for p in tsai.unidentifiable} == {"dd2", "dd4"}  # translations along w2 = w4: normal to the leg force, no work on a couple
+    assert {p.name for p in tsai.unidentifiable_certified} == {"dd2", "da2"}
+
+
+def test_exact_zero_verdicts_on_the_variety_are_zero_columns_numerically():
+    mech = catalog_mechanism("3-UPU-T")
+    a = analyze_mechanism(mech)
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 8, seed=4)
+    zero = [list(x.unidentifiable_certified) for x in a.limbs]
+    live = [[p for p in x.check.certified_structural if p not in x.unidentifiable_certified] for x in a.limbs]
+    _, _, _, lam_zero = stacked_matrix(inst, S, zero)
+    _, _, _, lam_live = stacked_matrix(inst, S, live)
+    for L0, L1 in zip(lam_zero, lam_live):
+        assert np.max(np.abs(L0)) < 1e-12
+        assert np.min(np.linalg.norm(L1, axis=0)) > 1e-6  # the identifiable ones are seen
+
+
+# --------------------------------------------------------------------------------------
+# a wrongly claimed motion is refused
+# --------------------------------------------------------------------------------------
+
+def test_generic_3upu_declared_translational_is_refused_exactly():
+    text = 'name = "x"\nmotion = "translational"\n[[limbs]]\ncatalog = "UPU"\ncopies = 3\n'
+    with pytest.raises(SpecError, match=r"motion.*'translational' is refused"):
+        parse_spec(text, "x.toml")
+
+
+def test_generic_3upu_declared_translational_is_refused_on_the_instance():
+    """The numeric check alone: the generic 3-UPU instance rotates its platform."""
+    inst = build_instance(catalog_mechanism("3-UPU"), seed=0)
+    S = sample_configurations(inst, 6, seed=1)
+    with pytest.raises(GeometryError, match=r"motion 'translational' does not hold on the instance"):
+        check_motion(inst, "translational", S)
+
+
+def test_tsai_off_its_variety_is_refused_on_the_instance():
+    mech = catalog_mechanism("3-UPU-T")
+    generic = build_instance(catalog_mechanism("3-UPU"), seed=5)
+    inst = build_instance(mech, seed=5, home=generic.home)  # home off the variety: the closure does not translate
+    S = sample_configurations(inst, 6, seed=1)
+    with pytest.raises(GeometryError, match="translational"):
+        check_motion(inst, "translational", S)
+
+
+def test_spatial_mechanism_declared_planar_is_refused():
+    mech = Mechanism.define("3-RPS planar?", catalog_mechanism("3-RPS").limbs, motion="planar")
+    with pytest.raises(GeometryError, match=r"motion 'planar' does not hold"):
+        true_rank(mech, configs=12)
+
+
+def test_claimed_motions_hold_on_the_instance():
+    for name in ("3-UPU-T", "DELTA", "3-RRR"):
+        tr = true_rank(catalog_mechanism(name), configs=14)
+        assert tr.motion_check["deviation"] < 1e-10
+
+
+# --------------------------------------------------------------------------------------
+# spec syntax
+# --------------------------------------------------------------------------------------
+
+BAD = [
+    ('motion = 5', r"x.toml: motion: expected \"translational\" or \"planar\""),
+    ('motion = "rotational"', r"motion: expected"),
+    ('overconstrained = "yes"', r"overconstrained: expected true or false"),
+    ('overconstrained = true', r"no constraint is redundant"),
+]
+BAD_LIMB = [
+    ('held = "w1 = w5"', r"limbs\[1\].held: expected an array"),
+    ('held = ["w1 ~ w5"]', r"limbs\[1\].held\[1\]: cannot parse condition"),
+    ('held = [5]', r"limbs\[1\].held\[1\]: expected a condition string"),
+    ('held = ["w1 = w9"]', r"refers to w9"),
+    ('held = ["w1 = w2"]', r"relates adjacent axes"),
+    ('held = ["w2 = w4"]', r"also a condition of the limb"),
+    ('held = ["w1 perp w4"]', r"already holds at every configuration"),  # w1 ⊥ w2 = w4
+]
+
+
+@pytest.mark.parametrize("line,message", BAD)
+def test_bad_mechanism_keys(line, message):
+    text = f'name = "x"\n{line}\n[[limbs]]\ncatalog = "RPS"\ncopies = 3\n'
+    with pytest.raises(SpecError, match=message):
+        parse_spec(text, "x.toml")
+
+
+@pytest.mark.parametrize("line,message", BAD_LIMB)
+def test_bad_held(line, message):
+    text = f'name = "x"\n[[limbs]]\ncatalog = "UPU"\ncopies = 3\n{line}\n'
+    with pytest.raises(SpecError, match=message):
+        parse_spec(text, "x.toml")
+
+
+def test_held_condition_that_no_relation_meets():
+    with pytest.raises(ContradictionError, match=r"cannot be met by a relation"):
+        limb_variety(Limb.define("RPS", 2, CATALOG["RPS"].conditions, dict(CATALOG["RPS"].nominal), held=["w0 perp w5"]))
+
+
+def test_given_geometry_with_held_conditions_is_refused():
+    text = (EXAMPLES / "tsai_3upu.toml").read_text() + "axes = []\n"
+    with pytest.raises(SpecError, match="not supported yet"):
+        parse_spec(text, "x.toml")
+
+
+# --------------------------------------------------------------------------------------
+# the four mechanisms: both independent paths, counts, CLI
+# --------------------------------------------------------------------------------------
+
+FOUR = ["tsai_3upu.toml", "delta_3ruu.toml", "planar_3rrr.toml", "exechon.toml"]
+
+
+def _analyze_json(target):
+    raw = io.BytesIO()
+    buf = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
+    with redirect_stdout(buf):
+        code = main(["analyze", str(target), "--json", "--quiet"])
+    buf.flush()
+    return code, json.loads(raw.getvalue().decode("utf-8"))
+
+
+@pytest.mark.parametrize("example", FOUR)
+def test_examples_true_rank_agrees_between_both_paths(example):
+    code, rep = _analyze_json(EXAMPLES / example)
+    assert code == 0
+    rc = rep["rank_check"]
+    assert rc["agree"] and rc["referee_rank"] == rep["counts"]["rank"]
+    assert rc["gap"] is None or rc["gap"] > 1e6
+    assert rep["counts"]["rank"] <= rep["counts"]["non_redundant"]
+    assert [e["rank"] for e in rep["limbs"]] == [e["referee_rank"] for e in rep["limbs"]]
+    mech = load_spec(EXAMPLES / example)
+    if mech.overconstrained:
+        o = rep["overconstrained"]
+        assert rep["counts"]["eq18_defined"] is False
+        assert o["mobility"] == mech.dof == 3 and o["redundant"] == o["constraint_wrenches"] - o["rank"] > 0
+    else:
+        assert "eq18_defined" not in rep["counts"]
+        assert all(e["variety"] for e in rep["limbs"])
+    if mech.motion:
+        assert rep["motion"]["checked"]["deviation"] < 1e-10
+
+
+def test_dai_huang_lipkin_counts():
+    """3-RRR in space: three identical planar 3-systems, 9 wrenches of rank 3;
+    Exechon: the two coplanar UPR limbs share a couple and a force direction."""
+    for name, nu in (("planar_3rrr.toml", 6), ("exechon.toml", 2)):
+        mech = load_spec(EXAMPLES / name)
+        inst = build_instance(mech, seed=0)
+        c = redundant_constraints(inst, sample_configurations(inst, 5, seed=1))
+        assert (c["redundant"], c["mobility"]) == (nu, 3)
+
+
+def test_overconstrained_is_refused_by_emit_and_calibrate(capsys):
+    with pytest.raises(NotSupportedError, match="overconstrained"):
+        refuse_overconstrained(catalog_mechanism("3-RRR"), "emit")
+    for cmd in (["emit", "3-RRR", "-o", "/tmp/never-written.py"], ["calibrate", "3-RRR", "--simulate"],
+                ["table", str(EXAMPLES / "exechon.toml"), "-o", "/dev/null"]):
+        code = main(cmd + ["--quiet"])
+        err = capsys.readouterr().err
+        if cmd[0] == "table":
+            assert code == 0
+        else:
+            assert code == 2 and err.count("\n") == 1 and "not supported for an overconstrained mechanism" in err
+
+
+def test_tsai_module_matches_symcal(tmp_path):
+    """The emitted module of a held-condition mechanism reproduces symcal's identification matrix."""
+    import importlib.util
+
+    from symcal.emit.module import render_module
+    from symcal.identification import identification_matrix
+    from symcal.parameters import Parameter
+
+    mech = catalog_mechanism("3-UPU-T")
+    src = render_module(mech, seed=0, cse=True, source="catalog:3-UPU-T")
+    path = tmp_path / "tsai_mod.py"
+    path.write_text(src, encoding="utf-8")
+    spec = importlib.util.spec_from_file_location("tsai_mod", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 4, seed=1)
+    params = [[] for _ in inst.limbs]
+    for label in mod.PARAMETERS:
+        key, name = label.split(".")
+        params[int(key[1:]) - 1].append(Parameter.parse(name))
+    G = mod.identification_matrix(np.hstack(S))
+    for k in range(4):
+        ref = identification_matrix(inst, [s[k] for s in S], params)
+        np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
