@@ -454,6 +454,10 @@ def _cmd_calibrate(args, say):
     from .report import analyze_located
 
     analyze_located(mech)  # limb errors name the spec file and key
+    if any(l.has_variety for l in mech.limbs) and not getattr(args, "quiet", False):
+        print("symcal: note: the minimal set holds conditions the closure keeps (a variety); a machine with errors "
+              "leaves that variety, so the regrouping holds to first order only (see the README, 'Conditions held "
+              "by the mechanism')", file=sys.stderr)
     where = f"{mech.origin}: limbs" if mech.origin else ""
     if args.simulate:
         with located(where):

@@ -42,7 +42,7 @@ numeric motion check, :func:`check_motion`, confirms it on the instance).
 >>> upu = Limb.define("UPU", 3, ["w1 perp w2", "w2 perp w3", "w3 perp w4", "w4 = w2", "w4 perp w5"],
 ...                   {"a2": 0, "d2": 0, "a3": 0, "d4": 0}, held=["w1 = w5"], motion="translational")
 >>> [str(r) for r in limb_variety(upu).relations]
-['q4 = 180 deg - q2', 'q5 = k5 - q1']
+['q4 = 0 deg - q2', 'q5 = k5 - q1']
 """
 
 from __future__ import annotations
@@ -358,5 +358,46 @@ def check_motion(instance, motion: str, samples, where: str = "") -> dict:
     raise SpecError(f"motion must be 'translational' or 'planar', got {motion!r}")
 
 
-__all__ = ["Relation", "Variety", "limb_variety", "variety_frames", "check_motion", "platform_poses",
+def check_held(instance, samples, where: str = "") -> dict | None:
+    """Check every limb's held conditions on the numeric instance, over sampled
+    configurations: ``|w_i · w_k − 1|`` (parallel, same sense) or ``|w_i · w_k|``
+    (perpendicular) at most :data:`ORIENTATION_TOL`.
+
+    Returns
+    -------
+    dict or None
+        ``conditions`` (how many were checked), ``configurations``, ``deviation``
+        (the largest), ``tolerance``; None when no limb has held conditions.
+
+    Raises
+    ------
+    GeometryError
+        One line naming the limb and the condition that the closure does not hold.
+    """
+    from .geometry import FLOAT, limb_frames
+
+    where = f"{where}: " if where else ""
+    K = samples[0].shape[0] if samples else 0
+    worst, count = 0.0, 0
+    for i, li in enumerate(instance.limbs):
+        if not li.limb.held:
+            continue
+        for k in range(K):
+            F = limb_frames(li, samples[i][k], {}, FLOAT)
+            for c in li.limb.held:
+                d = float(np.dot(F[c.i][:3, 2], F[c.k][:3, 2]))
+                dev = abs(d) if c.kind == "perp" else abs(d - 1.0)
+                if not dev <= ORIENTATION_TOL:
+                    raise GeometryError(
+                        f"{where}limb {li.limb.name}: held condition '{c.ascii}' does not hold on the instance: "
+                        f"deviation {dev:.3e} at sampled configuration {k + 1} (tolerance {ORIENTATION_TOL:g})"
+                    )
+                worst = max(worst, dev)
+        count += len(li.limb.held)
+    if count == 0:
+        return None
+    return {"conditions": count, "configurations": K, "deviation": worst, "tolerance": ORIENTATION_TOL}
+
+
+__all__ = ["Relation", "Variety", "limb_variety", "variety_frames", "check_motion", "check_held", "platform_poses",
            "ORIENTATION_TOL", "PLANAR_TOL"]

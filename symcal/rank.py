@@ -111,6 +111,8 @@ class TrueRank:
     motion_check: dict | None = None
     #: Overconstrained: the Dai-Huang-Lipkin count (:func:`symcal.overconstrained.redundant_constraints`), or None.
     constraints: dict | None = None
+    #: The held conditions checked on the instance (:func:`symcal.motion.check_held`), or None.
+    held_check: dict | None = None
 
     @property
     def agree(self) -> bool:
@@ -412,7 +414,12 @@ def true_rank(
         gap_mp = stacked_rank(inst, samples, params, model="mdh", precision="mp").gap
         gap_mp = None if not math.isfinite(gap_mp) else gap_mp
     projections = stacked[3]
-    motion_check = None
+    motion_check = held_check = None
+    if any(l.held for l in mechanism.limbs):
+        say("checking the held conditions on the instance")
+        from .motion import check_held
+
+        held_check = check_held(inst, samples, where=mechanism.origin or mechanism.name)
     if mechanism.motion:
         say(f"checking the claimed motion '{mechanism.motion}' on the instance")
         from .motion import check_motion
@@ -466,7 +473,10 @@ def true_rank(
                 continue
             combo = _exact_relation(a.limb, kept, p) if exact_dependencies else None
             if combo is not None:
-                deps.append(Dependency(p.name, combo, "exact", "identity at every limb configuration, exact in the dimensions"))
+                how = ("identity on the limb's variety (the relations its mechanism holds), exact in the dimensions "
+                       "and the relations' constants" if a.limb.has_variety else
+                       "identity at every limb configuration, exact in the dimensions")
+                deps.append(Dependency(p.name, combo, "exact", how))
             else:
                 coeffs = {(k if isinstance(k, str) else k.name): f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
                 deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, {gap_text(rep_a.gap)}"))
@@ -506,6 +516,7 @@ def true_rank(
         rows=6 * used,
         motion_check=motion_check,
         constraints=constraint_count,
+        held_check=held_check,
     )
 
 

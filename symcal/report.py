@@ -274,6 +274,8 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
         }
         if tr.motion_check is not None:
             rep["motion"].update(checked=tr.motion_check)
+        if tr.held_check is not None:
+            rep["held_check"] = tr.held_check
         if tr.constraints is not None:
             rep["overconstrained"].update(tr.constraints)
         if timing:
@@ -364,6 +366,10 @@ def format_report(rep: dict) -> str:
                 f"redundant (Dai-Huang-Lipkin), mobility {o['mobility']}, G-K count {o['gk']}; model: {o['model']}; "
                 f"per-limb ranks are the ranks of each limb's columns (they need not add up)"
             )
+    if "held_check" in rep:
+        h = rep["held_check"]
+        lines.append(f"held conditions checked on the instance: deviation {h['deviation']:.1e} over "
+                     f"{h['configurations']} configurations (tolerance {h['tolerance']:g})")
     if "motion" in rep and "checked" in rep["motion"]:
         m = rep["motion"]["checked"]
         lines.append(f"motion '{m['motion']}' checked on the instance: deviation {m['deviation']:.1e} over "

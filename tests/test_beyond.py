@@ -268,3 +268,20 @@ def test_tsai_module_matches_symcal(tmp_path):
     for k in range(4):
         ref = identification_matrix(inst, [s[k] for s in S], params)
         np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+
+
+def test_held_condition_is_checked_on_the_instance():
+    """A held condition without a motion claim: the closure of Tsai's geometry keeps w1 = w5 ..."""
+    from symcal.motion import check_held
+
+    limbs = [_upu(held=["w1 = w5"]).renamed(f"L{k}:UPU") for k in (1, 2, 3)]
+    mech = Mechanism.define("held only", limbs)
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 6, seed=1)
+    assert check_held(inst, S)["deviation"] < 1e-10
+    # ... and a home off the variety is refused, naming the condition
+    off = build_instance(mech, seed=0, home=build_instance(catalog_mechanism("3-UPU"), seed=0).home)
+    with pytest.raises(GeometryError, match=r"held condition 'w1 = w5' does not hold on the instance"):
+        check_held(off, sample_configurations(off, 3, seed=1))
+    tr = true_rank(mech, configs=14)
+    assert tr.held_check["conditions"] == 3 and tr.rank == tr.referee_rank
