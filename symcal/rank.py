@@ -359,6 +359,13 @@ def true_rank(
     configs = _check_configs(configs, "configs")
     if not grow and configs is None:
         raise SpecError("grow=False needs a number of configurations")
+    if precision == "mp" and mechanism.overconstrained:
+        from .errors import NotSupportedError
+
+        raise NotSupportedError(
+            f"{mechanism.name}: the high-precision rank (--precise) is not supported for an overconstrained "
+            f"mechanism yet"
+        )
     analysis = analysis or analyze_mechanism(mechanism)
     check_numeric_scale(mechanism)
     say("building the numeric instance")

@@ -285,3 +285,69 @@ def test_held_condition_is_checked_on_the_instance():
         check_held(off, sample_configurations(off, 3, seed=1))
     tr = true_rank(mech, configs=14)
     assert tr.held_check["conditions"] == 3 and tr.rank == tr.referee_rank
+
+
+def _ls_closure_pose(inst, q0, errors):
+    """Third path: the nonlinear least-squares closure of the errored mechanism, solved by
+    scipy's least_squares on the limbs' pose residuals (platform pose and passive joints
+    unknown, actuated joints fixed), written from limb_fk alone."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    from symcal.kinematics import limb_fk
+
+    P0 = limb_fk(inst, 0, q0[0])
+    passive = [li.passive for li in inst.limbs]
+
+    def unpack(x):
+        P = np.eye(4)
+        P[:3, :3] = Rotation.from_rotvec(x[3:6]).as_matrix() @ P0[:3, :3]
+        P[:3, 3] = P0[:3, 3] + x[:3]
+        qs, k = [q.copy() for q in q0], 6
+        for q, ps in zip(qs, passive):
+            for j in ps:
+                q[j - 1] += x[k]
+                k += 1
+        return P, qs
+
+    def residual(x):
+        P, qs = unpack(x)
+        out = []
+        for i, q in enumerate(qs):
+            T = limb_fk(inst, i, q, errors[i])
+            out += [T[:3, 3] - P[:3, 3], Rotation.from_matrix(T[:3, :3] @ P[:3, :3].T).as_rotvec()]
+        return np.concatenate(out)
+
+    x0 = np.zeros(6 + sum(len(p) for p in passive))
+    sol = least_squares(residual, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    P, _ = unpack(sol.x)
+    return np.r_[P[:3, 3] - P0[:3, 3], Rotation.from_matrix(P[:3, :3] @ P0[:3, :3].T).as_rotvec()]
+
+
+@pytest.mark.parametrize("example", ["planar_3rrr.toml", "exechon.toml"])
+def test_least_squares_closure_matches_finite_differences(example):
+    """The least-squares closure model (Wᵀ)⁺Λ of symcal's path equals the derivative of the
+    nonlinear least-squares closure of the errored mechanism (central differences)."""
+    from symcal.identification import identification_matrix
+    from symcal.parameters import all_parameters
+
+    mech = load_spec(EXAMPLES / example)
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 2, seed=1)
+    rng = np.random.default_rng(7)
+    params = [list(all_parameters(li.n)) for li in inst.limbs]
+    for k in range(2):
+        q = [s[k] for s in S]
+        G = identification_matrix(inst, q, params)
+        eta = [rng.normal(size=len(p)) for p in params]
+        lin = G @ np.concatenate(eta)
+        eps = 1e-6
+        plus = _ls_closure_pose(inst, q, [{p.name: eps * v for p, v in zip(ps, e)} for ps, e in zip(params, eta)])
+        minus = _ls_closure_pose(inst, q, [{p.name: -eps * v for p, v in zip(ps, e)} for ps, e in zip(params, eta)])
+        fd = (plus - minus) / (2 * eps)
+        np.testing.assert_allclose(fd, lin, rtol=1e-5, atol=1e-6 * np.abs(lin).max())
+
+
+def test_precise_is_refused_for_overconstrained():
+    with pytest.raises(NotSupportedError, match="--precise"):
+        true_rank(catalog_mechanism("3-RRR"), precision="mp")
