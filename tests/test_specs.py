@@ -520,4 +520,6 @@ def test_limb_keys_documented():
     assert set(LIMB_KEYS) == {"joints", "catalog", "actuated", "conditions", "copies", "nominal", "name",
                               # the machine's geometry (general and compact form)
                               "axes", "home_reading", "base_joints", "platform_joints", "base_axes", "rod_length",
-                              "crank_joints"}
+                              "crank_joints",
+                              # conditions held by the mechanism's closure (issue 15)
+                              "held"}
