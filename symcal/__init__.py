@@ -13,7 +13,8 @@ The pipeline, one module per step::
 (60, 45)
 """
 
-from .errors import BudgetError, ContradictionError, GeometryError, SingularError, SpecError, SymcalError
+from .errors import (BudgetError, ContradictionError, GeometryError, NotSupportedError, SingularError, SpecError,
+                     SymcalError)
 from .error_model import MinimalModel, minimal_model, serial_check
 from .identifiability import analyze_limb, analyze_mechanism
 from .limbs import Condition, Limb, catalog_limb
@@ -54,7 +55,8 @@ def analyze_robot(*args, **kwargs):
 
 __all__ = [
     "analyze_robot", "load_urdf",
-    "BudgetError", "Condition", "ContradictionError", "GeometryError", "Limb", "Mechanism", "MinimalModel", "Parameter",
+    "BudgetError", "Condition", "ContradictionError", "GeometryError", "Limb", "Mechanism", "MinimalModel",
+    "NotSupportedError", "Parameter",
     "SingularError", "SpecError", "SymcalError", "Twist", "Wrench", "all_parameters", "analyze_limb",
     "analyze_mechanism", "build_report", "catalog_limb", "catalog_mechanism", "limb_wrenches", "load_spec",
     "minimal_model", "parse_spec", "resolve", "serial_check", "true_rank",

@@ -32,6 +32,7 @@ import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -462,12 +463,11 @@ def true_rank(
             kept_g = {p for (j, p) in global_sel.kept if j == i}
             kept = [p for p in cols if p in kept_g]
             dropped = [p for p in cols if p not in kept_g]
-
-            class _Sel:  # this limb's view of the global selection (numeric coefficients by "L<k>.name")
-                coefficients = {p: {(f"L{j + 1}." if j != i else "") + q.name: v
-                                    for (j, q), v in global_sel.coefficients.get((i, p), {}).items()}
-                                for p in dropped}
-            sel = _Sel()
+            # this limb's view of the global selection: numeric coefficients by name, "L<k>.name" for other limbs
+            sel = SimpleNamespace(coefficients={
+                p: {(f"L{j + 1}." if j != i else "") + q.name: v
+                    for (j, q), v in global_sel.coefficients.get((i, p), {}).items()}
+                for p in dropped})
         passing = set(cols) - set(a.unidentifiable_certified)
         dependent = tuple(p.name for p in dropped if p in passing)
         exact_rank = None
