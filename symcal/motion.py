@@ -358,6 +358,69 @@ def check_motion(instance, motion: str, samples, where: str = "") -> dict:
     raise SpecError(f"motion must be 'translational' or 'planar', got {motion!r}")
 
 
+def in_plane_rows(A, normal) -> np.ndarray:
+    """The in-plane components of stacked identification matrices.
+
+    Parameters
+    ----------
+    A : ndarray, shape (6K, C)
+        Blocks of 6 rows per configuration: the platform error twist ``(δp; δω)``
+        about the platform point, base coordinates (:func:`~symcal.identification.stacked_matrix`).
+    normal : array_like, shape (3,)
+        The plane's unit normal in the base frame.
+
+    Returns
+    -------
+    ndarray, shape (3K, C)
+        Per configuration ``(δp · e1, δp · e2, δω · n)`` with ``e1, e2, n`` a right-handed
+        orthonormal frame (3-component planar twists).
+    """
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    K = A.shape[0] // 6
+    out = np.empty((3 * K, A.shape[1]))
+    for k in range(K):
+        blk = A[6 * k: 6 * k + 6]
+        out[3 * k] = e1 @ blk[:3]
+        out[3 * k + 1] = e2 @ blk[:3]
+        out[3 * k + 2] = n @ blk[3:]
+    return out
+
+
+def in_plane_rank(A, B, normal, compare: int, rtol: float) -> dict:
+    """Rank of the in-plane part of both stacked matrices (symcal's model ``A`` and
+    the referee's ``B``), on all their configurations and on the first ``compare``
+    (the rank must not grow between the two: then it is saturated).
+
+    Returns
+    -------
+    dict
+        ``rank``, ``referee_rank``, ``gap`` (σ_r/σ_{r+1} of the model, None at full
+        column rank), ``configurations``, ``configurations_compared``, ``saturated``.
+    """
+    out = {}
+    for key, M in (("rank", A), ("referee_rank", B)):
+        X = in_plane_rows(M, normal)
+        ranks = []
+        for rows in (X, X[: 3 * compare]):
+            s = np.linalg.svd(rows, compute_uv=False)
+            r = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
+            ranks.append((r, s))
+        out[key] = ranks[0][0]
+        out[key + "_compared"] = ranks[1][0]
+        if key == "rank":
+            r, s = ranks[0]
+            out["gap"] = float(s[r - 1] / s[r]) if 0 < r < len(s) and s[r] > 0 else None
+    K = A.shape[0] // 6
+    sat = out["rank"] == out["rank_compared"] and out["referee_rank"] == out["referee_rank_compared"] \
+        and 3 * compare >= out["rank"] + 3
+    return {"rank": out["rank"], "referee_rank": out["referee_rank"], "gap": out["gap"], "configurations": K,
+            "configurations_compared": compare, "saturated": bool(sat)}
+
+
 def check_held(instance, samples, where: str = "") -> dict | None:
     """Check every limb's held conditions on the numeric instance, over sampled
     configurations: ``|w_i · w_k − 1|`` (parallel, same sense) or ``|w_i · w_k|``
@@ -400,4 +463,5 @@ def check_held(instance, samples, where: str = "") -> dict | None:
 
 
 __all__ = ["Relation", "Variety", "limb_variety", "variety_frames", "check_motion", "check_held", "platform_poses",
+           "in_plane_rows", "in_plane_rank",
            "ORIENTATION_TOL", "PLANAR_TOL"]

@@ -433,6 +433,12 @@ def true_rank(
         from .motion import check_motion
 
         motion_check = check_motion(inst, mechanism.motion, samples, where=mechanism.origin or mechanism.name)
+        if mechanism.motion == "planar":  # the same two paths, analysed in the plane (3-component twists)
+            from .motion import in_plane_rank
+
+            a_all, b_all, _ = stack.prefix(used)
+            motion_check = dict(motion_check, in_plane=in_plane_rank(
+                a_all[0], b_all[0], motion_check["normal"], min(compared, used), rep_a.threshold))
     constraint_count = None
     global_sel = None
     if mechanism.overconstrained:

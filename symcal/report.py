@@ -374,6 +374,13 @@ def format_report(rep: dict) -> str:
         m = rep["motion"]["checked"]
         lines.append(f"motion '{m['motion']}' checked on the instance: deviation {m['deviation']:.1e} over "
                      f"{m['configurations']} configurations (tolerance {m['tolerance']:g})")
+        if "in_plane" in m:
+            ip = m["in_plane"]
+            lines.append(
+                f"in the plane (3-component twists): rank {ip['rank']} (symcal model) vs {ip['referee_rank']} (referee)"
+                + (f", gap {ip['gap']:.1e}" if ip["gap"] else ", full column rank")
+                + ("" if ip["saturated"] else "; NOT saturated: the rank still grows with the configurations")
+            )
     return "\n".join(lines)
 
 

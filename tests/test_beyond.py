@@ -351,3 +351,13 @@ def test_least_squares_closure_matches_finite_differences(example):
 def test_precise_is_refused_for_overconstrained():
     with pytest.raises(NotSupportedError, match="--precise"):
         true_rank(catalog_mechanism("3-RRR"), precision="mp")
+
+
+def test_planar_mechanism_in_the_plane():
+    tr = true_rank(catalog_mechanism("3-RRR"))
+    ip = tr.motion_check["in_plane"]
+    assert ip["rank"] == ip["referee_rank"] and ip["saturated"]
+    assert ip["rank"] < tr.rank  # the out-of-plane errors are seen in space only
+    n = np.array(tr.motion_check["normal"])
+    z = tr.instance.platform[:3, 2]  # every axis of 3-RRR is parallel to the platform's z axis (w3 = w4)
+    assert abs(abs(float(n @ z)) - 1.0) < 1e-9
