@@ -243,19 +243,21 @@ def test_overconstrained_is_refused_by_emit_and_calibrate(capsys):
             assert code == 2 and err.count("\n") == 1 and "not supported for an overconstrained mechanism" in err
 
 
-def test_tsai_module_matches_symcal(tmp_path):
-    """The emitted module of a held-condition mechanism reproduces symcal's identification matrix."""
+@pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
+def test_variety_module_matches_symcal(tmp_path, name):
+    """The emitted module of a held-condition mechanism reproduces symcal's identification
+    matrix, and its forward kinematics reaches the sampled configurations."""
     import importlib.util
 
     from symcal.emit.module import render_module
     from symcal.identification import identification_matrix
     from symcal.parameters import Parameter
 
-    mech = catalog_mechanism("3-UPU-T")
-    src = render_module(mech, seed=0, cse=True, source="catalog:3-UPU-T")
-    path = tmp_path / "tsai_mod.py"
+    mech = catalog_mechanism(name)
+    src = render_module(mech, seed=0, cse=True, source=f"catalog:{name}")
+    path = tmp_path / "variety_mod.py"
     path.write_text(src, encoding="utf-8")
-    spec = importlib.util.spec_from_file_location("tsai_mod", path)
+    spec = importlib.util.spec_from_file_location(f"variety_mod_{name.replace('-', '_')}", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     inst = build_instance(mech, seed=0)
@@ -268,6 +270,13 @@ def test_tsai_module_matches_symcal(tmp_path):
     for k in range(4):
         ref = identification_matrix(inst, [s[k] for s in S], params)
         np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    from symcal.kinematics import limb_fk
+
+    readings = np.array([inst.readings([s[k] for s in S]) for k in range(4)])
+    poses, _, ok = mod.forward_kinematics(readings, return_ok=True)
+    assert ok.all()
+    for k in range(4):
+        np.testing.assert_allclose(poses[k], limb_fk(inst, 0, S[0][k]), atol=1e-9)
 
 
 def test_held_condition_is_checked_on_the_instance():
