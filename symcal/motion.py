@@ -142,6 +142,18 @@ class Variety:
         return h
 
 
+def offset_values(limb: Limb, home) -> dict:
+    """The symbolic offsets ``κ`` of the limb's relations at joint values ``home``:
+    ``{"k5": q5 − Σ c_a q_a, ...}`` (radians); empty for a limb without a variety."""
+    if not limb.has_variety:
+        return {}
+    out = {}
+    for r in limb_variety(limb).relations:
+        if r.offset_name:
+            out[r.offset_name] = float(home[r.dependent - 1] - sum(c * home[a - 1] for a, c in r.terms))
+    return out
+
+
 def _frames(limb: Limb, relations, m: int = 0) -> LocalFrames:
     angles, lengths = frame_variables(limb, relations)
     return LocalFrames(limb, m, ring=TrigRing(angles, lengths), relations=relations)
@@ -463,5 +475,5 @@ def check_held(instance, samples, where: str = "") -> dict | None:
 
 
 __all__ = ["Relation", "Variety", "limb_variety", "variety_frames", "check_motion", "check_held", "platform_poses",
-           "in_plane_rows", "in_plane_rank",
+           "in_plane_rows", "in_plane_rank", "offset_values",
            "ORIENTATION_TOL", "PLANAR_TOL"]

@@ -76,6 +76,10 @@ def home_wrenches(instance: Instance, i: int) -> list:
     a = analyze_limb(li.limb)
     values = {f"q{j}": float(li.home[j - 1]) for j in range(1, li.n + 1)}
     values.update({k: float(v) for k, v in li.nominal.items()})
+    if li.limb.has_variety:  # the constants of the relations of a held condition / translational platform
+        from .motion import offset_values
+
+        values.update(offset_values(li.limb, li.home))
     _, frames = limb_fk(instance, i, li.home, frames=True)
     out = []
     for w in a.wrenches.all:

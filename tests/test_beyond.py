@@ -370,3 +370,23 @@ def test_planar_mechanism_in_the_plane():
     n = np.array(tr.motion_check["normal"])
     z = tr.instance.platform[:3, 2]  # every axis of 3-RRR is parallel to the platform's z axis (w3 = w4)
     assert abs(abs(float(n @ z)) - 1.0) < 1e-9
+
+
+@pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
+def test_variety_wrenches_are_the_numeric_complement_at_home(name):
+    """The exact wrenches on the variety, evaluated at home (plot.home_wrenches), annihilate every
+    joint twist of the numeric limb: the variety's wrench system is the instance's."""
+    from symcal.identification import joint_twists
+    from symcal.plot import home_wrenches
+
+    inst = build_instance(catalog_mechanism(name), seed=0)
+    for i, li in enumerate(inst.limbs):
+        J = joint_twists(inst, i, li.home, about=np.zeros(3))
+        for w in home_wrenches(inst, i):
+            wr = np.r_[w.force, w.moment]
+            work = wr @ J
+            if w.kind == "constraint":
+                assert np.max(np.abs(work)) < 1e-10 * np.linalg.norm(wr)
+            else:  # actuation: no work on the passive joints
+                passive = [j - 1 for j in li.passive]
+                assert np.max(np.abs(work[passive])) < 1e-10 * np.linalg.norm(wr)
