@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from symcal.errors import GeometryError
 from symcal.geometry import build_instance
 from symcal.identifiability import analyze_mechanism
 from symcal.kinematics import closure_residual
@@ -33,16 +34,23 @@ def main():
         t_load = time.perf_counter() - t0
         if not isinstance(m, Mechanism):  # a serial robot (ur5_serial.toml): benchmarks/bench_serial_robots.py
             continue
+        if m.geometry is None:  # a random instance (tsai_3upu.toml, ...): benchmarks/bench_beyond.py
+            continue
         inst = build_instance(m)
         res = closure_residual(inst, inst.home)
         ma = analyze_mechanism(m)
         t0 = time.perf_counter()
         tr = true_rank(m, analysis=ma)
         t_rank = time.perf_counter() - t0
-        rnd = true_rank(Mechanism.define(m.name, m.limbs), analysis=ma)  # same limbs, no geometry
-        assert rnd.instance.geometry == "random"
+        try:  # same limbs, no geometry
+            rnd = true_rank(Mechanism.define(m.name, m.limbs, motion=m.motion, overconstrained=m.overconstrained),
+                            analysis=ma)
+            assert rnd.instance.geometry == "random"
+            random_rank = f"{rnd.rank:5d}/{rnd.referee_rank:<5d}"
+        except GeometryError:  # e.g. the Exechon: a random draw of its limbs is not overconstrained the same way
+            random_rank = "  n/a (random limbs lose the machine's redundancy)"
         print(f"{path.name:<24} {m.geometry.form:<6} {t_load:7.3f} {res:9.1e} {ma.non_redundant:4d} {ma.eq18:5d} "
-              f"{tr.rank:5d} {tr.referee_rank:4d} {t_rank:7.2f} {rnd.rank:5d}/{rnd.referee_rank:<5d}")
+              f"{tr.rank:5d} {tr.referee_rank:4d} {t_rank:7.2f} {random_rank}")
 
 
 if __name__ == "__main__":

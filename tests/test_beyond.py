@@ -390,3 +390,10 @@ def test_variety_wrenches_are_the_numeric_complement_at_home(name):
             else:  # actuation: no work on the passive joints
                 passive = [j - 1 for j in li.passive]
                 assert np.max(np.abs(work[passive])) < 1e-10 * np.linalg.norm(wr)
+
+
+def test_list_shows_the_new_mechanisms(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "3-UPU-T   3xUPU-T held w1 = w5, motion translational  (alias tsai)" in out
+    assert "3-RRR     3xRRR, motion planar, overconstrained" in out
