@@ -480,7 +480,12 @@ def build_instance(mechanism: Mechanism | Limb, seed: int = 0, home: Sequence | 
     if isinstance(mechanism, Mechanism) and mechanism.geometry is not None:
         if home is not None:
             raise SpecError(f"{mechanism.name}: the machine's geometry is given (its home too); home cannot be overridden")
-        return instance_from_geometry(mechanism, mechanism.geometry, seed)
+        inst = instance_from_geometry(mechanism, mechanism.geometry, seed)
+        if any(l.has_variety for l in mechanism.limbs):  # held conditions: home on the analysed variety
+            from .motion import check_home_on_variety
+
+            check_home_on_variety(inst, "" if mechanism.origin else mechanism.name)  # a spec: located() names it
+        return inst
     if isinstance(mechanism, Limb):
         limbs, mech, name = (mechanism,), None, mechanism.name
     elif isinstance(mechanism, Mechanism):

@@ -154,6 +154,36 @@ def offset_values(limb: Limb, home) -> dict:
     return out
 
 
+#: A given machine's home must satisfy a held relation's fixed offset to this (radians).
+HOME_ANGLE_TOL = 1e-7
+
+
+def check_home_on_variety(instance, where: str = "") -> None:
+    """A given geometry's home must lie on the component of the variety that the
+    exact analysis uses: every relation whose offset a held condition fixes,
+    ``q_b − Σ c_a q_a = κ`` (mod 360°), within :data:`HOME_ANGLE_TOL` at home.
+
+    Raises
+    ------
+    GeometryError
+        One line naming the limb, the relation and the measured value.
+    """
+    where = f"{where}: " if where else ""
+    for li in instance.limbs:
+        if not li.limb.has_variety:
+            continue
+        for r in limb_variety(li.limb).relations:
+            if r.offset_name is not None:
+                continue
+            v = li.home[r.dependent - 1] - sum(c * li.home[a - 1] for a, c in r.terms)
+            dev = abs(float(np.arctan2(np.sin(v - np.deg2rad(r.offset_deg)), np.cos(v - np.deg2rad(r.offset_deg)))))
+            if not dev <= HOME_ANGLE_TOL:
+                raise GeometryError(
+                    f"{where}limb {li.limb.name}: the home does not satisfy {r.why} ({r}): it is off by "
+                    f"{np.rad2deg(dev):.3g} deg (tolerance {HOME_ANGLE_TOL:g} rad)"
+                )
+
+
 def _frames(limb: Limb, relations, m: int = 0) -> LocalFrames:
     angles, lengths = frame_variables(limb, relations)
     return LocalFrames(limb, m, ring=TrigRing(angles, lengths), relations=relations)
@@ -475,5 +505,5 @@ def check_held(instance, samples, where: str = "") -> dict | None:
 
 
 __all__ = ["Relation", "Variety", "limb_variety", "variety_frames", "check_motion", "check_held", "platform_poses",
-           "in_plane_rows", "in_plane_rank", "offset_values",
+           "in_plane_rows", "in_plane_rank", "offset_values", "check_home_on_variety", "HOME_ANGLE_TOL",
            "ORIENTATION_TOL", "PLANAR_TOL"]

@@ -301,11 +301,10 @@ def _build(data: dict, source: str) -> Mechanism:
                 except SpecError as e:
                     key = "motion" if motion == "translational" and not l.held else f"limbs.held ({l.name})"
                     raise _error(source, key, str(e), type(e)) from e
-        if any(k in t for t in tables if isinstance(t, dict) for k in
-               ("axes", "base_joints", "platform_joints")):
+        if any(k in t for t in tables if isinstance(t, dict) for k in ("base_joints", "platform_joints")):
             raise _error(source, "motion" if motion else "limbs.held",
-                         "a given geometry with held conditions or a translational motion is not supported yet "
-                         "(use the random instance: omit the axes)")
+                         "the compact geometry forms do not take held conditions or a translational motion yet "
+                         "(give the axes in the general form)")
     return _with_target(attach_geometry(mech, data, source), data, source)
 
 

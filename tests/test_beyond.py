@@ -177,9 +177,39 @@ def test_held_condition_that_no_relation_meets():
         limb_variety(Limb.define("RPS", 2, CATALOG["RPS"].conditions, dict(CATALOG["RPS"].nominal), held=["w0 perp w5"]))
 
 
-def test_given_geometry_with_held_conditions_is_refused():
-    text = (EXAMPLES / "tsai_3upu.toml").read_text() + "axes = []\n"
-    with pytest.raises(SpecError, match="not supported yet"):
+def _axes_spec(inst, header, limb_lines):
+    """A general-form spec reproducing ``inst`` (its joint axes and home platform frame)."""
+    d = inst.to_json()["instance"]
+
+    def f(v):
+        return "[" + ", ".join(f"{x:.15g}" for x in v) + "]"
+
+    out = [header, "[platform]", "home = [" + ", ".join(f(r) for r in d["platform"]) + "]", "[[limbs]]", *limb_lines,
+           f"copies = {len(d['limbs'])}", "axes = ["]
+    for L in d["limbs"]:
+        out.append("  [" + ", ".join(f"{{point = {f(j['point'])}, direction = {f(j['direction'])}}}"
+                                     for j in L["joints"]) + "],")
+    return "\n".join(out + ["]"]) + "\n"
+
+
+def test_given_geometry_with_held_conditions():
+    """A machine's own axes (here Tsai's random instance written out): fitted, its home checked on the
+    variety, and the rank on it from both paths equals the random instance's."""
+    tsai = build_instance(catalog_mechanism("3-UPU-T"), seed=3)
+    text = _axes_spec(tsai, 'name = "Tsai given"\nmotion = "translational"', ['catalog = "UPU"', 'held = ["w1 = w5"]'])
+    mech = parse_spec(text, "tsai_axes.toml")
+    tr = true_rank(mech)
+    assert tr.instance.geometry == "given" and tr.rank == tr.referee_rank == true_rank(catalog_mechanism("3-UPU-T")).rank
+    # a generic 3-UPU's axes with the held condition: the home is off the analysed variety
+    upu = build_instance(catalog_mechanism("3-UPU"), seed=3)
+    text = _axes_spec(upu, 'name = "not Tsai"', ['catalog = "UPU"', 'held = ["w1 = w5"]'])
+    with pytest.raises(GeometryError, match=r"limb L1:UPU: the home does not satisfy held 'w1 = w5'"):
+        build_instance(parse_spec(text, "upu_axes.toml"))
+
+
+def test_compact_geometry_with_held_conditions_is_refused():
+    text = (EXAMPLES / "tsai_3upu.toml").read_text() + "base_joints = []\n"
+    with pytest.raises(SpecError, match="compact geometry forms do not take held conditions"):
         parse_spec(text, "x.toml")
 
 
