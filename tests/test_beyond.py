@@ -427,3 +427,12 @@ def test_list_shows_the_new_mechanisms(capsys):
     out = capsys.readouterr().out
     assert "3-UPU-T   3xUPU-T held w1 = w5, motion translational  (alias tsai)" in out
     assert "3-RRR     3xRRR, motion planar, overconstrained" in out
+
+
+def test_table_shows_held_conditions_and_the_variety():
+    from symcal.emit.latex import render_table
+
+    tex = render_table(analyze_mechanism(catalog_mechanism("3-UPU-T")))
+    assert r"held by the closure:} $\boldsymbol{w}_{1} = \boldsymbol{w}_{5}$" in tex
+    assert r"$q_{4} = 0^{\circ} - q_{2}$, $q_{5} = \kappa_{5} - q_{1}$" in tex
+    assert "held by the closure" not in render_table(analyze_mechanism(catalog_mechanism("3-UPU")))

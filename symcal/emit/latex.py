@@ -144,6 +144,16 @@ class RelationEntry:
 
 
 @dataclass(frozen=True)
+class VarietyEntry:
+    """A relation of the limb's variety (:mod:`symcal.motion`): ``q_dependent = offset
+    + Σ sign q_index``; ``offset`` is ``κ°`` (a held condition fixes it) or ``\\kappa_{b}``."""
+
+    dependent: int
+    offset: Latex
+    terms: tuple  # (sign Latex, joint index)
+
+
+@dataclass(frozen=True)
 class LimbRecord:
     """One distinct limb definition (its copies share the row).
 
@@ -176,6 +186,10 @@ class LimbRecord:
     rank: int | None
     relations: tuple
     shown: tuple = ()
+    #: Conditions held by the mechanism's closure and the relations of the variety the
+    #: exact tests ran on (empty for a limb of the paper's family).
+    held: tuple = ()
+    variety: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -300,6 +314,18 @@ def _relations(limb: Limb, lr) -> tuple:
     return tuple(out)
 
 
+def _variety(limb) -> tuple:
+    if not limb.has_variety:
+        return ()
+    from ..motion import limb_variety
+
+    out = []
+    for r in limb_variety(limb).relations:
+        offset = Latex(rf"{r.offset_deg}^{{\circ}}") if r.offset_name is None else Latex(rf"\kappa_{{{r.dependent}}}")
+        out.append(VarietyEntry(r.dependent, offset, tuple((Latex("+" if c > 0 else "-"), a) for a, c in r.terms)))
+    return tuple(out)
+
+
 def _limb_record(a: LimbAnalysis, names: list, lr) -> LimbRecord:
     dependent = set(lr.dependent) if lr is not None else set()
     # the paper's §2.2 set, as its Table 1 lists it (removed columns included)
@@ -333,6 +359,8 @@ def _limb_record(a: LimbAnalysis, names: list, lr) -> LimbRecord:
         N_p=a.N_p,
         N_0=a.N_0,
         eq18=a.eq18,
+        held=tuple(ConditionEntry(c.i, c.k, _RELATION[c.kind]) for c in limb.held),
+        variety=_variety(limb),
         rank=lr.rank if lr is not None else None,
         relations=_relations(limb, lr),
         shown=tuple(shown.values()),
