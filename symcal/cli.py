@@ -373,6 +373,9 @@ def _cmd_emit(args, say):
     target = resolve(args.target)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
+    from .overconstrained import refuse_overconstrained
+
+    refuse_overconstrained(target, "emit")
     calibration = spec_hash = None
     if args.calibration:
         from .calibration import spec_fingerprint
@@ -413,6 +416,9 @@ def _mechanism(target_text):
     target = resolve(target_text)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(target_text)} is a limb; this command needs a mechanism (e.g. 3-RPS or a spec file)")
+    from .overconstrained import refuse_overconstrained
+
+    refuse_overconstrained(target, "simulation and calibration")
     return target
 
 
@@ -448,6 +454,10 @@ def _cmd_calibrate(args, say):
     from .report import analyze_located
 
     analyze_located(mech)  # limb errors name the spec file and key
+    if any(l.has_variety for l in mech.limbs) and not getattr(args, "quiet", False):
+        print("symcal: note: the minimal set holds conditions the closure keeps (a variety); a machine with errors "
+              "leaves that variety, so the regrouping holds to first order only (see the README, 'Conditions held "
+              "by the mechanism')", file=sys.stderr)
     where = f"{mech.origin}: limbs" if mech.origin else ""
     if args.simulate:
         with located(where):
@@ -520,7 +530,14 @@ def _cmd_list(args, say):
     lines.append("mechanisms:")
     for k, parts in MECHANISMS.items():
         alias = [a.lower() for a, v in ALIASES.items() if v == k]
-        lines.append(f"  {k:<9} " + " + ".join(f"{c}x{n}" for n, c, _ in parts) + (f"  (alias {', '.join(alias)})" if alias else ""))
+        if isinstance(parts, dict):  # beyond the paper's family (issue 15)
+            desc = " + ".join(f"{d['copies']}x{d['name']}" + (f" held {', '.join(d['held'])}" if d.get("held") else "")
+                              for d in parts["limbs"])
+            desc += "".join([f", motion {parts['motion']}" if parts.get("motion") else "",
+                             ", overconstrained" if parts.get("overconstrained") else ""])
+        else:
+            desc = " + ".join(f"{c}x{n}" for n, c, _ in parts)
+        lines.append(f"  {k:<9} " + desc + (f"  (alias {', '.join(alias)})" if alias else ""))
     _print("\n".join(lines))
 
 

@@ -470,6 +470,10 @@ def _draw_limb(limb: Limb, rng):
     home = np.array(
         [_draw_angle(rng) if k == "R" else float(rng.uniform(*PRISMATIC_HOME)) for k in limb.kinds], dtype=float
     )
+    if limb.has_variety:  # conditions held by the closure: put home on the limb's variety
+        from .motion import limb_variety  # deferred: motion builds on frames
+
+        home = limb_variety(limb).home(home)
     return nominal, exact, home
 
 
@@ -539,7 +543,12 @@ def build_instance(mechanism: Mechanism | Limb, seed: int = 0, home: Sequence | 
     if isinstance(mechanism, Mechanism) and mechanism.geometry is not None:
         if home is not None:
             raise SpecError(f"{mechanism.name}: the machine's geometry is given (its home too); home cannot be overridden")
-        return instance_from_geometry(mechanism, mechanism.geometry, seed)
+        inst = instance_from_geometry(mechanism, mechanism.geometry, seed)
+        if any(l.has_variety for l in mechanism.limbs):  # held conditions: home on the analysed variety
+            from .motion import check_home_on_variety
+
+            check_home_on_variety(inst, "" if mechanism.origin else mechanism.name)  # a spec: located() names it
+        return inst
     if isinstance(mechanism, Limb):
         limbs, mech, name = (mechanism,), None, mechanism.name
     elif isinstance(mechanism, Mechanism):
