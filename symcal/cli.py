@@ -179,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "--body-only) or landscape (wide wrench column; default for the standalone document)")
     t.add_argument("--no-rank", action="store_true", help="do not mark dependent parameters (no rank check)")
     t.add_argument("--seed", type=int, default=0)
+    _add_chain_options(t)
     _add_common(t)
 
     e = sub.add_parser("emit", help="standalone numeric Python module (numpy only)", epilog=EPILOG)
@@ -188,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-cse", action="store_true")
     e.add_argument("--calibration", metavar="JSON",
                    help="calibration.json of symcal calibrate: also emit the calibrated machine and compensate()")
+    _add_chain_options(e)
     _add_common(e)
 
     c = sub.add_parser("calibrate", help="identify machine, measurement frame and probe from measured poses (or --simulate)",
@@ -209,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--noise-orientation", type=float, default=2e-6, help="stated per-axis orientation noise, rad (default 2e-6)")
     c.add_argument("--poses", type=int, default=40, help=f"--simulate: measurement poses (default 40, at most {MAX_POSES})")
     c.add_argument("--validation", type=int, default=20, help=f"--simulate: held-out poses (default 20, at most {MAX_VALIDATION})")
+    _add_chain_options(c)
     _add_common(c)
 
     sm = sub.add_parser("simulate", help="rehearsal data: a true machine measured by a tracker, written as CSV", epilog=EPILOG)
@@ -221,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--selection", choices=["greedy", "random"], default="greedy", help="pose selection (default greedy D-optimal)")
     sm.add_argument("-o", "--output", required=True, metavar="CSV", help="data file to write")
     sm.add_argument("--truth", required=True, metavar="JSON", help="write the true machine here")
+    _add_chain_options(sm)
     _add_common(sm)
 
     lst = sub.add_parser("list", help="list the built-in limbs and mechanisms")
@@ -240,6 +244,33 @@ def _add_serial_options(p):
                    help="URDF: angle tolerance of the detected conditions (default 1e-7 rad)")
     g.add_argument("--length-tol", type=float, default=None, metavar="REL",
                    help="URDF: length tolerance of the detected coincidences, times the robot's size (default 1e-7)")
+
+
+def _add_chain_options(p):
+    g = p.add_argument_group("serial robots", "TARGET may also be a URDF file (robot.urdf --tip LINK) or a serial TOML spec")
+    g.add_argument("--tip", metavar="LINK", help="URDF: the tip link of the chain (required for a .urdf target)")
+    g.add_argument("--base", metavar="LINK", help="URDF: the base link (default: the root link)")
+    g.add_argument("--angle-tol", type=float, default=None, metavar="RAD",
+                   help="URDF: angle tolerance of the detected conditions (default 1e-7 rad)")
+    g.add_argument("--length-tol", type=float, default=None, metavar="REL",
+                   help="URDF: length tolerance of the detected coincidences, times the robot's size (default 1e-7)")
+
+
+def _resolve_target(args, target_text=None):
+    """The command's target: a URDF (``--tip``, ``--base``, tolerances), a serial TOML spec,
+    a built-in or a spec; tolerance options only for URDF files."""
+    from .specs import resolve
+    from .urdf import ANGLE_TOL, LENGTH_TOL, load_urdf
+
+    text = args.target if target_text is None else target_text
+    tol_given = getattr(args, "angle_tol", None) is not None or getattr(args, "length_tol", None) is not None
+    is_urdf = str(text).lower().endswith(".urdf")
+    if tol_given and not is_urdf:
+        raise SymcalError("--angle-tol and --length-tol are for URDF files (*.urdf)")
+    if tol_given and args.tip is not None:
+        return load_urdf(text, args.tip, args.base, ANGLE_TOL if args.angle_tol is None else args.angle_tol,
+                         LENGTH_TOL if args.length_tol is None else args.length_tol)
+    return resolve(text, tip=getattr(args, "tip", None), base=getattr(args, "base", None))
 
 
 def _parse_target(text):
@@ -338,8 +369,12 @@ def _cmd_emit(args, say):
     from .report import analyze_located
     from .specs import resolve
 
+    from .urdf import SerialRobot
+
     out = _check_output(args.output, [args.target] + ([args.calibration] if args.calibration else []))
-    target = resolve(args.target)
+    target = _resolve_target(args)
+    if isinstance(target, SerialRobot):
+        return _emit_serial(args, target, out, say)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
     calibration = spec_hash = None
@@ -353,6 +388,22 @@ def _cmd_emit(args, say):
     with located(f"{target.origin}: limbs" if target.origin else ""):
         text = render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target, calibration=calibration,
                              spec_hash=spec_hash, calibration_source=args.calibration)
+    _write(out, text, args.output)
+
+
+def _emit_serial(args, robot, out, say):
+    from .emit.serial_module import render_serial_module
+    from .serial_calibration import robot_fingerprint
+
+    if args.no_cse or args.seed != 0:
+        raise SymcalError("--seed and --no-cse are for mechanisms; a serial robot's module is fixed by its file")
+    calibration = None
+    if args.calibration:
+        calibration = _read_calibration(args.calibration)
+    say(f"generating the serial module for {robot.name}" + (f" calibrated by {args.calibration}" if calibration else ""))
+    text = render_serial_module(robot, source=args.target, calibration=calibration,
+                                spec_hash=robot_fingerprint(args.target, robot) if calibration else None,
+                                calibration_source=args.calibration)
     _write(out, text, args.output)
 
 
@@ -412,6 +463,11 @@ def _cmd_calibrate(args, say):
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES}, got {args.poses}")
     if args.validation < 1 or args.validation > MAX_VALIDATION:
         raise SymcalError(f"--validation must be between 1 and {MAX_VALIDATION}, got {args.validation}")
+    from .urdf import SerialRobot
+
+    target = _resolve_target(args)
+    if isinstance(target, SerialRobot):
+        return _calibrate_serial(args, target, say)
     mech = _mechanism(args.target)
     from .errors import located
     from .report import analyze_located
@@ -455,6 +511,63 @@ def _cmd_calibrate(args, say):
            else cal.format_calibration(result))
 
 
+def _calibrate_serial(args, robot, say):
+    from . import serial_calibration as sc
+    from .measurements import read_measurements
+
+    if args.model != "minimal" or args.reject_outliers:
+        raise SymcalError("--model eq18 and --reject-outliers are for mechanisms; a serial robot is calibrated on its "
+                          "certified minimal set")
+    spec_hash = sc.robot_fingerprint(args.target, robot)
+    if args.simulate:
+        sim, truth = sc.simulate_serial(robot, args.poses + args.validation, seed=args.seed,
+                                        noise_position=args.noise_position, noise_orientation=args.noise_orientation,
+                                        position_only=args.position_only, progress=say)
+        data, fraction = sim, args.validation / (args.poses + args.validation)
+    else:
+        data = read_measurements(args.data, robot.n, length_unit=args.length_unit, position_only=args.position_only,
+                                 prismatic=[k == "P" for k in robot.joints])
+        for note in data.notes:
+            print(f"symcal: note: {args.data}: {note}", file=sys.stderr)
+        fraction = args.validation_fraction
+    result = sc.calibrate_serial(robot, data, noise_position=args.noise_position,
+                                 noise_orientation=args.noise_orientation, validation_fraction=fraction,
+                                 loss=args.loss, seed=args.seed, spec_hash=spec_hash, progress=say)
+    if args.output:
+        from .calibration import write_json
+
+        write_json(args.output, result.to_json())
+        print(f"wrote {args.output}", file=sys.stderr)
+    if args.report:
+        from .calibration_report import render_report
+
+        _write(args.report, render_report(result))
+    sys.stderr.flush()
+    _print(json.dumps(result.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
+           else sc.format_serial_calibration(result))
+
+
+def _simulate_serial(args, robot, say):
+    from . import serial_calibration as sc
+    from .calibration import write_json
+    from .measurements import format_measurements
+
+    data, truth = sc.simulate_serial(robot, args.poses, seed=args.seed, noise_position=args.noise_position,
+                                     noise_orientation=args.noise_orientation, position_only=args.position_only,
+                                     pose_selection=args.selection, progress=say)
+    truth["spec_hash"] = sc.robot_fingerprint(args.target, robot)
+    comments = [f"simulated by symcal for serial robot {robot.name} ({robot.base} -> {robot.tip}; seed {args.seed}, "
+                f"{args.selection} pose selection)",
+                f"noise per axis: position {args.noise_position:g} m"
+                + ("" if args.position_only else f", orientation {args.noise_orientation:g} rad"),
+                "readings q1..q%d = joints %s (rad or m), measured point x y z (m) in the tracker frame"
+                % (robot.n, ", ".join(robot.joint_names))
+                + ("" if args.position_only else ", orientation quaternion qw qx qy qz (scalar first)")]
+    _write(args.output, format_measurements(data, comments))
+    write_json(args.truth, truth)
+    print(f"wrote {args.truth}", file=sys.stderr)
+
+
 def _cmd_simulate(args, say):
     from . import calibration as cal
     from .measurements import format_measurements
@@ -463,6 +576,11 @@ def _cmd_simulate(args, say):
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES + MAX_VALIDATION}, got {args.poses}")
     if args.output == args.truth or _same_file(args.output, args.target) or _same_file(args.truth, args.target):
         raise SymcalError("-o, --truth and the spec must be three different files")
+    from .urdf import SerialRobot
+
+    target = _resolve_target(args)
+    if isinstance(target, SerialRobot):
+        return _simulate_serial(args, target, say)
     mech = _mechanism(args.target)
     data, truth = cal.simulate_measurements(mech, args.poses, seed=args.seed, noise_position=args.noise_position,
                                             noise_orientation=args.noise_orientation, position_only=args.position_only,

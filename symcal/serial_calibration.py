@@ -407,6 +407,11 @@ class SerialCalibration:
     convergence: list = field(default_factory=list)
     seconds: float = 0.0
 
+    @property
+    def spec(self) -> str:
+        """The robot's name (as :attr:`symcal.calibration.Calibration.spec`)."""
+        return self.robot.name
+
     def to_json(self) -> dict:
         from .emit.environment import symcal_version
 
@@ -611,6 +616,19 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
             out.append(np.r_[d, rot])
         return np.array(out).reshape(-1, 6)
 
+    # strongly correlated pairs and outlier poses (weighted chi-square per fitted pose, not studentized)
+    from scipy.stats import chi2
+
+    from .calibration import OUTLIER_TAIL, STRONG_CORRELATION
+
+    covs = (Vt.T / s ** 2) @ Vt
+    corr = covs / np.sqrt(np.outer(np.diag(covs), np.diag(covs)))
+    pairs = [{"a": _label_name(labels[a]), "b": _label_name(labels[b]), "correlation": float(corr[a, b])}
+             for a in range(n) for b in range(a + 1, n) if abs(corr[a, b]) >= STRONG_CORRELATION]
+    pairs.sort(key=lambda d: -abs(d["correlation"]))
+    threshold = float(chi2.isf(OUTLIER_TAIL, rows_per))
+    per_pose = np.sum(res.fun.reshape(-1, rows_per) ** 2, axis=1)
+    outliers = [{"row": row_of[fit[k]], "chi2": float(per_pose[k])} for k in np.flatnonzero(per_pose > threshold)]
     hb, ha = diffs({}, Mr, Pr, held), diffs(e_f, Mf, Pf, held)
     fb, fa = diffs({}, Mr, Pr, fit), diffs(e_f, Mf, Pf, fit)
     metrics = {
@@ -630,6 +648,10 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "machine_parameters": len(params),
         "candidates": len(labels_all),
         "certified": len(certified),
+        "strongly_correlated": pairs,
+        "strong_correlation_threshold": STRONG_CORRELATION,
+        "outliers": outliers,
+        "outlier_threshold_chi2": threshold,
         "loss": loss,
         "model": "minimal",
     }
@@ -641,8 +663,10 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         noise={"position": sp_, "orientation": so_}, parameters=params,
         errors={k: v for k, v in e_f.items() if v != 0.0}, frame=Mf, frame_std=fstd, probe=Pf, probe_std=pstd,
         metrics=metrics, regrouping=regrouping, dropped=[_label_name(lab) for lab in sel.dropped],
-        poses={"poses": N, "held_out": [row_of[k] for k in held]}, singular_values=[float(x) for x in s],
-        residuals={"held_out_before": hb.tolist(), "held_out_after": ha.tolist()}, convergence=conv,
+        poses={"poses": N, "skipped": [], "held_out": [row_of[k] for k in held], "excluded": []},
+        singular_values=[float(x) for x in s],
+        residuals={"held_out_before": hb.tolist(), "held_out_after": ha.tolist(), "fit_before": fb.tolist(),
+                   "fit_after": fa.tolist()}, convergence=conv,
         seconds=time.perf_counter() - t0,
     )
 
