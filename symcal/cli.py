@@ -367,8 +367,6 @@ def _cmd_emit(args, say):
     from .errors import located
     from .limbs import Limb
     from .report import analyze_located
-    from .specs import resolve
-
     from .urdf import SerialRobot
 
     out = _check_output(args.output, [args.target] + ([args.calibration] if args.calibration else []))

@@ -1,0 +1,430 @@
+"""The emitted serial module, simulate and calibrate of serial robots (issue 13).
+
+Oracles: the emitted forward kinematics against the library's MDH+beta model, the URDF's
+own product of placements and joint motions, and yourdfpy's forward kinematics of the file;
+the emitted identification matrix against central differences of the emitted forward
+kinematics with perturbed parameters and against the library's error twists; the calibration
+against the true robot of the simulation.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("yourdfpy")
+
+from symcal import serial_model as sm  # noqa: E402
+from symcal.cli import main  # noqa: E402
+from symcal.emit.serial_module import render_serial_module  # noqa: E402
+from symcal.errors import DataError, SpecError  # noqa: E402
+from symcal.measurements import format_measurements, read_measurements  # noqa: E402
+from symcal.serial_calibration import calibrate_serial, robot_fingerprint, simulate_serial  # noqa: E402
+from symcal.serial_referee import referee_samples  # noqa: E402
+from symcal.urdf import load_urdf, parse_urdf  # noqa: E402
+
+ROBOTS = {
+    "UR5": ("ur_description/urdf/ur5_robot.urdf", "tool0", None),
+    "Panda": ("panda_description/urdf/panda.urdf", "panda_link8", None),
+    "TIAGo": ("tiago_description/robots/tiago_no_hand.urdf", "arm_tool_link", "base_link"),
+    "SO-101": ("so_arm_description/urdf/so101.urdf", "gripper_frame_link", None),
+}
+NOISE_P, NOISE_O = 1e-5, 2e-6
+
+
+def _load(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def robot_data():
+    from symcal.urdf import UrdfError, example_robot_data_path
+
+    try:
+        return example_robot_data_path()
+    except UrdfError as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture(scope="module")
+def emitted(robot_data, tmp_path_factory):
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            path, tip, base = ROBOTS[name]
+            robot = load_urdf(robot_data / path, tip, base)
+            out = tmp_path_factory.mktemp("serialmod") / "model.py"
+            args = ["emit", str(robot_data / path), "--tip", tip, "-o", str(out)] + (["--base", base] if base else [])
+            assert main(args) == 0
+            cache[name] = (robot, robot_data / path, _load(out, f"serial_{name.replace('-', '_')}"), out)
+        return cache[name]
+
+    return get
+
+
+def _yourdfpy_fk(path, robot, Q):
+    import yourdfpy
+
+    u = yourdfpy.URDF.load(str(path), load_meshes=False, build_collision_scene_graph=False, load_collision_meshes=False)
+    out = []
+    for q in Q:
+        u.update_cfg(dict(zip(robot.joint_names, q)))
+        out.append(u.get_transform(robot.tip, robot.base))
+    return np.array(out)
+
+
+# -- forward kinematics: three oracles ---------------------------------------------------
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_emitted_fk_equals_library_poe_and_yourdfpy(name, emitted):
+    robot, path, m, _ = emitted(name)
+    assert m.JOINTS == robot.joint_names and m.ROBOT == robot.name and len(m.PARAMETERS) == len(sm.certified_parameters(robot))
+    Q = referee_samples(robot, 40, seed=5)
+    T = m.forward_kinematics(Q)
+    np.testing.assert_allclose(T, sm.forward_kinematics(robot, Q), atol=1e-13)
+    # the fit snaps the detected coincidences (within 1e-7 x size); the URDF numbers are exact to ~1e-9 m
+    tol = 1e-9 * robot.size
+    np.testing.assert_allclose(T, sm.poe_forward_kinematics(robot, Q), atol=tol)
+    np.testing.assert_allclose(T, _yourdfpy_fk(path, robot, Q), atol=tol)
+    np.testing.assert_allclose(m.HOME_POSE, robot.tool, atol=tol)
+
+
+def test_prismatic_fixed_and_mimic_chain_agrees_with_yourdfpy(tmp_path):
+    """A prismatic first joint, fixed joints between the movers and a mimic joint off the chain."""
+    text = """<robot name="mixed">
+      <link name="base"/><link name="a"/><link name="b"/><link name="c"/><link name="d"/><link name="tip"/><link name="finger"/>
+      <joint name="lift" type="prismatic"><parent link="base"/><child link="a"/><origin xyz="0.1 0.2 0.3" rpy="0.1 0.2 0.3"/>
+        <axis xyz="0 0.6 0.8"/><limit lower="-0.2" upper="0.4" effort="1" velocity="1"/></joint>
+      <joint name="fx" type="fixed"><parent link="a"/><child link="b"/><origin xyz="0.05 0 0.1" rpy="0 0.3 0"/></joint>
+      <joint name="j1" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0 0.3 0" rpy="0.4 0 0"/>
+        <axis xyz="1 0 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+      <joint name="j2" type="continuous"><parent link="c"/><child link="d"/><origin xyz="0.25 0 0.05"/><axis xyz="0 0 1"/></joint>
+      <joint name="fx2" type="fixed"><parent link="d"/><child link="tip"/><origin xyz="0.1 0.02 0" rpy="0.2 0.1 0"/></joint>
+      <joint name="grip" type="revolute"><parent link="d"/><child link="finger"/><axis xyz="0 0 1"/>
+        <limit lower="0" upper="1" effort="1" velocity="1"/><mimic joint="j2"/></joint>
+    </robot>"""
+    path = tmp_path / "mixed.urdf"
+    path.write_text(text)
+    robot = load_urdf(path, "tip")
+    assert robot.joints == "PRR" and robot.merged == ("fx", "fx2") and robot.mimic == ("grip",)
+    out = tmp_path / "mixed_model.py"
+    assert main(["emit", str(path), "--tip", "tip", "-o", str(out)]) == 0
+    m = _load(out, "mixed_model")
+    Q = referee_samples(robot, 20, seed=1)
+    np.testing.assert_allclose(m.forward_kinematics(Q), _yourdfpy_fk(path, robot, Q), atol=1e-13)
+    assert m.LIMITS == ((-0.2, 0.4), (-2.0, 2.0), None)
+    q, ok = m.inverse_kinematics(m.forward_kinematics(Q), return_ok=True)
+    assert ok.all()
+    np.testing.assert_allclose(m.forward_kinematics(q), m.forward_kinematics(Q), atol=1e-11)
+    # 3 joints cannot reach a generic full pose: flagged, not a wrong answer
+    far = m.forward_kinematics(Q[:1]).copy()
+    far[0, :3, 3] += [0.0, 0.0, 5.0]
+    bad, ok = m.inverse_kinematics(far, return_ok=True)
+    assert not ok[0] and np.isnan(bad).all()
+
+
+# -- identification matrix ---------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["UR5", "TIAGo"])
+def test_identification_matrix_is_the_derivative_of_the_fk(name, emitted):
+    robot, _, m, _ = emitted(name)
+    Q = referee_samples(robot, 6, seed=2)
+    G = m.identification_matrix(Q)
+    assert G.shape == (6, 6, len(m.PARAMETERS))
+    np.testing.assert_allclose(G, sm.identification_matrix(robot, Q), atol=1e-13)
+    h = 1e-6
+    for k in range(len(m.PARAMETERS)):
+        e = np.zeros(len(m.PARAMETERS))
+        e[k] = h
+        d = (m.pose_error(m.forward_kinematics(Q, e), m.forward_kinematics(Q, -e))) / (2 * h)
+        np.testing.assert_allclose(d, G[:, :, k], atol=1e-7, err_msg=m.PARAMETERS[k])
+    # the columns are the certified set: full rank over the configurations
+    A = np.vstack(list(m.identification_matrix(referee_samples(robot, 30, seed=4))))
+    s = np.linalg.svd(A, compute_uv=False)
+    assert s[-1] > 1e-6 * s[0]
+
+
+# -- inverse kinematics ------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_ik_round_trip_within_limits(name, emitted):
+    robot, _, m, _ = emitted(name)
+    Q = referee_samples(robot, 30, seed=9)
+    T = m.forward_kinematics(Q)
+    q, ok = m.inverse_kinematics(T, return_ok=True)
+    assert ok.mean() >= 0.9
+    np.testing.assert_allclose(m.forward_kinematics(q[ok]), T[ok], atol=1e-11)
+    for j, lim in enumerate(m.LIMITS):
+        if lim is not None:
+            assert np.all(q[ok, j] >= lim[0]) and np.all(q[ok, j] <= lim[1])
+    assert np.isnan(q[~ok]).all()
+    # with parameter errors: the module's own perturbed FK
+    e = np.random.default_rng(0).normal(scale=1e-4, size=len(m.PARAMETERS))
+    Te = m.forward_kinematics(Q[:5], e)
+    qe, oke = m.inverse_kinematics(Te, e, reference=Q[:5], return_ok=True)
+    assert oke.all()
+    np.testing.assert_allclose(m.forward_kinematics(qe, e), Te, atol=1e-11)
+    # position only: a tip-link point
+    pt = np.array([0.01, 0.02, 0.03])
+    P = np.einsum("bij,j->bi", T[:, :3, :3], pt) + T[:, :3, 3]
+    qp, okp = m.inverse_kinematics(P[:5], point=pt, return_ok=True)
+    assert okp.all()
+    Tp = m.forward_kinematics(qp)
+    np.testing.assert_allclose(np.einsum("bij,j->bi", Tp[:, :3, :3], pt) + Tp[:, :3, 3], P[:5], atol=1e-11)
+
+
+def test_ik_unreachable_and_bad_input(emitted):
+    _, _, m, _ = emitted("UR5")
+    far = np.repeat(np.eye(4)[None], 2, axis=0)
+    far[:, :3, 3] = [[5.0, 0.0, 0.0], [0.0, 0.0, 3.0]]
+    q, ok = m.inverse_kinematics(far, return_ok=True)
+    assert not ok.any() and np.isnan(q).all()
+    with pytest.raises(ValueError, match="expected shape"):
+        m.forward_kinematics(np.zeros(6))
+    with pytest.raises(ValueError, match="finite"):
+        m.forward_kinematics(np.full((1, 6), np.nan))
+    with pytest.raises(ValueError, match="one value per PARAMETERS"):
+        m.forward_kinematics(np.zeros((1, 6)), np.zeros(3))
+    with pytest.raises(ValueError, match="rigid"):
+        m.inverse_kinematics(2 * np.eye(4)[None])
+    with pytest.raises(ValueError, match="tol"):
+        m.inverse_kinematics(far, tol=0)
+
+
+def test_emitted_module_is_deterministic_and_numpy_only(emitted, robot_data, tmp_path):
+    robot, path, m, out = emitted("Panda")
+    again = tmp_path / "again.py"
+    assert main(["emit", str(path), "--tip", robot.tip, "-o", str(again)]) == 0
+    assert again.read_bytes() == out.read_bytes()
+    text = out.read_text()
+    imports = {line.split()[1] for line in text.splitlines() if line.startswith(("import ", "from "))}
+    assert imports == {"numpy"}
+
+
+def test_emit_from_the_serial_toml(robot_data, tmp_path):
+    from pathlib import Path
+
+    toml = Path(__file__).resolve().parent.parent / "examples" / "ur5_serial.toml"
+    out = tmp_path / "ur5_toml.py"
+    assert main(["emit", str(toml), "-o", str(out)]) == 0
+    m = _load(out, "ur5_toml")
+    urdf = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    Q = referee_samples(urdf, 10, seed=3)
+    # the TOML's numbers are the URDF's rounded to 1e-9
+    np.testing.assert_allclose(m.forward_kinematics(Q), sm.poe_forward_kinematics(urdf, Q), atol=1e-8)
+    assert m.LIMITS == (None,) * 6
+
+
+# -- simulate and calibrate: the UR5 from a data file --------------------------------------
+
+@pytest.fixture(scope="module")
+def ur5_calibration(robot_data, tmp_path_factory):
+    d = tmp_path_factory.mktemp("ur5cal")
+    urdf = str(robot_data / ROBOTS["UR5"][0])
+    data, truth = d / "data.csv", d / "truth.json"
+    assert main(["simulate", urdf, "--tip", "tool0", "--poses", "60", "--seed", "3", "-o", str(data),
+                 "--truth", str(truth), "--quiet"]) == 0
+    cal = d / "calibration.json"
+    assert main(["calibrate", urdf, "--tip", "tool0", "--data", str(data), "-o", str(cal), "--quiet"]) == 0
+    module = d / "ur5_calibrated.py"
+    assert main(["emit", urdf, "--tip", "tool0", "--calibration", str(cal), "-o", str(module), "--quiet"]) == 0
+    return {"urdf": urdf, "data": data, "truth": json.loads(truth.read_text()), "cal": json.loads(cal.read_text()),
+            "calibration": cal, "module": _load(module, "ur5_calibrated"), "dir": d}
+
+
+def test_ur5_calibration_from_a_data_file(ur5_calibration, capsys):
+    c = ur5_calibration["cal"]
+    m = c["metrics"]
+    assert c["kind"] == "serial" and c["chain"]["tip"] == "tool0" and not c["position_only"]
+    # held-out rms within 3x the noise (per-axis sigma; the 3-D rms of pure noise is sqrt(3) sigma)
+    assert m["position_rms_after"] <= 3 * NOISE_P
+    assert m["orientation_rms_after"] <= 3 * NOISE_O
+    assert m["position_rms_before"] > 100 * m["position_rms_after"]
+    # the identified set: the certified 30 (4R + 6), of which frame and probe take the base and tool errors
+    assert m["parameters"] == m["certified"] == 30
+    assert 0.5 < m["chi2_reduced"] < 2.0
+
+
+def test_ur5_calibration_predicts_the_true_robot(ur5_calibration, robot_data):
+    """Predictions of the calibrated module against the TRUE robot of the simulation, at new readings."""
+    from symcal.serial_calibration import serial_errors_from_json
+
+    robot = load_urdf(ur5_calibration["urdf"], "tool0")
+    m = ur5_calibration["module"]
+    truth = ur5_calibration["truth"]
+    Q = referee_samples(robot, 20, seed=77)
+    Q = np.clip(Q, -math.pi, math.pi)
+    true_T = (np.array(truth["measurement_frame"]) @ sm.forward_kinematics(robot, Q, serial_errors_from_json(
+        truth["errors"], robot)) @ np.array(truth["probe"]))
+    pred = m.calibrated_forward_kinematics(Q)
+    dp = np.linalg.norm(pred[:, :3, 3] - true_T[:, :3, 3], axis=1)
+    assert np.sqrt(np.mean(dp ** 2)) <= 3 * NOISE_P
+    # library prediction of the same calibration: the same numbers
+    cal = ur5_calibration["cal"]
+    errs = serial_errors_from_json(cal["errors"], robot)
+    lib = np.array(cal["measurement_frame"]["matrix"]) @ sm.forward_kinematics(robot, Q, errs) @ np.array(cal["probe"]["matrix"])
+    np.testing.assert_allclose(pred, lib, atol=1e-12)
+    # compensate: readings that bring the true robot's probe to targets (tracker frame)
+    targets = true_T[:8]
+    r, ok = m.compensate(targets, return_ok=True)
+    assert ok.all()
+    np.testing.assert_allclose(m.calibrated_forward_kinematics(r), targets, atol=1e-9)
+    reached = np.array(truth["measurement_frame"]) @ sm.forward_kinematics(robot, r, serial_errors_from_json(
+        truth["errors"], robot)) @ np.array(truth["probe"])
+    assert np.max(np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)) <= 5 * NOISE_P
+    # points (position only targets)
+    rp, okp = m.compensate(targets[:, :3, 3], return_ok=True)
+    assert okp.all()
+    np.testing.assert_allclose(m.calibrated_forward_kinematics(rp)[:, :3, 3], targets[:, :3, 3], atol=1e-9)
+    qi, oki = m.calibrated_inverse_kinematics(targets, return_ok=True)
+    assert oki.all()
+    np.testing.assert_allclose(m.calibrated_forward_kinematics(qi), targets, atol=1e-9)
+
+
+def test_position_only_calibration(robot_data):
+    robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    data, truth = simulate_serial(robot, 60, seed=1, position_only=True)
+    assert data.quaternions is None
+    cal = calibrate_serial(robot, data, NOISE_P, NOISE_O)
+    m = cal.metrics
+    # a probe off the last axis: 4R + 3 = 27 (frame 6 + probe 3 + 18 robot parameters)
+    assert m["parameters"] == 27 and m["orientation_rms_after"] is None
+    assert m["position_rms_after"] <= 3 * NOISE_P
+
+
+def test_calibration_json_is_deterministic(ur5_calibration, tmp_path):
+    again = tmp_path / "again.json"
+    assert main(["calibrate", ur5_calibration["urdf"], "--tip", "tool0", "--data", str(ur5_calibration["data"]),
+                 "-o", str(again), "--quiet"]) == 0
+    a, b = json.loads(again.read_text()), ur5_calibration["cal"]
+    a["data"]["source"] = b["data"]["source"]
+    assert a == b
+
+
+# -- bad input: one line, exit code 2 ----------------------------------------------------
+
+def _one_line_error(capsys, needle):
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("symcal: error:")]
+    assert len(lines) == 1 and needle in lines[0], err
+    assert "Traceback" not in err
+
+
+def test_data_with_the_wrong_column_count(ur5_calibration, robot_data, tmp_path, capsys):
+    text = ur5_calibration["data"].read_text().splitlines()
+    header = [h for h in text if not h.startswith("#")][0].split(",")
+    assert header[:6] == [f"q{j}" for j in range(1, 7)]
+    # a 5-joint file for the 6-joint UR5
+    five = tmp_path / "five.csv"
+    rows = [line.split(",") for line in text if not line.startswith("#")]
+    five.write_text("\n".join([",".join(header[:5] + header[6:])] + [",".join(r[:5] + r[6:]) for r in rows[1:]]))
+    assert main(["calibrate", ur5_calibration["urdf"], "--tip", "tool0", "--data", str(five), "--quiet"]) == 2
+    _one_line_error(capsys, "missing column q6")
+    # a row with a field missing
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join([",".join(header)] + [",".join(rows[1][:-1])]))
+    assert main(["calibrate", ur5_calibration["urdf"], "--tip", "tool0", "--data", str(short), "--quiet"]) == 2
+    _one_line_error(capsys, "fields, the header has")
+
+
+def test_readings_beyond_the_limits_and_too_few_poses(robot_data, tmp_path, capsys):
+    robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    data, _ = simulate_serial(robot, 40, seed=2)
+    bad = data.readings.copy()
+    bad[3, 2] = 4.0  # elbow limits are +-pi
+    from symcal.measurements import Measurements
+
+    path = tmp_path / "beyond.csv"
+    path.write_text(format_measurements(Measurements(bad, data.positions, data.quaternions)))
+    with pytest.raises(DataError, match="column q3: reading 4 is outside the limits"):
+        calibrate_serial(robot, read_measurements(path, 6, source=str(path)))
+    assert main(["calibrate", str(robot_data / ROBOTS["UR5"][0]), "--tip", "tool0", "--data", str(path), "--quiet"]) == 2
+    _one_line_error(capsys, "outside the limits")
+    few = tmp_path / "few.csv"
+    few.write_text(format_measurements(data.subset(range(5))))
+    assert main(["calibrate", str(robot_data / ROBOTS["UR5"][0]), "--tip", "tool0", "--data", str(few), "--quiet"]) == 2
+    _one_line_error(capsys, "poses are needed")
+
+
+def test_emit_refuses_another_robots_calibration(ur5_calibration, robot_data, tmp_path, capsys):
+    cal_path = ur5_calibration["calibration"]
+    out = tmp_path / "m.py"
+    panda = str(robot_data / ROBOTS["Panda"][0])
+    assert main(["emit", panda, "--tip", "panda_link8", "--calibration", str(cal_path), "-o", str(out)]) == 2
+    _one_line_error(capsys, "refusing")
+    # the same file, another chain (a shorter tip)
+    assert main(["emit", ur5_calibration["urdf"], "--tip", "wrist_3_link", "--calibration", str(cal_path),
+                 "-o", str(out)]) == 2
+    _one_line_error(capsys, "chain")
+    # the TOML form of the UR5 is another file
+    from pathlib import Path
+
+    toml = Path(__file__).resolve().parent.parent / "examples" / "ur5_serial.toml"
+    assert main(["emit", str(toml), "--calibration", str(cal_path), "-o", str(out)]) == 2
+    _one_line_error(capsys, "refusing")
+    # a parallel machine's calibration for a serial robot, and the other way round
+    cal = json.loads(cal_path.read_text())
+    parallel = dict(cal, kind=None)
+    parallel.pop("kind")
+    p = tmp_path / "parallel.json"
+    p.write_text(json.dumps(parallel))
+    assert main(["emit", ur5_calibration["urdf"], "--tip", "tool0", "--calibration", str(p), "-o", str(out)]) == 2
+    _one_line_error(capsys, "parallel machine")
+    assert main(["emit", "3-RPS", "--calibration", str(cal_path), "-o", str(out)]) == 2
+    _one_line_error(capsys, "refusing")
+    # tampered values and files
+    for change, needle in ((lambda d: d["errors"]["L1"].update(dtheta1=2.0), "not a small deviation"),
+                           (lambda d: d["errors"]["L1"].update(dfoo9=0.0), "unknown parameter"),
+                           (lambda d: d["measurement_frame"].update(matrix=np.eye(4).tolist()[:3]), "4x4"),
+                           (lambda d: d.update(position_only="no"), "position_only"),
+                           (lambda d: d["spec"].update(hash="sha256:0"), "differs from the one calibrated")):
+        d = json.loads(cal_path.read_text())
+        change(d)
+        p.write_text(json.dumps(d))
+        assert main(["emit", ur5_calibration["urdf"], "--tip", "tool0", "--calibration", str(p), "-o", str(out)]) == 2
+        _one_line_error(capsys, needle)
+    p.write_text("{not json")
+    assert main(["emit", ur5_calibration["urdf"], "--tip", "tool0", "--calibration", str(p), "-o", str(out)]) == 2
+    _one_line_error(capsys, "not JSON")
+    assert not out.exists()
+
+
+def test_serial_cli_option_errors(robot_data, tmp_path, capsys):
+    urdf = str(robot_data / ROBOTS["UR5"][0])
+    out = tmp_path / "x.py"
+    assert main(["emit", urdf, "-o", str(out)]) == 2
+    _one_line_error(capsys, "--tip LINK")
+    assert main(["emit", "3-RPS", "--tip", "tool0", "-o", str(out)]) == 2
+    _one_line_error(capsys, "for URDF files")
+    assert main(["emit", urdf, "--tip", "tool0", "--seed", "3", "-o", str(out)]) == 2
+    _one_line_error(capsys, "--seed and --no-cse")
+    assert main(["simulate", "3-RPS", "--angle-tol", "1e-5", "-o", str(tmp_path / "d.csv"), "--truth",
+                 str(tmp_path / "t.json")]) == 2
+    _one_line_error(capsys, "for URDF files")
+    assert main(["calibrate", urdf, "--tip", "tool0", "--data", str(tmp_path / "none.csv")]) == 2
+    _one_line_error(capsys, "does not exist")
+    assert main(["calibrate", urdf, "--tip", "tool0", "--simulate", "--model", "eq18"]) == 2
+    _one_line_error(capsys, "certified minimal set")
+
+
+def test_library_api_errors(robot_data):
+    robot = parse_urdf("""<robot name="r"><link name="b"/><link name="t"/>
+      <joint name="j" type="revolute"><parent link="b"/><child link="t"/><origin xyz="0.3 0 0.1"/><axis xyz="0 0 1"/>
+      <limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>""", tip="t")
+    with pytest.raises(SpecError, match="expected shape"):
+        sm.forward_kinematics(robot, np.zeros((2, 3)))
+    with pytest.raises(SpecError, match="unknown parameter"):
+        sm.forward_kinematics(robot, np.zeros((1, 1)), {"dfoo": 1.0})
+    with pytest.raises(SpecError, match="SerialRobot"):
+        render_serial_module("3-RPS")
+    import dataclasses
+
+    assert robot_fingerprint(None, robot) != robot_fingerprint(None, dataclasses.replace(robot, tip="x"))
