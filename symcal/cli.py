@@ -340,10 +340,23 @@ def _cmd_table(args, say):
     from .errors import located
     from .limbs import Limb
     from .report import analyze_located
-    from .specs import resolve
+    from .urdf import SerialRobot
 
     out = _check_output(args.output, args.targets)
-    targets = [resolve(t) for t in args.targets]
+    targets = [_resolve_target(args, t) for t in args.targets]
+    if any(isinstance(t, SerialRobot) for t in targets):
+        if len(targets) != 1:
+            raise SymcalError("give one serial robot (a URDF with --tip, or a serial TOML spec) per table")
+        if args.no_rank or args.layout is not None:
+            raise SymcalError("--no-rank and --layout are for mechanisms and limbs; a serial robot's table always has "
+                              "its counts")
+        from .emit.serial_table import render_serial_table
+        from .serial import analyze_robot
+
+        rep = analyze_robot(targets[0], seed=args.seed, position_only=True, progress=say)
+        return _write(out, render_serial_table(rep, body_only=args.body_only), args.output)
+    if args.tip is not None or args.base is not None:
+        raise SymcalError("--tip and --base are for URDF files (*.urdf)")
     if len(targets) == 1 and not isinstance(targets[0], Limb):
         mech = targets[0]
         say(f"deriving {mech.name}")

@@ -428,3 +428,38 @@ def test_library_api_errors(robot_data):
     import dataclasses
 
     assert robot_fingerprint(None, robot) != robot_fingerprint(None, dataclasses.replace(robot, tip="x"))
+
+
+# -- table --------------------------------------------------------------------------------
+
+def test_serial_table(robot_data, tmp_path, capsys):
+    import shutil
+    import subprocess
+
+    urdf = robot_data / ROBOTS["UR5"][0]
+    hostile = tmp_path / "hostile.urdf"
+    hostile.write_text(urdf.read_text().replace('name="shoulder_pan_joint"', 'name="pan_$\\&amp;_%#{}~^"')
+                       .replace('joint="shoulder_pan_joint"', 'joint="pan_$\\&amp;_%#{}~^"'))
+    out = tmp_path / "ur5.tex"
+    assert main(["table", str(hostile), "--tip", "tool0", "-o", str(out), "--quiet"]) == 0
+    tex = out.read_text()
+    assert r"pan\_\$\textbackslash{}\&\_\%\#\{\}\textasciitilde{}\textasciicircum{}" in tex
+    # the certified parameters, one row per transform of Eq. (1), and the counts of the three paths
+    robot = load_urdf(urdf, "tool0")
+    for p in sm.certified_parameters(robot):
+        assert p.latex in tex
+    assert r"Exact rank certificate of the model above & $30$" in tex and "referee (6 errors per joint" in tex
+    assert r"\boldsymbol{w}_{2} = \boldsymbol{w}_{3}" in tex
+    again = tmp_path / "again.tex"
+    assert main(["table", str(hostile), "--tip", "tool0", "-o", str(again), "--quiet"]) == 0
+    assert again.read_bytes() == out.read_bytes()
+    assert main(["table", str(urdf), "--tip", "tool0", "--layout", "portrait", "-o", str(out)]) == 2
+    _one_line_error(capsys, "--layout")
+    assert main(["table", str(urdf), "3-RPS", "--tip", "tool0", "-o", str(out)]) == 2
+    _one_line_error(capsys, "for URDF files")
+    if shutil.which("pdflatex") is None:
+        pytest.skip("pdflatex is not installed")
+    run = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "-no-shell-escape", out.name],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout[-2000:]
+    assert "Overfull \\hbox" not in (tmp_path / "ur5.log").read_text(errors="replace")
