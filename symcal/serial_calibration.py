@@ -376,7 +376,9 @@ def _candidates(robot, certified, position_only, machine_only=False):
     offsets = [p for p in certified if robot.limb.is_joint_variable(p)]
     rest = [p for p in certified if p not in offsets]
     fp = [("frame", i) for i in range(6)] + [("probe", i) for i in range(3 if position_only else 6)]
-    return offsets + ([] if machine_only else fp) + rest
+    # frame and probe first: the gauge freedoms (a rotation of the base about joint 1, the probe's azimuth
+    # about the last axis) go to their exact parametrizations, so that the robot's deviations stay small
+    return ([] if machine_only else fp) + offsets + rest
 
 
 # --------------------------------------------------------------------------------------
@@ -553,19 +555,25 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     fp = [lab for lab in labels_all if isinstance(lab, tuple)]
     offsets = [lab for lab in labels_all if isinstance(lab, Parameter) and robot.limb.is_joint_variable(lab)]
     _, Mr, Pr, _, _ = stage("registration", fit, {}, M0, P0, fp)
-    e_c, Mc, Pc, _, _ = stage("coarse", fit, {}, Mr, Pr, offsets + fp, tol=1e-6, max_nfev=20)
+    extra = max(0, SELECTION_CONFIGS - len(fit))
+    sel_readings = np.vstack([data.readings[fit], _sample_readings(robot, extra, np.random.default_rng([seed, 11]))])
+
+    def select(candidates, errors0, M, P):
+        """The kept candidates (in order) of the column-scaled stack at a state; and the column scales."""
+        pr_ = _Problem(model, sel_readings, np.zeros((len(sel_readings), 3)),
+                       None if position_only else np.repeat(np.eye(3)[None], len(sel_readings), axis=0),
+                       errors0, M, P, candidates, w)
+        A = pr_.jacobian(np.zeros(len(candidates)))
+        cs = np.linalg.norm(A, axis=0)
+        cs[cs == 0] = 1.0
+        return minimal_selection(A / cs, candidates, rtol=SELECTION_RTOL), cs
+
+    coarse_labels = select(fp + offsets, {}, Mr, Pr)[0].kept
+    e_c, Mc, Pc, _, _ = stage("coarse", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20)
 
     # -- the combined minimal set at the coarse estimate
     say("minimal set of robot + measurement frame + probe")
-    extra = max(0, SELECTION_CONFIGS - len(fit))
-    sel_readings = np.vstack([data.readings[fit], _sample_readings(robot, extra, np.random.default_rng([seed, 11]))])
-    sel_pr = _Problem(model, sel_readings, np.zeros((len(sel_readings), 3)),
-                      None if position_only else np.repeat(np.eye(3)[None], len(sel_readings), axis=0),
-                      e_c, Mc, Pc, labels_all, w)
-    A = sel_pr.jacobian(np.zeros(len(labels_all)))
-    cs = np.linalg.norm(A, axis=0)
-    cs[cs == 0] = 1.0
-    sel = minimal_selection(A / cs, labels_all, rtol=SELECTION_RTOL)
+    sel, cs = select(labels_all, e_c, Mc, Pc)
     labels = list(sel.kept)
     C = len(labels)
     need = math.ceil(C / rows_per) + 1
@@ -654,6 +662,8 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "outlier_threshold_chi2": threshold,
         "loss": loss,
         "model": "minimal",
+        "warnings": ([] if res.status > 0 else [f"the fine fit stopped at its evaluation limit ({MAX_EVALUATIONS}) "
+                                               "before converging: do not use this calibration as it is"]),
     }
     col = {lab: k for k, lab in enumerate(labels_all)}
     regrouping = {_label_name(d): {_label_name(k): float(c * cs[col[d]] / cs[col[k]]) for k, c in combo.items()}
@@ -697,5 +707,7 @@ def format_serial_calibration(cal: SerialCalibration) -> str:
     for p in cal.parameters:
         lines.append(f"    {p['name']:<10} {p['value']: .6e} {p['unit']:<3} ± {p['std']:.1e}")
     lines.append(f"  dropped (combinations of the kept ones): {', '.join(cal.dropped) or '-'}")
+    for w in m["warnings"]:
+        lines.append(f"  WARNING: {w}")
     lines.append(f"  time {cal.seconds:.2f} s")
     return "\n".join(lines)

@@ -300,6 +300,26 @@ def test_position_only_calibration(robot_data):
     assert m["position_rms_after"] <= 3 * NOISE_P
 
 
+@pytest.mark.parametrize("position_only", [False, True])
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_simulated_calibration_of_every_robot(name, position_only, robot_data):
+    """Held-out rms within 3x the noise for the four robots, full pose and position only; the identified
+    count is the robot's identifiable count (4R + 2P + 6, or + 3 for a point off the last axis)."""
+    path, tip, base = ROBOTS[name]
+    robot = load_urdf(robot_data / path, tip, base)
+    data, _ = simulate_serial(robot, 60, seed=2, position_only=position_only)
+    cal = calibrate_serial(robot, data, NOISE_P, NOISE_O)
+    m = cal.metrics
+    n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
+    assert m["parameters"] == 4 * n_r + 2 * n_p + (3 if position_only else 6)
+    assert m["position_rms_after"] <= 3 * NOISE_P and not m["warnings"]
+    assert 0.5 < m["chi2_reduced"] < 2.0
+    if not position_only:
+        assert m["orientation_rms_after"] <= 3 * NOISE_O
+    # the regrouped deviations stay small (the gauge goes to the frame and the probe)
+    assert max(abs(p["value"]) for p in cal.parameters) < 0.05
+
+
 def test_calibration_json_is_deterministic(ur5_calibration, tmp_path):
     again = tmp_path / "again.json"
     assert main(["calibrate", ur5_calibration["urdf"], "--tip", "tool0", "--data", str(ur5_calibration["data"]),
