@@ -483,3 +483,17 @@ def test_serial_table(robot_data, tmp_path, capsys):
                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stdout[-2000:]
     assert "Overfull \\hbox" not in (tmp_path / "ur5.log").read_text(errors="replace")
+
+
+def test_calibrate_simulate_and_report(robot_data, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    urdf = str(robot_data / ROBOTS["SO-101"][0])
+    report, out = tmp_path / "r.html", tmp_path / "c.json"
+    assert main(["calibrate", urdf, "--tip", "gripper_frame_link", "--simulate", "--poses", "40", "--validation", "10",
+                 "--position-only", "--json", "-o", str(out), "--report", str(report), "--quiet"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep == json.loads(out.read_text())
+    assert rep["position_only"] and rep["metrics"]["held_out_poses"] == 10 and rep["metrics"]["parameters"] == 23
+    assert rep["metrics"]["position_rms_after"] <= 3 * NOISE_P
+    html = report.read_text()
+    assert "Calibration of so101" in html and html.count("data:image/png;base64,") >= 4
