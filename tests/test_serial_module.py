@@ -497,3 +497,18 @@ def test_calibrate_simulate_and_report(robot_data, tmp_path, capsys):
     assert rep["metrics"]["position_rms_after"] <= 3 * NOISE_P
     html = report.read_text()
     assert "Calibration of so101" in html and html.count("data:image/png;base64,") >= 4
+
+
+def test_hostile_names_reach_the_module_as_literals(tmp_path):
+    name = 'r"""\\n\'; import os #&#10;x'
+    text = f"""<robot name="{name.replace('"', '&quot;')}"><link name="b"/><link name="t&quot;'"/>
+      <joint name="j&#10;&quot;&quot;&quot;" type="revolute"><parent link="b"/><child link="t&quot;'"/>
+      <origin xyz="0.3 0 0.1"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"""
+    path = tmp_path / "hostile.urdf"
+    path.write_text(text)
+    robot = load_urdf(path, "t\"'")
+    out = tmp_path / "hostile_model.py"
+    assert main(["emit", str(path), "--tip", "t\"'", "-o", str(out)]) == 0
+    m = _load(out, "hostile_model")
+    assert m.ROBOT == robot.name and "\n" in m.JOINTS[0] and m.TIP_LINK == "t\"'"
+    np.testing.assert_allclose(m.forward_kinematics([[0.5]]), sm.poe_forward_kinematics(robot, [[0.5]]), atol=1e-14)
