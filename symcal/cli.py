@@ -437,11 +437,11 @@ def _read_calibration(path):
         raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
 
 
-def _mechanism(target_text):
+def _mechanism(target_text, target=None):
     from .limbs import Limb
     from .specs import resolve
 
-    target = resolve(target_text)
+    target = resolve(target_text) if target is None else target
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(target_text)} is a limb; this command needs a mechanism (e.g. 3-RPS or a spec file)")
     return target
@@ -479,7 +479,7 @@ def _cmd_calibrate(args, say):
     target = _resolve_target(args)
     if isinstance(target, SerialRobot):
         return _calibrate_serial(args, target, say)
-    mech = _mechanism(args.target)
+    mech = _mechanism(args.target, target)
     from .errors import located
     from .report import analyze_located
 
@@ -592,7 +592,7 @@ def _cmd_simulate(args, say):
     target = _resolve_target(args)
     if isinstance(target, SerialRobot):
         return _simulate_serial(args, target, say)
-    mech = _mechanism(args.target)
+    mech = _mechanism(args.target, target)
     data, truth = cal.simulate_measurements(mech, args.poses, seed=args.seed, noise_position=args.noise_position,
                                             noise_orientation=args.noise_orientation, position_only=args.position_only,
                                             pose_selection=args.selection, progress=say)
