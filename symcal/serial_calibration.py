@@ -318,7 +318,7 @@ def simulate_serial(robot, n_poses: int = 60, seed: int = 0, noise_position: flo
     if pose_selection == "greedy":
         from .serial_model import certified_parameters
 
-        labels = _candidates(robot, certified_parameters(robot), position_only)
+        labels = _candidates(robot, certified_parameters(robot), position_only, complete=False)
         nominal_probe = np.eye(4)
         nominal_probe[:3, 3] = probe[:3, 3]
         prob = _Problem(model, pool, np.zeros((len(pool), 3)), None if position_only else np.repeat(
@@ -372,13 +372,17 @@ def _chain(robot) -> dict:
             "source": robot.source}
 
 
-def _candidates(robot, certified, position_only, machine_only=False):
+def _candidates(robot, certified, position_only, complete=True):
     offsets = [p for p in certified if robot.limb.is_joint_variable(p)]
+    # the certified set, then the other MDH+beta parameters: added only where a certified column is
+    # dependent on this robot's numbers (a coincidence the detected conditions do not express)
     rest = [p for p in certified if p not in offsets]
+    if complete:
+        rest += [p for p in all_parameters(robot.n) if p not in set(certified)]
     fp = [("frame", i) for i in range(6)] + [("probe", i) for i in range(3 if position_only else 6)]
     # frame and probe first: the gauge freedoms (a rotation of the base about joint 1, the probe's azimuth
     # about the last axis) go to their exact parametrizations, so that the robot's deviations stay small
-    return ([] if machine_only else fp) + offsets + rest
+    return fp + offsets + rest
 
 
 # --------------------------------------------------------------------------------------

@@ -86,7 +86,8 @@ def _yourdfpy_fk(path, robot, Q):
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_emitted_fk_equals_library_poe_and_yourdfpy(name, emitted):
     robot, path, m, _ = emitted(name)
-    assert m.JOINTS == robot.joint_names and m.ROBOT == robot.name and len(m.PARAMETERS) == len(sm.certified_parameters(robot))
+    assert m.JOINTS == robot.joint_names and m.ROBOT == robot.name and m.DEPENDENT == m.ADDED == ()
+    assert m.PARAMETERS == tuple(p.name for p in sm.certified_parameters(robot))
     Q = referee_samples(robot, 40, seed=5)
     T = m.forward_kinematics(Q)
     np.testing.assert_allclose(T, sm.forward_kinematics(robot, Q), atol=1e-13)
@@ -512,3 +513,33 @@ def test_hostile_names_reach_the_module_as_literals(tmp_path):
     m = _load(out, "hostile_model")
     assert m.ROBOT == robot.name and "\n" in m.JOINTS[0] and m.TIP_LINK == "t\"'"
     np.testing.assert_allclose(m.forward_kinematics([[0.5]]), sm.poe_forward_kinematics(robot, [[0.5]]), atol=1e-14)
+
+
+RPPR = """<robot name="t"><link name="l0"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tip"/>
+<joint name="j1" type="revolute"><parent link="l0"/><child link="l1"/><origin xyz="0.2678341796352691 -0.27021223672787364 0.1" rpy="1.5707963267948966 -0.9599778606004752 -1.9764748846260796"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+<joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="-0.003047708058015075 0.36305964287018355 -0.26662863128734876" rpy="1.9914049663643167 1.5707963267948966 1.753724637198773"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+<joint name="j3" type="prismatic"><parent link="l2"/><child link="l3"/><origin xyz="0.0 0.08282420738392277 0.3193516201168357" rpy="0.0 -0.1283109315773152 3.141592653589793"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+<joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/><origin xyz="0.22719462566400828 0.0 0.1870841017465732" rpy="-2.1526566594380174 1.5707963267948966 -1.5707963267948966"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+<joint name="t" type="fixed"><parent link="l4"/><child link="tip"/><origin xyz="-0.09459621490049741 0.0 0.0" rpy="1.5707963267948966 1.5707963267948966 1.5707963267948966"/></joint>
+</robot>"""
+
+
+def test_a_certified_column_dependent_on_the_geometry_is_left_out(tmp_path):
+    """A random RPPR chain (test_urdf's seed 5) whose numbers have a coincidence the detected conditions do
+    not express: analyze warns (the certified set has rank 18 - 1 here); the module replaces the dependent
+    column by one that restores the rank: its identification matrix has full column rank 18, the referee's."""
+    from symcal.serial import analyze_robot
+
+    path = tmp_path / "rppr.urdf"
+    path.write_text(RPPR)
+    robot = load_urdf(path, "tip")
+    rep = analyze_robot(robot, configs=30)
+    assert rep["counts"]["symcal"] == rep["counts"]["exact"] - 1 and rep["warnings"]
+    out = tmp_path / "rppr_model.py"
+    assert main(["emit", str(path), "--tip", "tip", "-o", str(out)]) == 0
+    m = _load(out, "rppr_model")
+    assert len(m.DEPENDENT) == len(m.ADDED) == 1 and len(m.PARAMETERS) == rep["counts"]["referee"] == 18
+    assert m.DEPENDENT[0] not in m.PARAMETERS and m.ADDED[0] in m.PARAMETERS
+    A = np.vstack(list(m.identification_matrix(referee_samples(robot, 30, seed=8))))
+    s = np.linalg.svd(A, compute_uv=False)
+    assert s[-1] > 1e-8 * s[0]

@@ -95,6 +95,8 @@ class SerialModuleRecord:
     home: tuple
     limits: tuple  # literal per joint: "None" or "(lo, hi)"
     size_literal: str
+    dependent: tuple = ()  # literals: certified columns dependent on this geometry (left out)
+    added: tuple = ()  # literals: other MDH+beta columns that restore the rank (numeric decision)
     calibration: SerialCalibrationData | None = None
 
 
@@ -189,6 +191,38 @@ def serial_calibration_data(calibration, robot, spec_hash: str | None = None,
     )
 
 
+#: Configurations (readings uniform within the limits) of the rank check of the module's columns.
+RANK_CONFIGS = 40
+
+
+def independent_parameters(robot, params) -> tuple:
+    """``(kept, dependent, added)``: the certified set ``params`` repaired on this robot's geometry.
+
+    Where the robot's numbers have a coincidence the detected conditions do not express (see
+    :func:`symcal.serial.analyze_robot`'s warning), a certified column can be dependent on the others
+    here.  A greedy selection in the order certified set, then the other MDH+β parameters of Eq. (1),
+    on the unit-scaled stack over :data:`RANK_CONFIGS` readings (rotations per size, as the analysis)
+    drops it (``dependent``) and adds the parameters that restore the rank (``added``, a numeric
+    decision).  ``kept`` is in model order; for the robots of the README ``dependent == added == ()``.
+    """
+    from ..identification import minimal_selection
+    from ..serial import RTOL
+    from ..serial_model import identification_matrix
+    from ..serial_referee import referee_samples
+
+    params = tuple(params)
+    others = tuple(p for p in all_parameters(robot.n) if p not in set(params))
+    order = params + others
+    G = identification_matrix(robot, referee_samples(robot, max(RANK_CONFIGS, robot.n + 3), seed=0), order)
+    L = robot.size
+    G[:, :, [p.kind in ("theta", "alpha", "beta") for p in order]] /= L
+    G[:, 3:] *= L
+    sel = minimal_selection(np.vstack(list(G)), list(order), rtol=RTOL)
+    kept = set(sel.kept)
+    return (tuple(sorted(kept, key=lambda p: p.sort_key)), tuple(p for p in params if p not in kept),
+            tuple(p for p in others if p in kept))
+
+
 def serial_module_record(robot, source: str | None = None, calibration=None, spec_hash: str | None = None,
                          calibration_source: str | None = None, algorithm: str = "forward") -> SerialModuleRecord:
     """The typed record of a generated serial module (see :func:`render_serial_module`)."""
@@ -203,7 +237,7 @@ def serial_module_record(robot, source: str | None = None, calibration=None, spe
     if not _VERSION.fullmatch(version):
         raise SpecError(f"unexpected symcal version string {version!r}")
     li = robot.instance().limbs[0]
-    params = certified_parameters(robot, algorithm)
+    params, dependent, added = independent_parameters(robot, certified_parameters(robot, algorithm))
     nominal = []
     for j in range(li.n + 2):
         for kind in KINDS if j <= li.n else ("theta", "d"):
@@ -220,7 +254,8 @@ def serial_module_record(robot, source: str | None = None, calibration=None, spe
         joints=tuple(_literal(n) for n in robot.joint_names), parameters=tuple(_literal(p.name) for p in params),
         error_slots=tuple((p.index, KINDS.index(p.kind)) for p in params), nominal=tuple(nominal),
         mounting=_matrix(li.base), tool_offset=_matrix(robot.tool_offset), home=tuple(_literal(x) for x in li.home),
-        limits=limits, size_literal=_literal(robot.size),
+        limits=limits, size_literal=_literal(robot.size), dependent=tuple(_literal(p.name) for p in dependent),
+        added=tuple(_literal(p.name) for p in added),
         calibration=None if calibration is None else serial_calibration_data(
             calibration, robot, spec_hash=spec_hash, source=calibration_source),
     )
