@@ -144,12 +144,43 @@ def _progress_after() -> float:
     return v if v >= 0 else PROGRESS_AFTER
 
 
+# Default wall-time budget per command (seconds); --budget-seconds overrides, 0 disables.
+DEFAULT_BUDGET_SECONDS = {"analyze": 60.0, "table": 60.0, "emit": 60.0, "simulate": 600.0, "calibrate": 600.0}
+
+
 def _add_common(p):
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--progress", action="store_true",
                    help="print every progress message on stderr, even when it is not a terminal")
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr (by default a run that is not on a terminal reports progress after 2 s)")
+    p.add_argument("--budget-seconds", type=_budget_seconds, default=None, metavar="S",
+                   help="stop with exit code 2 after S seconds of wall time (default 60 for analyze, table and emit, 600 for simulate and calibrate; 0: no limit)")
+    p.add_argument("--budget-memory", type=_budget_bytes, default=2 << 30, metavar="SIZE",
+                   help="stop with exit code 2 past SIZE resident memory, e.g. 2G, 512M (default 2G; 0: no limit)")
+
+
+def _budget_seconds(text: str) -> float | None:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text!r}")
+    return v  # 0 (no limit) is told apart from None (the command's default)
+
+
+def _budget_bytes(text: str) -> int | None:
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}
+    t = text.strip().upper().removesuffix("B")
+    unit = t[-1:] if t[-1:] in units and t[-1:] else ""
+    try:
+        v = float(t[: len(t) - len(unit)]) * units[unit]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a size such as 2G or 512M, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a size >= 0, got {text!r}")
+    return int(v) or None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -764,27 +795,43 @@ def main(argv=None) -> int:
     except BrokenPipeError:
         return _quiet_exit_on_broken_pipe()
     say = _Progress(_progress_mode(args), after=_progress_after())
-    try:
-        with _Heartbeat(say):
-            COMMANDS[args.command](args, say)
-        sys.stdout.flush()
-    except BrokenPipeError:
-        return _quiet_exit_on_broken_pipe()
-    except SymcalError as exc:
-        if args.debug:
-            raise
-        _say_error(escape_text(" ".join(str(exc).split())))
-        return 2
-    except KeyboardInterrupt:
-        print("symcal: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
-        if args.debug:
-            raise
-        _print(f"symcal: internal error: {type(exc).__name__}: {escape_text(' '.join(str(exc).split()))} "
-               f"(rerun with --debug and report it)", sys.stderr)
-        return 1
-    return 0
+    from . import resources
+
+    seconds = args.budget_seconds
+    if seconds is None:
+        seconds = DEFAULT_BUDGET_SECONDS.get(args.command, 60.0)
+    seconds = seconds or None  # 0: no limit
+    # Run as the program (argv None): the command runs in a child process that the
+    # parent can stop at once (Ctrl-C, budget), even inside a long C call.
+    isolated = argv is None and resources.can_isolate()
+
+    def run() -> int:
+        try:
+            with resources.guard(seconds=seconds, memory_bytes=None if isolated else args.budget_memory,
+                                 progress=say, watchdog=not isolated), _Heartbeat(say):
+                COMMANDS[args.command](args, say)
+            sys.stdout.flush()
+        except BrokenPipeError:
+            return _quiet_exit_on_broken_pipe()
+        except SymcalError as exc:
+            if args.debug:
+                raise
+            _say_error(escape_text(" ".join(str(exc).split())))
+            return 2
+        except KeyboardInterrupt:
+            print("symcal: interrupted", file=sys.stderr)
+            return 130
+        except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
+            if args.debug:
+                raise
+            _print(f"symcal: internal error: {type(exc).__name__}: {escape_text(' '.join(str(exc).split()))} "
+                   f"(rerun with --debug and report it)", sys.stderr)
+            return 1
+        return 0
+
+    if isolated:
+        return resources.run_isolated(run, seconds=seconds, memory_bytes=args.budget_memory)
+    return run()
 
 
 if __name__ == "__main__":  # pragma: no cover

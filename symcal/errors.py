@@ -79,6 +79,12 @@ def located(where: str):
         except Exception:  # a subclass with another constructor: keep it as it is
             raise exc from None
         raise located_exc from exc
+
+
 class DataError(SymcalError, ValueError):
     """Measurement data are malformed or insufficient (a CSV file's row and column
     are named in the message)."""
+
+
+class BudgetError(SymcalError):
+    """A run exceeded its time or memory budget (``symcal.resources.guard``)."""
