@@ -125,6 +125,7 @@ def render_report(cal) -> str:
         cal=cal, metrics=m, figures=figures, held=held, params=params, note=REGROUPING_NOTE,
         frame=[[f"{v:+.6f}" for v in row] for row in cal.frame.tolist()],
         probe=[f"{v:+.6f}" for v in cal.probe[:3, 3]],
+        probe_frame="tool" if type(cal).__name__ == "SerialCalibration" else "platform",
         params_fmt=[{"name": p["name"], "value": f"{p['value']:+.4e}", "std": f"{p['std']:.2e}", "unit": p["unit"]}
                     for p in params],
     )

@@ -484,15 +484,6 @@ def _mechanism(target_text, target=None):
     return target
 
 
-def _same_file(a, b) -> bool:
-    import os
-
-    try:
-        return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
 def _cmd_calibrate(args, say):
     from . import calibration as cal
 
