@@ -120,12 +120,13 @@ def render_report(cal) -> str:
         held.append({"what": "orientation rms (µrad)", "before": um(m["orientation_rms_before"]),
                      "after": um(m["orientation_rms_after"]), "noise": f"{cal.noise['orientation'] * 1e6:.2f} per axis"})
     from .calibration import REGROUPING_NOTE
+    from .serial_calibration import SerialCalibration
 
     return html_environment().get_template("calibration_report.html.jinja").render(
         cal=cal, metrics=m, figures=figures, held=held, params=params, note=REGROUPING_NOTE,
         frame=[[f"{v:+.6f}" for v in row] for row in cal.frame.tolist()],
         probe=[f"{v:+.6f}" for v in cal.probe[:3, 3]],
-        probe_frame="tool" if type(cal).__name__ == "SerialCalibration" else "platform",
+        probe_frame="tool" if isinstance(cal, SerialCalibration) else "platform",
         params_fmt=[{"name": p["name"], "value": f"{p['value']:+.4e}", "std": f"{p['std']:.2e}", "unit": p["unit"]}
                     for p in params],
     )
