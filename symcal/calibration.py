@@ -31,8 +31,12 @@ Identification (:func:`calibrate_measurements`):
    measurement-frame and 3 (position only) or 6 probe columns, stacked over the
    measured poses (topped up to :data:`SELECTION_CONFIGS` with sampled
    configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
-   keeps a full-rank set in the order encoder offsets, frame, probe, other
-   parameters base to end.  The gauge between the limbs' base errors and the
+   keeps a full-rank set: encoder offsets, frame, probe first, then the other
+   parameters in the order of QR with column pivoting (:func:`pivoted_order`), so
+   that the kept basis is well conditioned and the dropped parameters regroup with
+   small coefficients (a plain base-to-end walk regrouped the 6-UPS example's
+   platform errors with coefficients of ~300, and the nonlinear fit then stalled
+   on a 12 µm model error at zero noise).  The gauge between the limbs' base errors and the
    frame (and between the platform-side errors and the probe) is removed by the
    selection, not by damping;
 4. coarse step: encoder offsets + frame + probe; fine step: the minimal set —
@@ -488,6 +492,44 @@ def _order(inst: Instance, labels) -> list:
     return sorted(range(len(labels)), key=key)
 
 
+def _is_offset(inst: Instance, label) -> bool:
+    a, b = label
+    if a in ("frame", "probe"):
+        return False
+    li = inst.limbs[a]
+    return li.limb.is_joint_variable(b) and b.index in li.measured
+
+
+def pivoted_order(A, order, forced) -> tuple:
+    """Column order for the minimal selection of the column-scaled stack ``A`` (m × C):
+    the ``forced`` columns first (in ``order``), then the others by QR with column pivoting
+    of their components orthogonal to the forced ones (``scipy.linalg.qr``; ties in ``order``).
+
+    Returns the column indices in that order (deterministic).  A greedy walk in the plain preference order keeps the first
+    column that is independent *at all*; a nearly dependent one kept early makes the dropped
+    parameters regroup into it with coefficients of hundreds, and the nonlinear fit then needs
+    kept values far from zero, where the model is no longer the linearized one.  Pivoting
+    keeps a well-conditioned basis of the same span.
+    """
+    from scipy.linalg import qr
+
+    A = np.asarray(A, dtype=float)
+    forced = [k for k in order if k in set(forced)]
+    others = [k for k in order if k not in set(forced)]
+    Q = np.zeros((A.shape[0], 0))
+    tol = SELECTION_RTOL * (np.linalg.norm(A, 2) if A.size else 0.0)
+    for k in forced:
+        r = A[:, k] - Q @ (Q.T @ A[:, k])
+        r = r - Q @ (Q.T @ r)
+        if np.linalg.norm(r) > tol:
+            Q = np.column_stack([Q, r / np.linalg.norm(r)])
+    if not others:
+        return forced
+    R = A[:, others] - Q @ (Q.T @ A[:, others])
+    _, piv = qr(R, mode="r", pivoting=True)
+    return forced + [others[int(p)] for p in piv]
+
+
 @dataclass
 class ModelSelection:
     """The combined model's columns: ``labels`` (kept), ``candidates``, the regrouping."""
@@ -516,7 +558,11 @@ def combined_selection(inst: Instance, configs, state: MachineState, position_on
     scale[scale <= ZERO_COLUMN * typical] = 1.0
     if not select:
         return ModelSelection(cand, cand, [], [], {}, int(np.linalg.matrix_rank(A / scale)))
-    sel = minimal_selection(A / scale, cand, _order(inst, cand), rtol=SELECTION_RTOL)
+    As = A / scale
+    order = _order(inst, cand)
+    # encoder offsets, frame and probe first, then the others by column pivoting (:func:`pivoted_order`)
+    forced = [k for k in order if cand[k][0] in ("frame", "probe") or _is_offset(inst, cand[k])]
+    sel = minimal_selection(As, cand, pivoted_order(As, order, forced), rtol=SELECTION_RTOL)
     kept = [lab for lab in cand if lab in set(sel.kept)]
     regroup = {label_name(d): {label_name(k): c * scale[cand.index(d)] / scale[cand.index(k)] for k, c in co.items()}
                for d, co in sel.coefficients.items() if co}
