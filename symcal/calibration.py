@@ -50,7 +50,7 @@ A truly minimal model identifies *regrouped* values: a kept parameter absorbs th
 dropped ones it is dependent with (:data:`REGROUPING_NOTE`), so compare predicted
 poses, not individual values, with another calibration.
 
-:func:`simulate_measurements` draws a true machine (complete MDH+β errors),
+:func:`simulate_measurements` draws a true machine (complete MDH+β errors; ball joints stay spherical),
 an arbitrary measurement frame and probe, selects poses (greedy D-optimal) and
 writes data in exactly the input format; :func:`calibrate` runs that simulation
 through the same code path.  :func:`compensate` returns the readings to command
@@ -131,6 +131,9 @@ REGROUPING_NOTE = (
     "individual values need not equal the physical deviations; the predicted poses are what they determine."
 )
 CALIBRATION_FORMAT = "symcal-calibration/1"
+#: The held-out poses: the first of a fixed permutation of the closed poses (recorded in calibration.json).
+VALIDATION_SEED = 0
+VALIDATION_SPLIT = f"numpy.random.default_rng({VALIDATION_SEED}).permutation of the closed poses, the first held out"
 
 
 # --------------------------------------------------------------------------------------
@@ -608,12 +611,45 @@ def greedy_selection(blocks, n, eps=1e-6) -> list:
 # simulation
 # --------------------------------------------------------------------------------------
 
+def ball_joint_offsets(li) -> set:
+    """Nominal names of the translations *inside* the S joints of limb instance ``li``:
+    for an S on axes ``j, j+1, j+2`` the common normals ``a_j``, ``a_{j+1}`` and the
+    offset ``d_{j+1}`` along the middle axis, which make the three axes miss each other.
+
+    A ball joint has no axes: its centre is one point.  These values are nominally zero
+    (the S fixes its intersections) and a real ball joint keeps them zero."""
+    from .limbs import spherical_joint_of
+
+    out, seen = set(), set()
+    joints = li.limb.joints
+    for j in range(1, li.n + 1):
+        g = spherical_joint_of(joints, j)
+        if g is None or g in seen:
+            continue
+        seen.add(g)
+        first, last = g
+        for k in range(first, last):
+            out.add(f"a{k}")
+            if k > first:
+                out.add(f"d{k}")
+    return out
+
+
 def draw_true_errors(inst: Instance, rng) -> list:
     """Complete MDH+β deviations of a simulated true machine, per limb by nominal name
     (encoder offsets up to :data:`OFFSET_LENGTH`/:data:`OFFSET_ANGLE`, structural
-    :data:`STRUCT_LENGTH`/:data:`STRUCT_ANGLE`)."""
+    :data:`STRUCT_LENGTH`/:data:`STRUCT_ANGLE`).
+
+    The translations inside a ball joint (:func:`ball_joint_offsets`) stay zero: an S is
+    spherical on the real machine too.  (Drawn non-zero, they make the S's inner axis
+    angles — absorbed exactly by a spherical S, hence dropped from the minimal set —
+    visible at second order: a model error of 1–2 µm and µrad at zero noise on the
+    example 3-RPS/3-PRS tripods, which no identification of the first-order minimal set
+    can remove.)  The random stream is the same as if they were drawn.
+    """
     out = []
     for li in inst.limbs:
+        ball = ball_joint_offsets(li)
         e = {}
         for p in all_parameters(li.n):
             sign = rng.choice((-1.0, 1.0))
@@ -624,7 +660,7 @@ def draw_true_errors(inst: Instance, rng) -> list:
                 v = rng.uniform(*STRUCT_LENGTH)
             else:
                 v = rng.uniform(0.2, 1.0) * STRUCT_ANGLE
-            e[p.nominal_name] = float(sign * v)
+            e[p.nominal_name] = 0.0 if p.nominal_name in ball else float(sign * v)
         out.append(e)
     return out
 
@@ -737,7 +773,7 @@ def simulate_measurements(
     """A rehearsal data set: a true machine, measured by a tracker.
 
     The true machine is ``build_instance(mechanism, seed)`` (given geometry when the
-    spec has it) with complete MDH+β deviations (:func:`draw_true_errors`), a random
+    spec has it) with complete MDH+β deviations (:func:`draw_true_errors`; the S joints stay spherical), a random
     measurement frame (any rotation, :data:`FRAME_DISTANCE` metres away) and a probe
     :data:`PROBE_OFFSET` from the nominal target with a random orientation.  Poses:
     ``3 n_poses`` nominal configurations sampled over the workspace, ``n_poses``
@@ -856,6 +892,8 @@ class Calibration:
     residuals: dict = field(repr=False, default_factory=dict)
     convergence: list = field(default_factory=list)
     seconds: float = 0.0
+    settings: dict = field(default_factory=dict)
+    simulation: dict | None = None
 
     def state(self) -> MachineState:
         return MachineState([dict(e) for e in self.errors], self.frame.copy(), self.probe.copy())
@@ -885,6 +923,9 @@ class Calibration:
             "dropped": self.dropped,
             "singular_values": self.singular_values,
             "convergence": self.convergence,
+            "seed": self.settings.get("seed"),
+            "settings": self.settings,
+            **({"simulation": self.simulation} if self.simulation is not None else {}),
         }
 
 
@@ -994,7 +1035,7 @@ def calibrate_measurements(
         say(f"{len(skipped)} poses do not close in the nominal model: skipped (rows {skipped[:10]}{'…' if len(skipped) > 10 else ''})")
 
     # -- validation split (fixed permutation)
-    perm = list(np.random.default_rng(0).permutation(len(good)))
+    perm = list(np.random.default_rng(VALIDATION_SEED).permutation(len(good)))
     if n_validation is not None:
         n_val = min(n_validation, len(good))
         F = n_val / max(len(good), 1)
@@ -1024,7 +1065,8 @@ def calibrate_measurements(
     say("truly minimal set of machine + measurement frame + probe")
     if model == "minimal":
         samp = [cfgs[k] for k in good]
-        if len(samp) < SELECTION_CONFIGS:  # top up with sampled configurations: the rank of the model, not of few poses
+        topped_up = len(samp) < SELECTION_CONFIGS
+        if topped_up:  # top up with sampled configurations: the rank of the model, not of few poses
             try:
                 S = sample_configurations(inst, SELECTION_CONFIGS - len(samp), seed=seed + 11)
             except SingularError as exc:
@@ -1036,6 +1078,7 @@ def calibrate_measurements(
                 samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
         sel = combined_selection(inst, samp, start, position_only, w)
     else:
+        topped_up = False
         mach = _eq18_columns(mechanism)
         sel = combined_selection(inst, [cfgs[k] for k in fit], start, position_only, w, machine=mach, select=False)
     C = len(sel.labels)
@@ -1206,6 +1249,12 @@ def calibrate_measurements(
         "model": model,
     }
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
+    # everything that, with the spec and the data, reproduces this calibration
+    settings = {
+        "seed": seed, "validation_fraction": F, "n_validation": n_validation, "validation_split": VALIDATION_SPLIT,
+        "reject_outliers": bool(reject_outliers), "loss": loss, "model": model,
+        "selection_configs": SELECTION_CONFIGS, "selection_sampling_seed": seed + 11 if topped_up else None,
+    }
     resid = {"held_out_before": hb.tolist(), "held_out_after": ha.tolist(), "fit_before": fb_.tolist(),
              "fit_after": fa_.tolist()}
     return Calibration(
@@ -1214,7 +1263,7 @@ def calibrate_measurements(
         errors=[{k: v for k, v in e.items() if v != 0.0} for e in fine.errors], frame=fine.frame, frame_std=fstd,
         probe=fine.probe, probe_std=pstd, metrics=metrics, regrouping=sel.regrouping, dropped=sel.dropped,
         poses=poses, singular_values=[float(x) for x in s], residuals=resid, convergence=conv,
-        seconds=time.perf_counter() - t0,
+        seconds=time.perf_counter() - t0, settings=settings,
     )
 
 
@@ -1456,6 +1505,9 @@ def calibrate(
                                      model=model, seed=seed, instance=inst, progress=progress)
     except DataError as exc:
         raise SpecError(f"n_poses = {n_poses}: {str(exc).split(': ', 1)[-1]}") from None
+    cal.simulation = {"seed": seed, "n_poses": n_poses, "n_validation": n_validation, "noise_position": sp_,
+                      "noise_orientation": so_, "position_only": bool(position_only), "pose_selection": pose_selection,
+                      "instance_seed": seed}
     # against the noise-free truth on the held-out poses
     ts = truth_state(truth, inst)
     idx = [r - 1 for r in cal.poses["held_out"]]
@@ -1584,7 +1636,7 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "ball_joint_offsets", "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters",
 ]
