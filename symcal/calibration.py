@@ -1046,6 +1046,44 @@ def calibrate_measurements(
     held = sorted(good[k] for k in perm[:n_val])
     fit = sorted(good[k] for k in perm[n_val:])
 
+    def minimal_set(state):
+        """The combined model's columns at ``state`` (and whether sampled configurations topped the poses up)."""
+        if model != "minimal":
+            mach = _eq18_columns(mechanism)
+            if len(fit) < 3:  # no selection: the count is that of the candidates
+                return ModelSelection(_labels(inst, position_only, mach), [], [], [], {}, 0), False
+            return combined_selection(inst, [cfgs[k] for k in fit], state, position_only, w, machine=mach,
+                                      select=False), False
+        samp = [cfgs[k] for k in good]
+        topped_up = len(samp) < SELECTION_CONFIGS
+        if topped_up:  # top up with sampled configurations: the rank of the model, not of few poses
+            try:
+                S = sample_configurations(inst, SELECTION_CONFIGS - len(samp), seed=seed + 11)
+            except SingularError as exc:
+                raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
+            from .geometry import Configuration
+
+            for k in range(S[0].shape[0]):
+                q = [s[k] for s in S]
+                samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
+        return combined_selection(inst, samp, state, position_only, w), topped_up
+
+    def check_count(C):
+        need = math.ceil(C / rows_per) + 1
+        if len(fit) < max(need, 3):
+            extra = f" plus {n_val} held out" if n_val else ""
+            lost = (f"; {len(skipped)} of the {N} poses were skipped: their closure fails in the nominal model "
+                    f"(check the readings' convention, README)") if skipped else ""
+            raise DataError(
+                f"{src}: {len(fit)} usable poses{extra} for {C} parameters ({rows_per} rows per pose): "
+                f"at least {max(need, 3)} poses are needed for the fit"
+                + (f" ({math.ceil(max(need, 3) / (1 - F))} with validation fraction {F:g})" if F > 0 else "") + lost
+            )
+        return need
+
+    if len(fit) < 3:  # too few even to register the frame: say how many the minimal set needs (its size does
+        check_count(len(minimal_set(nominal)[0].labels))  # not depend on the frame)
+
     # -- 2. registration
     say("registration (Kabsch)")
     pts = np.array([cfgs[k].platform[:3, :3] @ nominal.probe[:3, 3] + cfgs[k].platform[:3, 3] for k in fit])
@@ -1063,33 +1101,9 @@ def calibrate_measurements(
 
     # -- 3. the combined minimal set (from sampled configurations: a property of the model)
     say("truly minimal set of machine + measurement frame + probe")
-    if model == "minimal":
-        samp = [cfgs[k] for k in good]
-        topped_up = len(samp) < SELECTION_CONFIGS
-        if topped_up:  # top up with sampled configurations: the rank of the model, not of few poses
-            try:
-                S = sample_configurations(inst, SELECTION_CONFIGS - len(samp), seed=seed + 11)
-            except SingularError as exc:
-                raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
-            from .geometry import Configuration
-
-            for k in range(S[0].shape[0]):
-                q = [s[k] for s in S]
-                samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
-        sel = combined_selection(inst, samp, start, position_only, w)
-    else:
-        topped_up = False
-        mach = _eq18_columns(mechanism)
-        sel = combined_selection(inst, [cfgs[k] for k in fit], start, position_only, w, machine=mach, select=False)
+    sel, topped_up = minimal_set(start)
     C = len(sel.labels)
-    need = math.ceil(C / rows_per) + 1
-    if len(fit) < need:
-        extra = f" plus {n_val} held out" if n_val else ""
-        raise DataError(
-            f"{src}: {len(fit)} usable poses{extra} for {C} parameters ({rows_per} rows per pose): "
-            f"at least {need} poses are needed for the fit"
-            + (f" ({math.ceil(need / (1 - F))} with validation fraction {F:g})" if F > 0 else "")
-        )
+    need = check_count(C)
     A = np.vstack([pose_jacobian(inst, cfgs[k], start, sel.labels)[rows] * w[:, None] for k in fit])
     cs = np.linalg.norm(A, axis=0)
     cs[cs == 0] = 1.0

@@ -14,16 +14,19 @@ from symcal.errors import DataError
 from symcal.geometry import build_instance
 from symcal.mechanisms import catalog_mechanism
 from symcal.measurements import Measurements, format_measurements, read_measurements
+from symcal.parameters import Parameter
 from symcal.sampling import sample_configurations
 from symcal.specs import resolve
 
 NOISE_P, NOISE_O = 1e-5, 2e-6
-# Targets of the round trips: built-in mechanisms (random instances).  Given-geometry example specs
-# (branch `machine`) are added here by path; the poses are enough for the combined minimal set.
-# examples/tripod_prs.toml and examples/hexapod_ups.toml are not here: on the loaded 2-core test machine
-# one of their round trips takes over 60 s (see the branch `comp` report).
+# Targets of the round trips: built-in mechanisms (random instances) and every given-geometry example
+# spec (by path); the poses are enough for the combined minimal set.  The examples take 100 full poses:
+# with 60, the tripods' held-out set holds greedy (extreme) poses whose orientation the fitted parameters
+# predict only to ~11 urad (J cov J^T; measured on examples/tripod_rps.toml), an honest miss of 3x noise.
+EXAMPLES = ("examples/tripod_rps.toml", "examples/tripod_rps_axes.toml", "examples/tripod_prs.toml",
+            "examples/hexapod_ups.toml", "examples/hexapod_pus.toml", "examples/hexapod_rus.toml")
 TARGETS = {"3-RPS": (60, 120), "3-PRS": (60, 120), "6-UPS": (100, 120),
-           "examples/tripod_rps.toml": (60, 120)}  # poses: full pose, position only
+           **{e: (100, 120) for e in EXAMPLES}}  # poses: full pose, position only
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -66,6 +69,12 @@ def test_reader_good_file():
         ("q1,q2,q3,x,y,z,qw\n1,2,3,4,5,6,1\n", "row 1, column qx", "all four columns"),
         ("q1,q2,q3,x,y,z\n", "d.csv", "no data rows"),
         ("q1,q2,q3,x,y,z\n1,2,3\n", "row 2", "fields"),
+        ("q1,q2,q3,y,z\n1,2,3,5,6\n", "row 1, column x", "missing column x"),
+        ("q1,q2,q3,x,y,z\n1,2,3,inf,5,6\n", "row 2, column x", "not a finite number"),
+        ("q1,q2,q3,x,y,z\n1,,3,4,5,6\n", "row 2, column q2", "not a number"),
+        ("q1,q2,q3,x,y,z,qw,qx,qy,qz\n1,2,3,4,5,6,1,nan,0,0\n", "row 2, column qx", "not a finite number"),
+        ("q1,q2,q3,x,y,z,qw,qx,qy,qz\n1,2,3,4,5,6,0,0,0,0\n", "row 2, column qw..qz", "not unit"),
+        ("q1,q2,q3,x,x,y,z\n1,2,3,4,4,5,6\n", "row 1, column x", "twice"),
     ],
 )
 def test_reader_errors(text, where, what):
@@ -133,6 +142,42 @@ def test_round_trip_heldout(trips, name, position_only):
         assert m["orientation_rms_before"] >= 10 * m["orientation_rms_after"]
     assert np.isfinite(m["condition_number"]) and 0.5 < m["chi2_reduced"] < 2.0
     assert all(p["std"] > 0 and np.isfinite(p["std"]) for p in cal.parameters)
+
+
+def regrouped_truth(cal, truth, inst) -> dict:
+    """The true value of every identified (regrouped) machine parameter: its own true deviation plus
+    the true deviations of the dropped parameters times their regrouping coefficients (first order)."""
+    true = C.errors_from_json(truth["errors"], inst)
+
+    def value(name):
+        limb, par = name.split(".", 1)
+        return true[int(limb[1:]) - 1].get(Parameter.parse(par).nominal_name, 0.0)
+
+    out = {p["name"]: value(p["name"]) for p in cal.parameters}
+    for dropped, coefficients in cal.regrouping.items():
+        if dropped.startswith(("frame.", "probe.")):
+            continue
+        for kept, c in coefficients.items():
+            if kept in out:
+                out[kept] += c * value(dropped)
+    return out
+
+
+@pytest.mark.parametrize("position_only", [False, True], ids=["full", "position"])
+@pytest.mark.parametrize("name", list(TARGETS))
+def test_round_trip_identified_values_within_their_std(trips, name, position_only):
+    """(identified − true regrouped) / std is compatible with N(0, 1): the stated standard deviations
+    are honest and the model holds the true machine (no systematic model error)."""
+    mech, inst, truth, cal = trips(name, position_only)
+    target = regrouped_truth(cal, truth, inst)
+    z = np.array([(p["value"] - target[p["name"]]) / p["std"] for p in cal.parameters])
+    n = len(z)
+    print(f"{name} {'position' if position_only else 'full'}: {n} values, z mean {z.mean():+.2f}, "
+          f"rms {np.sqrt(np.mean(z ** 2)):.2f}, max |z| {np.abs(z).max():.2f}")
+    # each z is N(0, 1): no |z| above 4.5 (tail 7e-6 each, below 1e-3 for all of them together); their mean
+    # square is about 1 (sd sqrt(2/n) ~ 0.2 if independent; correlated regrouped values spread it more)
+    assert 0.3 < np.mean(z ** 2) < 2.0
+    assert np.abs(z).max() < 4.5
 
 
 @pytest.mark.parametrize("name", list(TARGETS))
@@ -246,8 +291,42 @@ def test_calibration_json_keys_and_determinism(trips):
     assert np.array(d["measurement_frame"]["matrix"]).shape == (4, 4) and np.array(d["probe"]["matrix"]).shape == (4, 4)
     for k in ("position_rms_before", "position_rms_after", "condition_number", "strongly_correlated", "outliers"):
         assert k in d["metrics"]
-    again = C.calibrate_measurements(mech, _reread(cal, inst), NOISE_P, NOISE_O, instance=inst)
+    # the seed and the settings are recorded (added keys) ...
+    assert d["seed"] == 0 and d["settings"]["seed"] == 0 and "simulation" not in d
+    st = d["settings"]
+    assert st["validation_fraction"] == 0.2 and st["loss"] == "linear" and st["model"] == "minimal"
+    assert st["reject_outliers"] is False and "permutation" in st["validation_split"]
+    # ... and reproduce the calibration: the same data with exactly the recorded settings
+    kw = {k: st[k] for k in ("validation_fraction", "n_validation", "reject_outliers", "loss", "model", "seed")}
+    again = C.calibrate_measurements(mech, _reread(cal, inst), d["noise"]["position"], d["noise"]["orientation"],
+                                     instance=build_instance(mech, seed=st["seed"]), **kw)
     assert json.dumps(again.to_json()) == json.dumps(_with_source(d, again.source))
+
+
+def test_simulated_calibration_records_the_simulation():
+    mech = catalog_mechanism("3-RPS")
+    res = C.calibrate(mech, seed=3, n_poses=30, n_validation=8, position_only=True)
+    d = res.calibration
+    assert d["seed"] == 3 and d["settings"]["n_validation"] == 8
+    assert d["simulation"] == {"seed": 3, "n_poses": 30, "n_validation": 8, "noise_position": 1e-5,
+                               "noise_orientation": 2e-6, "position_only": True, "pose_selection": "greedy",
+                               "instance_seed": 3}
+    # the recorded simulation reproduces it
+    again = C.calibrate(mech, **{k: v for k, v in d["simulation"].items() if k != "instance_seed"})
+    assert json.dumps(again.calibration) == json.dumps(d)
+
+
+def test_ball_joints_of_the_true_machine_stay_spherical():
+    """simulate draws every MDH+β error except the offsets between an S joint's axes (a ball joint's
+    centre is one point): a spherical S absorbs its inner angle errors exactly, at any size."""
+    inst = build_instance(_target("examples/tripod_prs.toml"), seed=0)
+    assert all(C.ball_joint_offsets(li) == {"a3", "d4", "a4"} for li in inst.limbs)  # P R [S = axes 3, 4, 5]
+    errs = C.draw_true_errors(inst, np.random.default_rng(1))
+    for li, e in zip(inst.limbs, errs):
+        assert all(e[k] == 0.0 for k in C.ball_joint_offsets(li))
+        assert sum(v != 0.0 for v in e.values()) == len(e) - 3
+    hexa = build_instance(_target("examples/hexapod_ups.toml"), seed=0)
+    assert C.ball_joint_offsets(hexa.limbs[0]) == {"a4", "d5", "a5"}  # U = axes 1, 2; P = 3; S = 4, 5, 6
 
 
 def _reread(cal, inst):
@@ -278,6 +357,26 @@ def test_cli_simulate_calibrate(tmp_path, capsys):
     assert "L1." in summary  # identified values are printed
     d = json.loads(out.read_text())
     assert d["position_only"] and d["metrics"]["orientation_rms_after"] is None
+
+
+@pytest.mark.parametrize("poses, text", [
+    (2, "1 usable poses plus 1 held out for 39 parameters (6 rows per pose): at least 8 poses are needed"),
+    (0, "0 usable poses for 36 parameters (3 rows per pose): at least 13 poses are needed for the fit (17 with "
+        "validation fraction 0.2); 4 of the 4 poses were skipped: their closure fails in the nominal model"),
+])
+def test_cli_too_few_poses_says_how_many(tmp_path, capsys, poses, text):
+    """Too few poses, even too few to register the frame (2), or none that closes: one line, exit 2."""
+    path = tmp_path / "few.csv"
+    if poses:
+        mech = catalog_mechanism("3-RPS")
+        data, _ = C.simulate_measurements(mech, poses, seed=0, instance=build_instance(mech, seed=0))
+        path.write_text(format_measurements(data))
+    else:  # readings far outside the workspace of the built-in 3-RPS (its readings are the leg lengths)
+        path.write_text("q1,q2,q3,x,y,z\n" + "".join(f"{0.01 * k},{0.02 * k},{0.03 * k},{k},{2 * k},{3 * k}\n"
+                                                     for k in range(1, 5)))
+    assert main(["calibrate", "3-RPS", "--data", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"symcal: error: {path}: ") and text in err
 
 
 @pytest.mark.parametrize(
