@@ -100,6 +100,8 @@ SELECTION_CONFIGS = 30
 ZERO_COLUMN = 1e-10
 #: Relative threshold of the minimal selection on the column-scaled stack.
 SELECTION_RTOL = 1e-8
+#: Column pivoting of the selection: residual norms within this fraction of the largest are a tie.
+PIVOT_TIE = 1e-6
 #: A pose is an outlier when its studentized weighted χ² exceeds the chi-square quantile of this tail probability.
 OUTLIER_TAIL = 1e-4
 #: Correlations above this magnitude are reported as strongly correlated pairs.
@@ -506,7 +508,7 @@ def _is_offset(inst: Instance, label) -> bool:
 def pivoted_order(A, order, forced) -> tuple:
     """Column order for the minimal selection of the column-scaled stack ``A`` (m × C):
     the ``forced`` columns first (in ``order``), then the others by QR with column pivoting
-    of their components orthogonal to the forced ones (``scipy.linalg.qr``; ties in ``order``).
+    of their components orthogonal to the forced ones (near ties, within :data:`PIVOT_TIE`, in ``order``).
 
     Returns the column indices in that order (deterministic).  A greedy walk in the plain preference order keeps the first
     column that is independent *at all*; a nearly dependent one kept early makes the dropped
@@ -514,8 +516,6 @@ def pivoted_order(A, order, forced) -> tuple:
     kept values far from zero, where the model is no longer the linearized one.  Pivoting
     keeps a well-conditioned basis of the same span.
     """
-    from scipy.linalg import qr
-
     A = np.asarray(A, dtype=float)
     forced = [k for k in order if k in set(forced)]
     others = [k for k in order if k not in set(forced)]
@@ -528,9 +528,25 @@ def pivoted_order(A, order, forced) -> tuple:
             Q = np.column_stack([Q, r / np.linalg.norm(r)])
     if not others:
         return forced
+    # greedy pivoting (Businger-Golub): take the column of largest residual norm; among columns within
+    # PIVOT_TIE of the largest, the first in the preference order, so that round-off (symmetric
+    # geometries have exact ties) cannot change the choice
     R = A[:, others] - Q @ (Q.T @ A[:, others])
-    _, piv = qr(R, mode="r", pivoting=True)
-    return forced + [others[int(p)] for p in piv]
+    R = R - Q @ (Q.T @ R)
+    left = list(range(len(others)))
+    picked = []
+    while left:
+        norms = np.linalg.norm(R[:, left], axis=0)
+        top = float(np.max(norms))
+        if top <= tol:
+            break
+        t = next(i for i, v in zip(left, norms) if v >= (1.0 - PIVOT_TIE) * top)
+        q = R[:, t] / np.linalg.norm(R[:, t])
+        left.remove(t)
+        picked.append(t)
+        R[:, left] -= np.outer(q, q @ R[:, left])
+    picked += left  # dependent on the picked ones: dropped by the selection
+    return forced + [others[t] for t in picked]
 
 
 @dataclass

@@ -13,8 +13,7 @@ from symcal.cli import main
 from symcal.errors import DataError
 from symcal.geometry import build_instance
 from symcal.mechanisms import catalog_mechanism
-from symcal.measurements import Measurements, format_measurements, read_measurements
-from symcal.parameters import Parameter
+from symcal.measurements import Measurements, format_measurements, quaternions_from_rotations, read_measurements
 from symcal.sampling import sample_configurations
 from symcal.specs import resolve
 
@@ -22,11 +21,12 @@ NOISE_P, NOISE_O = 1e-5, 2e-6
 # Targets of the round trips: built-in mechanisms (random instances) and every given-geometry example
 # spec (by path); the poses are enough for the combined minimal set.  The examples take 100 full poses:
 # with 60, the tripods' held-out set holds greedy (extreme) poses whose orientation the fitted parameters
-# predict only to ~11 urad (J cov J^T; measured on examples/tripod_rps.toml), an honest miss of 3x noise.
+# predict only to ~11 urad (J cov J^T; measured on examples/tripod_rps.toml), an honest miss of 3x noise;
+# the 6-PUS takes 150 (with 100, two held-out poses are predicted to 11-12 urad: 6.8 urad held-out rms).
 EXAMPLES = ("examples/tripod_rps.toml", "examples/tripod_rps_axes.toml", "examples/tripod_prs.toml",
             "examples/hexapod_ups.toml", "examples/hexapod_pus.toml", "examples/hexapod_rus.toml")
 TARGETS = {"3-RPS": (60, 120), "3-PRS": (60, 120), "6-UPS": (100, 120),
-           **{e: (100, 120) for e in EXAMPLES}}  # poses: full pose, position only
+           **{e: (150 if "pus" in e else 100, 120) for e in EXAMPLES}}  # poses: full pose, position only
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -108,18 +108,18 @@ def _round_trip(name, position_only, tmp_path_factory):
     path.write_text(format_measurements(data), encoding="utf-8")
     back = read_measurements(path, inst.n_measured)
     cal = C.calibrate_measurements(mech, back, NOISE_P, NOISE_O, instance=inst)
-    return mech, inst, truth, cal
+    return mech, inst, truth, cal, data
 
 
 @pytest.fixture(scope="module")
 def trips(tmp_path_factory):
     cache = {}
 
-    def get(name, position_only):
+    def get(name, position_only, with_data=False):
         key = (name, position_only)
         if key not in cache:
             cache[key] = _round_trip(name, position_only, tmp_path_factory)
-        return cache[key]
+        return cache[key] if with_data else cache[key][:4]
 
     return get
 
@@ -144,32 +144,45 @@ def test_round_trip_heldout(trips, name, position_only):
     assert all(p["std"] > 0 and np.isfinite(p["std"]) for p in cal.parameters)
 
 
-def regrouped_truth(cal, truth, inst) -> dict:
-    """The true value of every identified (regrouped) machine parameter: its own true deviation plus
-    the true deviations of the dropped parameters times their regrouping coefficients (first order)."""
-    true = C.errors_from_json(truth["errors"], inst)
+def noise_free(inst, truth, data):
+    """The same poses measured without noise (the true machine's poses at the same readings)."""
+    measured = inst.measured_from_readings(data.readings)
+    starts = [list(c.q) for c in C.nominal_closures(inst, measured)]
+    T, cfgs = C.measured_poses(inst, measured, C.truth_state(truth, inst), starts=starts)
+    assert all(c is not None for c in cfgs)
+    quats = None if data.position_only else quaternions_from_rotations(T[:, :3, :3])
+    return Measurements(data.readings, T[:, :3, 3], quats, data.source, data.rows)
 
-    def value(name):
-        limb, par = name.split(".", 1)
-        return true[int(limb[1:]) - 1].get(Parameter.parse(par).nominal_name, 0.0)
 
-    out = {p["name"]: value(p["name"]) for p in cal.parameters}
-    for dropped, coefficients in cal.regrouping.items():
-        if dropped.startswith(("frame.", "probe.")):
-            continue
-        for kept, c in coefficients.items():
-            if kept in out:
-                out[kept] += c * value(dropped)
-    return out
+@pytest.fixture(scope="module")
+def exact_trips(trips):
+    """The calibration of the noise-free measurements of each round trip: the true values of the
+    regrouped parameters of the nonlinear model (a first-order regrouping of the true deviations is off
+    by second-order terms larger than the smallest standard deviations)."""
+    cache = {}
+
+    def get(name, position_only):
+        key = (name, position_only)
+        if key not in cache:
+            mech, inst, truth, cal, data = trips(name, position_only, with_data=True)
+            cache[key] = C.calibrate_measurements(mech, noise_free(inst, truth, data), NOISE_P, NOISE_O, instance=inst)
+        return cache[key]
+
+    return get
 
 
 @pytest.mark.parametrize("position_only", [False, True], ids=["full", "position"])
 @pytest.mark.parametrize("name", list(TARGETS))
-def test_round_trip_identified_values_within_their_std(trips, name, position_only):
-    """(identified − true regrouped) / std is compatible with N(0, 1): the stated standard deviations
-    are honest and the model holds the true machine (no systematic model error)."""
+def test_round_trip_identified_values_within_their_std(trips, exact_trips, name, position_only):
+    """(identified − true) / std is compatible with N(0, 1): the stated standard deviations are honest and
+    the model holds the true machine.  The true regrouped values are those the same model identifies from
+    noise-free measurements of the same poses; that fit leaves no model error."""
     mech, inst, truth, cal = trips(name, position_only)
-    target = regrouped_truth(cal, truth, inst)
+    exact = exact_trips(name, position_only)
+    m = exact.metrics
+    assert m["fit_position_rms_after"] < 0.05 * NOISE_P and (position_only or m["fit_orientation_rms_after"] < 0.05 * NOISE_O)
+    assert [p["name"] for p in exact.parameters] == [p["name"] for p in cal.parameters]
+    target = {p["name"]: p["value"] for p in exact.parameters}
     z = np.array([(p["value"] - target[p["name"]]) / p["std"] for p in cal.parameters])
     n = len(z)
     print(f"{name} {'position' if position_only else 'full'}: {n} values, z mean {z.mean():+.2f}, "
