@@ -605,7 +605,16 @@ def observability(A) -> dict:
 
 def greedy_selection(blocks, n, eps=1e-6) -> list:
     """Greedy D-optimal choice of ``n`` of the blocks (each rows × C): each step adds the
-    block that maximizes ``log det`` of the information matrix."""
+    block that maximizes ``log det`` of the information matrix.
+
+    The blocks are first expressed in an orthonormal basis of their column span over all
+    candidates (SVD of the stacked blocks), so the small regularization ``eps`` and with it
+    the choice do not depend on which parameters represent that span."""
+    A = np.vstack(blocks)
+    _, s, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = s > s[0] * 1e-12 if s.size and s[0] > 0 else np.zeros(0, dtype=bool)
+    T = Vt[keep].T / s[keep]
+    blocks = [b @ T for b in blocks]
     C = blocks[0].shape[1]
     M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
     chosen, left = [], list(range(len(blocks)))

@@ -10,7 +10,10 @@ from symcal.errors import SpecError
 from symcal.mechanisms import catalog_mechanism
 
 # the measurement frame and the probe are unknowns too (12 more than a known frame): 3-UPS&UP needs 24 poses
-SMALL = {"3-RPS": dict(n_poses=14, n_validation=8), "3-UPS&UP": dict(n_poses=24, n_validation=6)}
+# 3-RPS: 20 poses (120 rows) for its 39 parameters.  At 14 poses the held-out rms is dominated by
+# extrapolation and varies with the seed on every version measured (seeds 0-4: 6-14 urad and 16-35 um,
+# before and after the basis-invariant pose choice); at 20 it is 4-8 urad and 17-24 um.
+SMALL = {"3-RPS": dict(n_poses=20, n_validation=8), "3-UPS&UP": dict(n_poses=24, n_validation=6)}
 
 
 @pytest.fixture(scope="module")
