@@ -31,8 +31,12 @@ Identification (:func:`calibrate_measurements`):
    measurement-frame and 3 (position only) or 6 probe columns, stacked over the
    measured poses (topped up to :data:`SELECTION_CONFIGS` with sampled
    configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
-   keeps a full-rank set in the order encoder offsets, frame, probe, other
-   parameters base to end.  The gauge between the limbs' base errors and the
+   keeps a full-rank set: encoder offsets, frame, probe first, then the other
+   parameters in the order of QR with column pivoting (:func:`pivoted_order`), so
+   that the kept basis is well conditioned and the dropped parameters regroup with
+   small coefficients (a plain base-to-end walk regrouped the 6-UPS example's
+   platform errors with coefficients of ~300, and the nonlinear fit then stalled
+   on a 12 µm model error at zero noise).  The gauge between the limbs' base errors and the
    frame (and between the platform-side errors and the probe) is removed by the
    selection, not by damping;
 4. coarse step: encoder offsets + frame + probe; fine step: the minimal set —
@@ -46,7 +50,7 @@ A truly minimal model identifies *regrouped* values: a kept parameter absorbs th
 dropped ones it is dependent with (:data:`REGROUPING_NOTE`), so compare predicted
 poses, not individual values, with another calibration.
 
-:func:`simulate_measurements` draws a true machine (complete MDH+β errors),
+:func:`simulate_measurements` draws a true machine (complete MDH+β errors; ball joints stay spherical),
 an arbitrary measurement frame and probe, selects poses (greedy D-optimal) and
 writes data in exactly the input format; :func:`calibrate` runs that simulation
 through the same code path.  :func:`compensate` returns the readings to command
@@ -96,6 +100,8 @@ SELECTION_CONFIGS = 30
 ZERO_COLUMN = 1e-10
 #: Relative threshold of the minimal selection on the column-scaled stack.
 SELECTION_RTOL = 1e-8
+#: Column pivoting of the selection: residual norms within this fraction of the largest are a tie.
+PIVOT_TIE = 1e-6
 #: A pose is an outlier when its studentized weighted χ² exceeds the chi-square quantile of this tail probability.
 OUTLIER_TAIL = 1e-4
 #: Correlations above this magnitude are reported as strongly correlated pairs.
@@ -127,6 +133,9 @@ REGROUPING_NOTE = (
     "individual values need not equal the physical deviations; the predicted poses are what they determine."
 )
 CALIBRATION_FORMAT = "symcal-calibration/1"
+#: The held-out poses: the first of a fixed permutation of the closed poses (recorded in calibration.json).
+VALIDATION_SEED = 0
+VALIDATION_SPLIT = f"numpy.random.default_rng({VALIDATION_SEED}).permutation of the closed poses, the first held out"
 
 
 # --------------------------------------------------------------------------------------
@@ -488,6 +497,58 @@ def _order(inst: Instance, labels) -> list:
     return sorted(range(len(labels)), key=key)
 
 
+def _is_offset(inst: Instance, label) -> bool:
+    a, b = label
+    if a in ("frame", "probe"):
+        return False
+    li = inst.limbs[a]
+    return li.limb.is_joint_variable(b) and b.index in li.measured
+
+
+def pivoted_order(A, order, forced) -> tuple:
+    """Column order for the minimal selection of the column-scaled stack ``A`` (m × C):
+    the ``forced`` columns first (in ``order``), then the others by QR with column pivoting
+    of their components orthogonal to the forced ones (near ties, within :data:`PIVOT_TIE`, in ``order``).
+
+    Returns the column indices in that order (deterministic).  A greedy walk in the plain preference order keeps the first
+    column that is independent *at all*; a nearly dependent one kept early makes the dropped
+    parameters regroup into it with coefficients of hundreds, and the nonlinear fit then needs
+    kept values far from zero, where the model is no longer the linearized one.  Pivoting
+    keeps a well-conditioned basis of the same span.
+    """
+    A = np.asarray(A, dtype=float)
+    forced = [k for k in order if k in set(forced)]
+    others = [k for k in order if k not in set(forced)]
+    Q = np.zeros((A.shape[0], 0))
+    tol = SELECTION_RTOL * (np.linalg.norm(A, 2) if A.size else 0.0)
+    for k in forced:
+        r = A[:, k] - Q @ (Q.T @ A[:, k])
+        r = r - Q @ (Q.T @ r)
+        if np.linalg.norm(r) > tol:
+            Q = np.column_stack([Q, r / np.linalg.norm(r)])
+    if not others:
+        return forced
+    # greedy pivoting (Businger-Golub): take the column of largest residual norm; among columns within
+    # PIVOT_TIE of the largest, the first in the preference order, so that round-off (symmetric
+    # geometries have exact ties) cannot change the choice
+    R = A[:, others] - Q @ (Q.T @ A[:, others])
+    R = R - Q @ (Q.T @ R)
+    left = list(range(len(others)))
+    picked = []
+    while left:
+        norms = np.linalg.norm(R[:, left], axis=0)
+        top = float(np.max(norms))
+        if top <= tol:
+            break
+        t = next(i for i, v in zip(left, norms) if v >= (1.0 - PIVOT_TIE) * top)
+        q = R[:, t] / np.linalg.norm(R[:, t])
+        left.remove(t)
+        picked.append(t)
+        R[:, left] -= np.outer(q, q @ R[:, left])
+    picked += left  # dependent on the picked ones: dropped by the selection
+    return forced + [others[t] for t in picked]
+
+
 @dataclass
 class ModelSelection:
     """The combined model's columns: ``labels`` (kept), ``candidates``, the regrouping."""
@@ -516,7 +577,11 @@ def combined_selection(inst: Instance, configs, state: MachineState, position_on
     scale[scale <= ZERO_COLUMN * typical] = 1.0
     if not select:
         return ModelSelection(cand, cand, [], [], {}, int(np.linalg.matrix_rank(A / scale)))
-    sel = minimal_selection(A / scale, cand, _order(inst, cand), rtol=SELECTION_RTOL)
+    As = A / scale
+    order = _order(inst, cand)
+    # encoder offsets, frame and probe first, then the others by column pivoting (:func:`pivoted_order`)
+    forced = [k for k in order if cand[k][0] in ("frame", "probe") or _is_offset(inst, cand[k])]
+    sel = minimal_selection(As, cand, pivoted_order(As, order, forced), rtol=SELECTION_RTOL)
     kept = [lab for lab in cand if lab in set(sel.kept)]
     regroup = {label_name(d): {label_name(k): c * scale[cand.index(d)] / scale[cand.index(k)] for k, c in co.items()}
                for d, co in sel.coefficients.items() if co}
@@ -540,7 +605,16 @@ def observability(A) -> dict:
 
 def greedy_selection(blocks, n, eps=1e-6) -> list:
     """Greedy D-optimal choice of ``n`` of the blocks (each rows × C): each step adds the
-    block that maximizes ``log det`` of the information matrix."""
+    block that maximizes ``log det`` of the information matrix.
+
+    The blocks are first expressed in an orthonormal basis of their column span over all
+    candidates (SVD of the stacked blocks), so the small regularization ``eps`` and with it
+    the choice do not depend on which parameters represent that span."""
+    A = np.vstack(blocks)
+    _, s, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = s > s[0] * 1e-12 if s.size and s[0] > 0 else np.zeros(0, dtype=bool)
+    T = Vt[keep].T / s[keep]
+    blocks = [b @ T for b in blocks]
     C = blocks[0].shape[1]
     M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
     chosen, left = [], list(range(len(blocks)))
@@ -562,12 +636,45 @@ def greedy_selection(blocks, n, eps=1e-6) -> list:
 # simulation
 # --------------------------------------------------------------------------------------
 
+def ball_joint_offsets(li) -> set:
+    """Nominal names of the translations *inside* the S joints of limb instance ``li``:
+    for an S on axes ``j, j+1, j+2`` the common normals ``a_j``, ``a_{j+1}`` and the
+    offset ``d_{j+1}`` along the middle axis, which make the three axes miss each other.
+
+    A ball joint has no axes: its centre is one point.  These values are nominally zero
+    (the S fixes its intersections) and a real ball joint keeps them zero."""
+    from .limbs import spherical_joint_of
+
+    out, seen = set(), set()
+    joints = li.limb.joints
+    for j in range(1, li.n + 1):
+        g = spherical_joint_of(joints, j)
+        if g is None or g in seen:
+            continue
+        seen.add(g)
+        first, last = g
+        for k in range(first, last):
+            out.add(f"a{k}")
+            if k > first:
+                out.add(f"d{k}")
+    return out
+
+
 def draw_true_errors(inst: Instance, rng) -> list:
     """Complete MDH+β deviations of a simulated true machine, per limb by nominal name
     (encoder offsets up to :data:`OFFSET_LENGTH`/:data:`OFFSET_ANGLE`, structural
-    :data:`STRUCT_LENGTH`/:data:`STRUCT_ANGLE`)."""
+    :data:`STRUCT_LENGTH`/:data:`STRUCT_ANGLE`).
+
+    The translations inside a ball joint (:func:`ball_joint_offsets`) stay zero: an S is
+    spherical on the real machine too.  (Drawn non-zero, they make the S's inner axis
+    angles — absorbed exactly by a spherical S, hence dropped from the minimal set —
+    visible at second order: a model error of 1–2 µm and µrad at zero noise on the
+    example 3-RPS/3-PRS tripods, which no identification of the first-order minimal set
+    can remove.)  The random stream is the same as if they were drawn.
+    """
     out = []
     for li in inst.limbs:
+        ball = ball_joint_offsets(li)
         e = {}
         for p in all_parameters(li.n):
             sign = rng.choice((-1.0, 1.0))
@@ -578,7 +685,7 @@ def draw_true_errors(inst: Instance, rng) -> list:
                 v = rng.uniform(*STRUCT_LENGTH)
             else:
                 v = rng.uniform(0.2, 1.0) * STRUCT_ANGLE
-            e[p.nominal_name] = float(sign * v)
+            e[p.nominal_name] = 0.0 if p.nominal_name in ball else float(sign * v)
         out.append(e)
     return out
 
@@ -691,7 +798,7 @@ def simulate_measurements(
     """A rehearsal data set: a true machine, measured by a tracker.
 
     The true machine is ``build_instance(mechanism, seed)`` (given geometry when the
-    spec has it) with complete MDH+β deviations (:func:`draw_true_errors`), a random
+    spec has it) with complete MDH+β deviations (:func:`draw_true_errors`; the S joints stay spherical), a random
     measurement frame (any rotation, :data:`FRAME_DISTANCE` metres away) and a probe
     :data:`PROBE_OFFSET` from the nominal target with a random orientation.  Poses:
     ``3 n_poses`` nominal configurations sampled over the workspace, ``n_poses``
@@ -810,6 +917,8 @@ class Calibration:
     residuals: dict = field(repr=False, default_factory=dict)
     convergence: list = field(default_factory=list)
     seconds: float = 0.0
+    settings: dict = field(default_factory=dict)
+    simulation: dict | None = None
 
     def state(self) -> MachineState:
         return MachineState([dict(e) for e in self.errors], self.frame.copy(), self.probe.copy())
@@ -839,6 +948,9 @@ class Calibration:
             "dropped": self.dropped,
             "singular_values": self.singular_values,
             "convergence": self.convergence,
+            "seed": self.settings.get("seed"),
+            "settings": self.settings,
+            **({"simulation": self.simulation} if self.simulation is not None else {}),
         }
 
 
@@ -948,7 +1060,7 @@ def calibrate_measurements(
         say(f"{len(skipped)} poses do not close in the nominal model: skipped (rows {skipped[:10]}{'…' if len(skipped) > 10 else ''})")
 
     # -- validation split (fixed permutation)
-    perm = list(np.random.default_rng(0).permutation(len(good)))
+    perm = list(np.random.default_rng(VALIDATION_SEED).permutation(len(good)))
     if n_validation is not None:
         n_val = min(n_validation, len(good))
         F = n_val / max(len(good), 1)
@@ -958,6 +1070,44 @@ def calibrate_measurements(
             n_val = 1
     held = sorted(good[k] for k in perm[:n_val])
     fit = sorted(good[k] for k in perm[n_val:])
+
+    def minimal_set(state):
+        """The combined model's columns at ``state`` (and whether sampled configurations topped the poses up)."""
+        if model != "minimal":
+            mach = _eq18_columns(mechanism)
+            if len(fit) < 3:  # no selection: the count is that of the candidates
+                return ModelSelection(_labels(inst, position_only, mach), [], [], [], {}, 0), False
+            return combined_selection(inst, [cfgs[k] for k in fit], state, position_only, w, machine=mach,
+                                      select=False), False
+        samp = [cfgs[k] for k in good]
+        topped_up = len(samp) < SELECTION_CONFIGS
+        if topped_up:  # top up with sampled configurations: the rank of the model, not of few poses
+            try:
+                S = sample_configurations(inst, SELECTION_CONFIGS - len(samp), seed=seed + 11)
+            except SingularError as exc:
+                raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
+            from .geometry import Configuration
+
+            for k in range(S[0].shape[0]):
+                q = [s[k] for s in S]
+                samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
+        return combined_selection(inst, samp, state, position_only, w), topped_up
+
+    def check_count(C):
+        need = math.ceil(C / rows_per) + 1
+        if len(fit) < max(need, 3):
+            extra = f" plus {n_val} held out" if n_val else ""
+            lost = (f"; {len(skipped)} of the {N} poses were skipped: their closure fails in the nominal model "
+                    f"(check the readings' convention, README)") if skipped else ""
+            raise DataError(
+                f"{src}: {len(fit)} usable poses{extra} for {C} parameters ({rows_per} rows per pose): "
+                f"at least {max(need, 3)} poses are needed for the fit"
+                + (f" ({math.ceil(max(need, 3) / (1 - F))} with validation fraction {F:g})" if F > 0 else "") + lost
+            )
+        return need
+
+    if len(fit) < 3:  # too few even to register the frame: say how many the minimal set needs (its size does
+        check_count(len(minimal_set(nominal)[0].labels))  # not depend on the frame)
 
     # -- 2. registration
     say("registration (Kabsch)")
@@ -976,31 +1126,9 @@ def calibrate_measurements(
 
     # -- 3. the combined minimal set (from sampled configurations: a property of the model)
     say("truly minimal set of machine + measurement frame + probe")
-    if model == "minimal":
-        samp = [cfgs[k] for k in good]
-        if len(samp) < SELECTION_CONFIGS:  # top up with sampled configurations: the rank of the model, not of few poses
-            try:
-                S = sample_configurations(inst, SELECTION_CONFIGS - len(samp), seed=seed + 11)
-            except SingularError as exc:
-                raise SingularError(f"{inst.name}: cannot sample configurations for the rank: {exc}") from None
-            from .geometry import Configuration
-
-            for k in range(S[0].shape[0]):
-                q = [s[k] for s in S]
-                samp.append(Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]))
-        sel = combined_selection(inst, samp, start, position_only, w)
-    else:
-        mach = _eq18_columns(mechanism)
-        sel = combined_selection(inst, [cfgs[k] for k in fit], start, position_only, w, machine=mach, select=False)
+    sel, topped_up = minimal_set(start)
     C = len(sel.labels)
-    need = math.ceil(C / rows_per) + 1
-    if len(fit) < need:
-        extra = f" plus {n_val} held out" if n_val else ""
-        raise DataError(
-            f"{src}: {len(fit)} usable poses{extra} for {C} parameters ({rows_per} rows per pose): "
-            f"at least {need} poses are needed for the fit"
-            + (f" ({math.ceil(need / (1 - F))} with validation fraction {F:g})" if F > 0 else "")
-        )
+    need = check_count(C)
     A = np.vstack([pose_jacobian(inst, cfgs[k], start, sel.labels)[rows] * w[:, None] for k in fit])
     cs = np.linalg.norm(A, axis=0)
     cs[cs == 0] = 1.0
@@ -1160,6 +1288,12 @@ def calibrate_measurements(
         "model": model,
     }
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
+    # everything that, with the spec and the data, reproduces this calibration
+    settings = {
+        "seed": seed, "validation_fraction": F, "n_validation": n_validation, "validation_split": VALIDATION_SPLIT,
+        "reject_outliers": bool(reject_outliers), "loss": loss, "model": model,
+        "selection_configs": SELECTION_CONFIGS, "selection_sampling_seed": seed + 11 if topped_up else None,
+    }
     resid = {"held_out_before": hb.tolist(), "held_out_after": ha.tolist(), "fit_before": fb_.tolist(),
              "fit_after": fa_.tolist()}
     return Calibration(
@@ -1168,7 +1302,7 @@ def calibrate_measurements(
         errors=[{k: v for k, v in e.items() if v != 0.0} for e in fine.errors], frame=fine.frame, frame_std=fstd,
         probe=fine.probe, probe_std=pstd, metrics=metrics, regrouping=sel.regrouping, dropped=sel.dropped,
         poses=poses, singular_values=[float(x) for x in s], residuals=resid, convergence=conv,
-        seconds=time.perf_counter() - t0,
+        seconds=time.perf_counter() - t0, settings=settings,
     )
 
 
@@ -1410,6 +1544,9 @@ def calibrate(
                                      model=model, seed=seed, instance=inst, progress=progress)
     except DataError as exc:
         raise SpecError(f"n_poses = {n_poses}: {str(exc).split(': ', 1)[-1]}") from None
+    cal.simulation = {"seed": seed, "n_poses": n_poses, "n_validation": n_validation, "noise_position": sp_,
+                      "noise_orientation": so_, "position_only": bool(position_only), "pose_selection": pose_selection,
+                      "instance_seed": seed}
     # against the noise-free truth on the held-out poses
     ts = truth_state(truth, inst)
     idx = [r - 1 for r in cal.poses["held_out"]]
@@ -1538,7 +1675,7 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "ball_joint_offsets", "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters",
 ]
