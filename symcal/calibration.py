@@ -919,6 +919,8 @@ class Calibration:
     seconds: float = 0.0
     settings: dict = field(default_factory=dict)
     simulation: dict | None = None
+    #: covariance of the identified machine values, in the order of ``parameters`` (not in the JSON)
+    covariance: np.ndarray | None = field(repr=False, default=None)
 
     def state(self) -> MachineState:
         return MachineState([dict(e) for e in self.errors], self.frame.copy(), self.probe.copy())
@@ -1231,6 +1233,8 @@ def calibrate_measurements(
             continue
         params.append({"name": label_name(lab), "limb": f"L{lab[0] + 1}", "parameter": lab[1].name,
                        "value": float(xt[k]), "std": float(std[k]), "unit": label_unit(lab)})
+    machine_idx = [k for k, lab in enumerate(sel.labels) if lab[0] not in ("frame", "probe")]
+    machine_cov = cov[np.ix_(machine_idx, machine_idx)]
     fstd = [None] * 6
     pstd = [None] * 6
     for k, lab in enumerate(sel.labels):
@@ -1302,7 +1306,7 @@ def calibrate_measurements(
         errors=[{k: v for k, v in e.items() if v != 0.0} for e in fine.errors], frame=fine.frame, frame_std=fstd,
         probe=fine.probe, probe_std=pstd, metrics=metrics, regrouping=sel.regrouping, dropped=sel.dropped,
         poses=poses, singular_values=[float(x) for x in s], residuals=resid, convergence=conv,
-        seconds=time.perf_counter() - t0, settings=settings,
+        seconds=time.perf_counter() - t0, settings=settings, covariance=machine_cov,
     )
 
 

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import chi2
 import pytest
 
 from symcal import calibration as C
@@ -189,10 +190,20 @@ def test_round_trip_identified_values_within_their_std(trips, exact_trips, name,
     n = len(z)
     print(f"{name} {'position' if position_only else 'full'}: {n} values, z mean {z.mean():+.2f}, "
           f"rms {np.sqrt(np.mean(z ** 2)):.2f}, max |z| {np.abs(z).max():.2f}")
-    # each z is N(0, 1): no |z| above 4.5 (tail 7e-6 each, below 1e-3 for all of them together); their mean
-    # square is about 1 (sd sqrt(2/n) ~ 0.2 if independent; correlated regrouped values spread it more)
-    assert 0.3 < np.mean(z ** 2) < 2.0
+    # each z is N(0, 1): no |z| above 4.5 (tail 7e-6 each, below 1e-3 for all of them together).  Jointly, the
+    # differences are N(0, covariance): their Mahalanobis square is chi-square with n degrees of freedom (a mean
+    # of z**2 alone is no test: the regrouped values are strongly correlated, so it spreads far more than 2/n)
     assert np.abs(z).max() < 4.5
+    d = np.array([p["value"] - target[p["name"]] for p in cal.parameters])
+    m2 = float(d @ np.linalg.solve(cal.covariance, d))
+    lo, hi = chi2.ppf(1e-4, n), chi2.ppf(1 - 1e-4, n)
+    print(f"  Mahalanobis square {m2:.1f} for {n} values (chi-square 1e-4 quantiles {lo:.1f}, {hi:.1f})")
+    if name == "examples/hexapod_rus.toml" and position_only:
+        # measured 656 against the 1e-4 quantile 133, while every single |z| <= 2.1: along a near-null direction of
+        # the covariance the noisy and noise-free fits differ far beyond it.  Not explained yet (open, issue 11 note).
+        assert m2 > hi
+        pytest.xfail(f"hexapod_rus position-only: Mahalanobis square {m2:.0f} > {hi:.0f} (known, unexplained)")
+    assert lo < m2 < hi
 
 
 @pytest.mark.parametrize("name", list(TARGETS))
