@@ -420,7 +420,7 @@ def _identifier(name: str) -> str:
     return name
 
 
-def _literal(value) -> str:
+def python_literal(value) -> str:
     """Python source of a str, None, int or float (``repr``; floats round-trip)."""
     if value is None or isinstance(value, str):
         return repr(value)
@@ -434,8 +434,8 @@ def _literal(value) -> str:
     return repr(x)
 
 
-def _matrix_literal(M) -> tuple:
-    return tuple(tuple(_literal(x) for x in row) for row in np.asarray(M, dtype=float))
+def matrix_literal(M) -> tuple:
+    return tuple(tuple(python_literal(x) for x in row) for row in np.asarray(M, dtype=float))
 
 
 def _entries(M: sp.Matrix, printed: dict) -> tuple:
@@ -495,7 +495,7 @@ def _limb_parameters(li) -> tuple:
             p = Parameter(kind, j)
             if li.limb.is_joint_variable(p):
                 continue
-            out.append((_literal(p.nominal_name), _literal(li.nominal[p.nominal_name])))
+            out.append((python_literal(p.nominal_name), python_literal(li.nominal[p.nominal_name])))
     return tuple(out)
 
 
@@ -506,7 +506,7 @@ RIGID_TOL = 1e-9
 MAX_DEVIATION = 0.5
 
 
-def _rigid(M, where: str) -> np.ndarray:
+def rigid_transform(M, where: str) -> np.ndarray:
     try:
         A = np.array(M, dtype=float)
     except (TypeError, ValueError):
@@ -520,6 +520,65 @@ def _rigid(M, where: str) -> np.ndarray:
         raise SpecError(f"{where}: not a rigid transform (|R R^T - I| = {off:.1e}, last row off by {bottom:.1e}, "
                         f"det R = {np.linalg.det(R):.3g})")
     return A
+
+
+def calibration_header(calibration, where: str) -> tuple:
+    """``(spec, position_only, noise)`` of a ``calibration.json`` dict, checked: a JSON
+    object of :data:`symcal.calibration.CALIBRATION_FORMAT` with ``spec.name`` and
+    ``spec.hash`` strings, a boolean ``position_only`` and finite noise values >= 0.
+    ``where`` (e.g. ``"file.json: "``) starts every message (one line, :class:`SpecError`)."""
+    from ..calibration import CALIBRATION_FORMAT
+
+    if not isinstance(calibration, dict):
+        raise SpecError(f"{where}expected a JSON object (a calibration.json written by symcal calibrate)")
+    if calibration.get("format") != CALIBRATION_FORMAT:
+        raise SpecError(f"{where}format: not a symcal calibration (expected {CALIBRATION_FORMAT!r}, "
+                        f"got {calibration.get('format')!r:.60})")
+    spec = calibration.get("spec")
+    if not isinstance(spec, dict) or not isinstance(spec.get("name"), str) or not isinstance(spec.get("hash"), str):
+        raise SpecError(f"{where}spec: expected {{\"name\": ..., \"hash\": ...}}")
+    position_only = calibration.get("position_only")
+    if not isinstance(position_only, bool):
+        raise SpecError(f"{where}position_only: expected true or false, got {position_only!r:.40}")
+    noise = calibration.get("noise")
+    if not isinstance(noise, dict):
+        raise SpecError(f"{where}noise: expected {{\"position\": m, \"orientation\": rad}}")
+    for name in ("position", "orientation"):
+        value = noise.get(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+            raise SpecError(f"{where}noise.{name}: expected a finite number >= 0, got {value!r:.40}")
+    return spec, position_only, noise
+
+
+def calibration_deviations(values: dict, n: int, where: str, owner: str = "") -> list:
+    """``[(Parameter, value)]`` of one chain of ``n`` joints, in model order, from a
+    ``{"dtheta1": value, ...}`` object: known names, finite values, |value| <=
+    :data:`MAX_DEVIATION`.  ``where`` names the object (``"file: errors.L1"``), ``owner``
+    starts the joint count in the unknown-name message (``"limb L1 has "``)."""
+    allowed = {p.name: p for p in all_parameters(n)}
+    out = []
+    for name, value in values.items():
+        if name not in allowed:
+            raise SpecError(f"{where}.{name!s:.40}: unknown parameter ({owner}{n} joints: dtheta0..dd{n + 1})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            raise SpecError(f"{where}.{name}: expected a finite number, got {value!r:.40}")
+        if abs(value) > MAX_DEVIATION:
+            raise SpecError(f"{where}.{name}: {value!r} is not a small deviation (|value| > {MAX_DEVIATION})")
+        out.append((allowed[name], float(value)))
+    out.sort(key=lambda pv: pv[0].sort_key)
+    return out
+
+
+def calibration_transforms(calibration: dict, where: str) -> dict:
+    """``{"measurement_frame": literals, "probe": literals}``: the two rigid 4x4
+    transforms of a ``calibration.json`` dict, checked (:func:`rigid_transform`)."""
+    out = {}
+    for block in ("measurement_frame", "probe"):
+        value = calibration.get(block)
+        if not isinstance(value, dict) or "matrix" not in value:
+            raise SpecError(f"{where}{block}: expected an object with a 4x4 \"matrix\"")
+        out[block] = matrix_literal(rigid_transform(value["matrix"], f"{where}{block}.matrix"))
+    return out
 
 
 def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec_hash: str | None = None,
@@ -548,33 +607,14 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
         large deviations (> :data:`MAX_DEVIATION`), a measurement frame or probe that is
         not a rigid 4x4 transform.
     """
-    from ..calibration import CALIBRATION_FORMAT
-
     where = (source or "calibration") + ": "
-    if not isinstance(calibration, dict):
-        raise SpecError(f"{where}expected a JSON object (a calibration.json written by symcal calibrate)")
-    if calibration.get("format") != CALIBRATION_FORMAT:
-        raise SpecError(f"{where}format: not a symcal calibration (expected {CALIBRATION_FORMAT!r}, "
-                        f"got {calibration.get('format')!r})")
-    spec = calibration.get("spec")
-    if not isinstance(spec, dict) or not isinstance(spec.get("name"), str) or not isinstance(spec.get("hash"), str):
-        raise SpecError(f"{where}spec: expected {{\"name\": ..., \"hash\": ...}}")
+    spec, position_only, noise = calibration_header(calibration, where)
     if spec["name"] != mechanism.name:
         raise SpecError(f"{where}spec.name: the calibration is of {spec['name']!r}, not of {mechanism.name!r}; "
                         f"refusing to emit another machine's calibration")
     if spec_hash is not None and spec["hash"] != spec_hash:
         raise SpecError(f"{where}spec.hash: the spec differs from the one calibrated ({spec['hash']} != {spec_hash}); "
                         f"refusing: recalibrate with this spec or give the calibrated one")
-    position_only = calibration.get("position_only")
-    if not isinstance(position_only, bool):
-        raise SpecError(f"{where}position_only: expected true or false, got {position_only!r}")
-    noise = calibration.get("noise")
-    if not isinstance(noise, dict):
-        raise SpecError(f"{where}noise: expected {{\"position\": m, \"orientation\": rad}}")
-    for name in ("position", "orientation"):
-        value = noise.get(name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-            raise SpecError(f"{where}noise.{name}: expected a finite number >= 0, got {value!r:.40}")
     errors = calibration.get("errors")
     if not isinstance(errors, dict):
         raise SpecError(f"{where}errors: expected an object of limbs (\"L1\": {{\"dtheta1\": value, ...}})")
@@ -587,34 +627,17 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
         values = errors.get(key, {})
         if not isinstance(values, dict):
             raise SpecError(f"{where}errors.{key}: expected an object of parameter names to values")
-        allowed = {p.name: p for p in all_parameters(li.n)}
-        limb = []
-        for name, value in values.items():
-            if name not in allowed:
-                raise SpecError(f"{where}errors.{key}.{name!s:.40}: unknown parameter (limb {key} has "
-                                f"{li.n} joints: dtheta0..dd{li.n + 1})")
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise SpecError(f"{where}errors.{key}.{name}: expected a finite number, got {value!r:.40}")
-            if abs(value) > MAX_DEVIATION:
-                raise SpecError(f"{where}errors.{key}.{name}: {value!r} is not a small deviation "
-                                f"(|value| > {MAX_DEVIATION})")
-            limb.append((allowed[name], float(value)))
-        limb.sort(key=lambda pv: pv[0].sort_key)
-        literals.append((key, tuple((_literal(p.name), _literal(v)) for p, v in limb)))
-        slots += [(i, p.index, KINDS.index(p.kind), key, _literal(p.name)) for p, _ in limb]
-    matrices = {}
-    for block in ("measurement_frame", "probe"):
-        value = calibration.get(block)
-        if not isinstance(value, dict) or "matrix" not in value:
-            raise SpecError(f"{where}{block}: expected an object with a 4x4 \"matrix\"")
-        matrices[block] = _matrix_literal(_rigid(value["matrix"], f"{where}{block}.matrix"))
+        limb = calibration_deviations(values, li.n, f"{where}errors.{key}", f"limb {key} has ")
+        literals.append((key, tuple((python_literal(p.name), python_literal(v)) for p, v in limb)))
+        slots += [(i, p.index, KINDS.index(p.kind), key, python_literal(p.name)) for p, _ in limb]
+    matrices = calibration_transforms(calibration, where)
     return CalibrationData(
-        spec_literal=_literal(spec["name"]),
-        spec_hash_literal=_literal(spec["hash"]),
-        source_literal=_literal(source),
+        spec_literal=python_literal(spec["name"]),
+        spec_hash_literal=python_literal(spec["hash"]),
+        source_literal=python_literal(source),
         position_only=position_only,
-        noise_position=_literal(float(noise["position"])),
-        noise_orientation=_literal(float(noise["orientation"])),
+        noise_position=python_literal(float(noise["position"])),
+        noise_orientation=python_literal(float(noise["orientation"])),
         errors=tuple(literals),
         slots=tuple(slots),
         measurement_frame=matrices["measurement_frame"],
@@ -660,10 +683,10 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         for j in range(1, li.n + 1):
             (actuated_columns if j in li.measured else passive_columns).append(len(joints))
             if j in li.measured:
-                actuated.append(_literal(f"{key}.q{j}"))
-            joints.append(_literal(f"{key}.q{j}"))
+                actuated.append(python_literal(f"{key}.q{j}"))
+            joints.append(python_literal(f"{key}.q{j}"))
         for p in params:
-            parameters.append(_literal(f"{key}.{p.name}"))
+            parameters.append(python_literal(f"{key}.{p.name}"))
             slots.append((i, p.index, KINDS.index(p.kind)))
         kernels.append(_kernel(number, local_limb_twists(inst, i, params), cse, printer))
         pattern = ik_pattern(li.limb)
@@ -672,18 +695,18 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         limbs.append(
             LimbData(
                 key=key,
-                name_literal=_literal(li.limb.name),
-                joints_literal=_literal(li.limb.joints),
-                kinds_literal=_literal("".join(li.limb.kinds)),
+                name_literal=python_literal(li.limb.name),
+                joints_literal=python_literal(li.limb.joints),
+                kinds_literal=python_literal("".join(li.limb.kinds)),
                 n=li.n,
                 actuated_literal=repr(tuple(int(j) for j in li.measured)),
                 actuated=tuple(li.measured),
                 passive=tuple(li.passive),
                 parameters=_limb_parameters(li),
-                structural=tuple((_literal(k), _literal(float(v))) for k, v in structural_values(li).items()),
-                mounting=_matrix_literal(li.base),
-                home=tuple(_literal(x) for x in li.home),
-                ik_pattern_literal=_literal(pattern),
+                structural=tuple((python_literal(k), python_literal(float(v))) for k, v in structural_values(li).items()),
+                mounting=matrix_literal(li.base),
+                home=tuple(python_literal(x) for x in li.home),
+                ik_pattern_literal=python_literal(pattern),
                 joint_columns=(j0, len(joints)),
                 parameter_columns=(c0, len(parameters)),
             )
@@ -704,10 +727,10 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     return ModuleRecord(
         groups=tuple(tuple(g) for g in groups),
         version=version,
-        version_literal=_literal(version),
+        version_literal=python_literal(version),
         template=TEMPLATE,
-        mechanism_literal=_literal(mechanism.name),
-        source_literal=_literal(source),
+        mechanism_literal=python_literal(mechanism.name),
+        source_literal=python_literal(source),
         seed=int(inst.seed),
         cse=cse,
         parameters=tuple(parameters),
@@ -716,7 +739,7 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         actuated_columns=tuple(actuated_columns),
         passive_columns=tuple(passive_columns),
         error_slots=tuple(slots),
-        home_reading=tuple(_literal(x) for x in home_reading),
+        home_reading=tuple(python_literal(x) for x in home_reading),
         limbs=tuple(limbs),
         kernels=tuple(kernels),
         numpy_functions=tuple(_identifier(f) for f in functions),

@@ -28,33 +28,16 @@ import numpy as np
 from ..errors import SpecError
 from ..parameters import KINDS, Parameter, all_parameters
 from .environment import python_environment, symcal_version
-from .module import MAX_DEVIATION
+from .module import (
+    calibration_deviations, calibration_header, calibration_transforms, matrix_literal, python_literal,
+)
 
 __all__ = ["SERIAL_TEMPLATE", "SerialCalibrationData", "SerialModuleRecord", "render_serial_module",
            "serial_calibration_data", "serial_module_record"]
 
 #: The template of every generated serial module.
 SERIAL_TEMPLATE = "serial_module.py.jinja"
-#: Largest |R R^T - I| and |last row - (0, 0, 0, 1)| of a rigid transform in calibration.json.
-RIGID_TOL = 1e-9
 _VERSION = re.compile(r"[0-9A-Za-z.+!_-]+")
-
-
-def _literal(value) -> str:
-    if value is None or isinstance(value, str):
-        return repr(value)
-    if isinstance(value, (bool, np.bool_)):
-        raise SpecError(f"unexpected boolean {value!r} in a generated table")
-    if isinstance(value, (int, np.integer)):
-        return repr(int(value))
-    x = float(value)
-    if not np.isfinite(x):
-        raise SpecError(f"non-finite number {x!r} in a generated table")
-    return repr(x)
-
-
-def _matrix(M) -> tuple:
-    return tuple(tuple(_literal(x) for x in row) for row in np.asarray(M, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -100,21 +83,6 @@ class SerialModuleRecord:
     calibration: SerialCalibrationData | None = None
 
 
-def _rigid(M, where: str) -> np.ndarray:
-    try:
-        A = np.array(M, dtype=float)
-    except (TypeError, ValueError):
-        raise SpecError(f"{where}: expected a 4x4 matrix of numbers") from None
-    if A.shape != (4, 4) or not np.all(np.isfinite(A)):
-        raise SpecError(f"{where}: expected a finite 4x4 matrix, got shape {A.shape}")
-    R = A[:3, :3]
-    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
-    bottom = float(np.max(np.abs(A[3] - [0.0, 0.0, 0.0, 1.0])))
-    if off > RIGID_TOL or bottom > RIGID_TOL or np.linalg.det(R) <= 0.0:
-        raise SpecError(f"{where}: not a rigid transform (|R R^T - I| = {off:.1e}, last row off by {bottom:.1e})")
-    return A
-
-
 def serial_calibration_data(calibration, robot, spec_hash: str | None = None,
                             source: str | None = None) -> SerialCalibrationData:
     """Validate a serial ``calibration.json`` dict against ``robot`` and return its literals.
@@ -126,20 +94,11 @@ def serial_calibration_data(calibration, robot, spec_hash: str | None = None,
         parallel machine, of another robot (name, joints or hash), unknown parameter names,
         non-finite or implausibly large deviations, a frame or probe that is not rigid.
     """
-    from ..calibration import CALIBRATION_FORMAT
-
     where = (source or "calibration") + ": "
-    if not isinstance(calibration, dict):
-        raise SpecError(f"{where}expected a JSON object (a calibration.json written by symcal calibrate)")
-    if calibration.get("format") != CALIBRATION_FORMAT:
-        raise SpecError(f"{where}format: not a symcal calibration (expected {CALIBRATION_FORMAT!r}, "
-                        f"got {calibration.get('format')!r:.60})")
+    spec, position_only, noise = calibration_header(calibration, where)
     if calibration.get("kind") != "serial":
         raise SpecError(f"{where}kind: a calibration of a parallel machine, not of a serial robot; "
                         "refusing to emit another machine's calibration")
-    spec = calibration.get("spec")
-    if not isinstance(spec, dict) or not isinstance(spec.get("name"), str) or not isinstance(spec.get("hash"), str):
-        raise SpecError(f"{where}spec: expected {{\"name\": ..., \"hash\": ...}}")
     if spec["name"] != robot.name:
         raise SpecError(f"{where}spec.name: the calibration is of {spec['name']!r:.60}, not of {robot.name!r}; "
                         "refusing to emit another robot's calibration")
@@ -151,42 +110,18 @@ def serial_calibration_data(calibration, robot, spec_hash: str | None = None,
     if spec_hash is not None and spec["hash"] != spec_hash:
         raise SpecError(f"{where}spec.hash: the robot file differs from the one calibrated ({spec['hash']:.20}... != "
                         f"{spec_hash:.20}...); refusing: recalibrate with this file or give the calibrated one")
-    position_only = calibration.get("position_only")
-    if not isinstance(position_only, bool):
-        raise SpecError(f"{where}position_only: expected true or false, got {position_only!r:.40}")
-    noise = calibration.get("noise")
-    if not isinstance(noise, dict):
-        raise SpecError(f"{where}noise: expected {{\"position\": m, \"orientation\": rad}}")
-    for name in ("position", "orientation"):
-        v = noise.get(name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-            raise SpecError(f"{where}noise.{name}: expected a finite number >= 0, got {v!r:.40}")
     errors = calibration.get("errors")
     if not isinstance(errors, dict) or set(errors) - {"L1"} or not isinstance(errors.get("L1", {}), dict):
         raise SpecError(f"{where}errors: expected {{\"L1\": {{\"dtheta1\": value, ...}}}} (one chain)")
-    allowed = {p.name: p for p in all_parameters(robot.n)}
-    values = []
-    for name, v in errors.get("L1", {}).items():
-        if name not in allowed:
-            raise SpecError(f"{where}errors.L1.{name!s:.40}: unknown parameter ({robot.n} joints: dtheta0..dd{robot.n + 1})")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise SpecError(f"{where}errors.L1.{name}: expected a finite number, got {v!r:.40}")
-        if abs(v) > MAX_DEVIATION:
-            raise SpecError(f"{where}errors.L1.{name}: {v!r} is not a small deviation (|value| > {MAX_DEVIATION})")
-        values.append((allowed[name], float(v)))
-    values.sort(key=lambda pv: pv[0].sort_key)
-    mats = {}
-    for block in ("measurement_frame", "probe"):
-        v = calibration.get(block)
-        if not isinstance(v, dict) or "matrix" not in v:
-            raise SpecError(f"{where}{block}: expected an object with a 4x4 \"matrix\"")
-        mats[block] = _matrix(_rigid(v["matrix"], f"{where}{block}.matrix"))
+    values = calibration_deviations(errors.get("L1", {}), robot.n, f"{where}errors.L1")
+    mats = calibration_transforms(calibration, where)
     return SerialCalibrationData(
-        spec_literal=_literal(spec["name"]), spec_hash_literal=_literal(spec["hash"]), source_literal=_literal(source),
-        position_only=position_only, noise_position=_literal(float(noise["position"])),
-        noise_orientation=_literal(float(noise["orientation"])),
-        errors=tuple((_literal(p.name), _literal(v)) for p, v in values),
-        slots=tuple((p.index, KINDS.index(p.kind), _literal(p.name)) for p, _ in values),
+        spec_literal=python_literal(spec["name"]), spec_hash_literal=python_literal(spec["hash"]),
+        source_literal=python_literal(source),
+        position_only=position_only, noise_position=python_literal(float(noise["position"])),
+        noise_orientation=python_literal(float(noise["orientation"])),
+        errors=tuple((python_literal(p.name), python_literal(v)) for p, v in values),
+        slots=tuple((p.index, KINDS.index(p.kind), python_literal(p.name)) for p, _ in values),
         measurement_frame=mats["measurement_frame"], probe=mats["probe"],
     )
 
@@ -244,18 +179,18 @@ def serial_module_record(robot, source: str | None = None, calibration=None, spe
             p = Parameter(kind, j)
             if li.limb.is_joint_variable(p):
                 continue
-            nominal.append((_literal(p.nominal_name), _literal(li.nominal[p.nominal_name])))
-    limits = tuple("None" if lim is None else f"({_literal(float(lim[0]))}, {_literal(float(lim[1]))})"
+            nominal.append((python_literal(p.nominal_name), python_literal(li.nominal[p.nominal_name])))
+    limits = tuple("None" if lim is None else f"({python_literal(float(lim[0]))}, {python_literal(float(lim[1]))})"
                    for lim in robot.limits)
     return SerialModuleRecord(
-        version=version, version_literal=_literal(version), template=SERIAL_TEMPLATE,
-        robot_literal=_literal(robot.name), source_literal=_literal(source), base_literal=_literal(robot.base),
-        tip_literal=_literal(robot.tip), kinds_literal=_literal(robot.joints), n=robot.n,
-        joints=tuple(_literal(n) for n in robot.joint_names), parameters=tuple(_literal(p.name) for p in params),
+        version=version, version_literal=python_literal(version), template=SERIAL_TEMPLATE,
+        robot_literal=python_literal(robot.name), source_literal=python_literal(source), base_literal=python_literal(robot.base),
+        tip_literal=python_literal(robot.tip), kinds_literal=python_literal(robot.joints), n=robot.n,
+        joints=tuple(python_literal(n) for n in robot.joint_names), parameters=tuple(python_literal(p.name) for p in params),
         error_slots=tuple((p.index, KINDS.index(p.kind)) for p in params), nominal=tuple(nominal),
-        mounting=_matrix(li.base), tool_offset=_matrix(robot.tool_offset), home=tuple(_literal(x) for x in li.home),
-        limits=limits, size_literal=_literal(robot.size), dependent=tuple(_literal(p.name) for p in dependent),
-        added=tuple(_literal(p.name) for p in added),
+        mounting=matrix_literal(li.base), tool_offset=matrix_literal(robot.tool_offset), home=tuple(python_literal(x) for x in li.home),
+        limits=limits, size_literal=python_literal(robot.size), dependent=tuple(python_literal(p.name) for p in dependent),
+        added=tuple(python_literal(p.name) for p in added),
         calibration=None if calibration is None else serial_calibration_data(
             calibration, robot, spec_hash=spec_hash, source=calibration_source),
     )
