@@ -266,17 +266,7 @@ class TrigRing:
     def values(self, vec: Sequence, k: int = 0) -> list | None:
         """Values mod PRIME of flint polynomials at :meth:`point` ``k`` (None when a
         coefficient's denominator vanishes there)."""
-        pt = self.point(k)
-        out = []
-        for e in vec:
-            if e == 0:
-                out.append(0)
-                continue
-            v = _mod_value(e, pt)
-            if v is None:
-                return None
-            out.append(v)
-        return out
+        return _values(vec, self.point(k))
 
     def fdot_is_zero(self, u: Sequence, v: Sequence, values=None) -> bool:
         """Exact test ``u · v ≡ 0``.  A non-zero value at a random point of the
@@ -778,6 +768,8 @@ def fnullspace(R: TrigRing, rows: list[list], seed: int = 0, coefficients: bool 
 
 
 def _values(row, pt) -> list | None:
+    """Values mod PRIME of the flint polynomials ``row`` at ``pt`` (None when a
+    coefficient's denominator vanishes there)."""
     out = []
     for e in row:
         if e == 0:
