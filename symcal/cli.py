@@ -542,8 +542,16 @@ def _cmd_calibrate(args, say):
         mech, data, noise_position=args.noise_position, noise_orientation=args.noise_orientation,
         validation_fraction=args.validation_fraction, reject_outliers=args.reject_outliers, loss=args.loss,
         model=args.model, seed=args.seed, instance=inst, spec_hash=cal.spec_fingerprint(args.target), progress=say)
+    _calibration_outputs(args, result, cal.format_calibration)
+
+
+def _calibration_outputs(args, result, format_result):
+    """calibration.json (``-o``), the HTML report (``--report``) and stdout (JSON or readable)
+    of a calibration of a mechanism or a serial robot."""
+    from .calibration import write_json
+
     if args.output:
-        cal.write_json(args.output, result.to_json())
+        write_json(args.output, result.to_json())
         print(f"wrote {args.output}", file=sys.stderr)
     if args.report:
         from .calibration_report import render_report
@@ -551,7 +559,7 @@ def _cmd_calibrate(args, say):
         _write(args.report, render_report(result))
     sys.stderr.flush()
     _print(json.dumps(result.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
-           else cal.format_calibration(result))
+           else format_result(result))
 
 
 def _calibrate_serial(args, robot, say):
@@ -576,18 +584,7 @@ def _calibrate_serial(args, robot, say):
     result = sc.calibrate_serial(robot, data, noise_position=args.noise_position,
                                  noise_orientation=args.noise_orientation, validation_fraction=fraction,
                                  loss=args.loss, seed=args.seed, spec_hash=spec_hash, progress=say)
-    if args.output:
-        from .calibration import write_json
-
-        write_json(args.output, result.to_json())
-        print(f"wrote {args.output}", file=sys.stderr)
-    if args.report:
-        from .calibration_report import render_report
-
-        _write(args.report, render_report(result))
-    sys.stderr.flush()
-    _print(json.dumps(result.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
-           else sc.format_serial_calibration(result))
+    _calibration_outputs(args, result, sc.format_serial_calibration)
 
 
 def _simulate_serial(args, robot, say):
