@@ -379,3 +379,18 @@ def test_table_shows_the_certified_set(rps):
     assert [e.name for e in limb.removed] == ["dtheta2"]
     tex = render_table(rps)
     assert r"Removed from the \S\,2.2 set: $\delta\theta_{2}$" in tex
+
+
+@pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
+def test_variety_tables_fit_their_page(name, tmp_path):
+    """Beyond the paper's family: the exact regroupings on a variety carry long coefficients in the
+    variety's free angle (Tsai's ran 619 pt past the landscape page in one \\mbox); a long one is set
+    breakable, and the angle prints as in the variety's relations, \\kappa."""
+    mech = catalog_mechanism(name)
+    tex = render_table(analyze_mechanism(mech), true_rank(mech))
+    assert "k_{5}" not in tex and r"\kappa_{5}" in tex
+    log, _ = _compile(tex, tmp_path / "variety")
+    assert "Undefined control sequence" not in log
+    assert _overfull(log) == [], f"{name}: overfull boxes {_overfull(log)} pt"
+    if name == "3-UPU-T":
+        assert r"\bigl[" in tex  # the long regroupings were set breakable

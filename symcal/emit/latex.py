@@ -141,6 +141,10 @@ class RelationEntry:
     terms: tuple
     text: str | None
     exact: bool
+    #: Long enough to need line breaks: rendered as inline math that may break after
+    #: its + and − (coefficients as ``[(numerator) / (denominator)]`` with \bigl \bigr,
+    #: which, unlike \left( \right) and \frac, allow breaks), not in one ``\mbox``.
+    breakable: bool = False
 
 
 @dataclass(frozen=True)
@@ -285,29 +289,67 @@ def _entry(a: LimbAnalysis, p: Parameter, dependent: set, status: str | None = N
     return ErrorEntry(p.name, _error_latex(p), status, STYLE[status], marks, removed, added)
 
 
-def _term(coeff, parameter: Latex, first: bool) -> RelationTerm:
+#: A regrouping whose LaTeX is longer than this (characters) is typeset breakable.
+BREAKABLE_RELATION = 400
+
+
+def _latex(expr, names) -> str:
+    return sp.latex(expr, symbol_names=names)
+
+
+def _breakable_factor(expr, names) -> str:
+    body = _latex(expr, names)
+    return rf"\bigl({body}\bigr)" if expr.is_Add else body
+
+
+def _term(coeff, parameter: Latex, first: bool, names=None, breakable: bool = False) -> RelationTerm:
+    """One term of a regrouping; ``names``: LaTeX of symbols (the variety's κ); ``breakable``:
+    the coefficient as ``numerator / denominator`` in \bigl( \bigr), which allows line breaks."""
+    names = names or {}
     negative = coeff.could_extract_minus_sign()
     mag = -coeff if negative else coeff
     sign = Latex("-" if negative else ("" if first else "+"))
     if mag == 1:
         return RelationTerm(sign, None, False, parameter)
-    return RelationTerm(sign, Latex(sp.latex(mag)), mag.is_Add, parameter)
+    if breakable:
+        num, den = sp.fraction(mag)
+        text = _breakable_factor(num, names)
+        if den != 1:  # in brackets: the parameter multiplies the whole quotient
+            text = rf"\bigl[{text}\,/\,{_breakable_factor(den, names)}\bigr]"
+        return RelationTerm(sign, Latex(text), False, parameter)
+    return RelationTerm(sign, Latex(_latex(mag, names)), mag.is_Add, parameter)
+
+
+def _relation_length(terms) -> int:
+    return sum(len(t.sign) + len(t.coefficient or "") + len(t.parameter) for t in terms)
 
 
 def _relations(limb: Limb, lr) -> tuple:
     if lr is None:
         return ()
     names = {nm: sp.Symbol(nm) for nm in limb.free_nominal}
+    # the variety's free angles (symcal.motion: k5 for q5 = k5 - q1) print as in its relations, \kappa_{5}
+    kappas = {}
+    if limb.has_variety:
+        from ..motion import limb_variety
+
+        for r in limb_variety(limb).relations:
+            if r.offset_name is not None:
+                kappas[sp.Symbol(r.offset_name)] = rf"\kappa_{{{r.dependent}}}"
     out = []
     for dep in lr.dependencies:
         lhs = _error_latex(Parameter.parse(dep.parameter))
         try:
-            terms = []
+            coeffs = []
             for kept, coeff in dep.combination.items():
                 c = sp.sympify(coeff, locals=names)
                 if c != 0:
-                    terms.append(_term(c, _error_latex(Parameter.parse(kept)), not terms))
-            entry = RelationEntry(lhs, tuple(terms), None, dep.decided == "exact")
+                    coeffs.append((c, _error_latex(Parameter.parse(kept))))
+            terms = [_term(c, par, k == 0, kappas) for k, (c, par) in enumerate(coeffs)]
+            breakable = _relation_length(terms) > BREAKABLE_RELATION
+            if breakable:
+                terms = [_term(c, par, k == 0, kappas, breakable=True) for k, (c, par) in enumerate(coeffs)]
+            entry = RelationEntry(lhs, tuple(terms), None, dep.decided == "exact", breakable)
         except (sp.SympifyError, TypeError, SyntaxError, ValueError, AttributeError):
             entry = RelationEntry(lhs, (), str(dep), dep.decided == "exact")
         out.append(entry)
