@@ -106,6 +106,12 @@ PIVOT_TIE = 1e-6
 OUTLIER_TAIL = 1e-4
 #: Correlations above this magnitude are reported as strongly correlated pairs.
 STRONG_CORRELATION = 0.95
+#: Largest ``error_scale`` of a simulated machine (:func:`draw_true_errors`).
+MAX_ERROR_SCALE = 10.0
+#: Passes of :func:`refine_selection` (re-selection of the minimal set at the fitted machine, on a variety).
+REFINE_PASSES = 3
+#: Tail of the χ² test that accepts a refined fit (:func:`refine_selection`).
+REFINE_TAIL = 1e-3
 #: Robust losses accepted (``scipy.optimize.least_squares``); ``f_scale`` = 3 (weighted units).
 LOSSES = ("linear", "soft_l1", "huber", "cauchy")
 MODELS = ("minimal", "eq18")
@@ -192,6 +198,15 @@ def _check_number(name, v, positive=False):
     if v < 0 or (positive and v == 0):
         raise SpecError(f"{name} must be {'positive' if positive else 'non-negative'}, got {v!r}")
     return float(v)
+
+
+def check_error_scale(v) -> float:
+    """The ``error_scale`` of a simulation: a finite number in (0, :data:`MAX_ERROR_SCALE`]."""
+    v = _check_number("error_scale", v, positive=True)
+    if v > MAX_ERROR_SCALE:
+        raise SpecError(f"error_scale must be at most {MAX_ERROR_SCALE:g} (the simulated deviations times "
+                        f"{MAX_ERROR_SCALE:g} are already centimetres), got {v!r}")
+    return v
 
 
 def _check_int(name, v, lo, hi=None):
@@ -589,6 +604,63 @@ def combined_selection(inst: Instance, configs, state: MachineState, position_on
                           regroup, sel.rank)
 
 
+def on_variety(inst: Instance) -> bool:
+    """Whether the nominal machine lies on a variety that geometric errors leave: a limb
+    with conditions held by the closure or a translational platform
+    (:func:`symcal.motion.limb_variety`).  Its minimal set is minimal *on the variety*;
+    the machine with errors is off it, where more parameters act (see :func:`refine_selection`)."""
+    return any(li.limb.has_variety for li in inst.limbs)
+
+
+def refine_selection(inst: Instance, state: MachineState, res, prob, sel: ModelSelection, position_only: bool, w,
+                     fit_stage) -> tuple:
+    """Re-select the combined minimal set at the fitted machine and fit again while it grows.
+
+    On a variety (:func:`on_variety`) the nominal machine is a special point: parameters
+    whose error twists do no work on the variety's wrenches (Eq. 13 there) act on a machine
+    with errors, which has left the variety (its held parallelism is broken).  After the fit
+    of the nominal minimal set, the set is selected again at the fitted machine (its closed
+    configurations); if it is larger, the larger set is fitted from there.  The refit is
+    accepted when the weighted residual's χ² falls by more than the ``1 - REFINE_TAIL``
+    quantile of χ² with as many degrees of freedom as parameters were added (a likelihood
+    ratio test of nested models); at most :data:`REFINE_PASSES` passes.
+
+    Parameters
+    ----------
+    fit_stage : callable
+        ``fit_stage(labels, anchor_state, starts) -> (state, result, problem)``.
+
+    Returns
+    -------
+    state, result, problem, selection, record
+        The accepted fit and ``record`` (``rank_at_nominal``, ``rank_at_estimate``,
+        ``passes``: per pass ``rank``, ``parameters``, ``chi2_drop``, ``chi2_needed``,
+        ``accepted``), the ``metrics.refinement`` of calibration.json.
+    """
+    from scipy.stats import chi2
+
+    record = {"rank_at_nominal": sel.rank, "rank_at_estimate": sel.rank, "passes": []}
+    for _ in range(REFINE_PASSES):
+        closed = prob.configs(res.x)
+        if any(c is None for c in closed):
+            break
+        new = combined_selection(inst, closed, state, position_only, w)
+        added = len(new.labels) - len(sel.labels)
+        if added <= 0:
+            break
+        st2, res2, pr2 = fit_stage(new.labels, state, prob.starts)
+        drop = float(2.0 * (res.cost - res2.cost))
+        need = float(chi2.isf(REFINE_TAIL, added))
+        accepted = drop > need
+        record["passes"].append({"rank": int(new.rank), "parameters": len(new.labels), "chi2_drop": drop,
+                                 "chi2_needed": need, "accepted": bool(accepted)})
+        if not accepted:
+            break
+        state, res, prob, sel = st2, res2, pr2, new
+        record["rank_at_estimate"] = int(new.rank)
+    return state, res, prob, sel, record
+
+
 # --------------------------------------------------------------------------------------
 # pose selection
 # --------------------------------------------------------------------------------------
@@ -660,7 +732,7 @@ def ball_joint_offsets(li) -> set:
     return out
 
 
-def draw_true_errors(inst: Instance, rng) -> list:
+def draw_true_errors(inst: Instance, rng, scale: float = 1.0) -> list:
     """Complete MDH+β deviations of a simulated true machine, per limb by nominal name
     (encoder offsets up to :data:`OFFSET_LENGTH`/:data:`OFFSET_ANGLE`, structural
     :data:`STRUCT_LENGTH`/:data:`STRUCT_ANGLE`).
@@ -670,7 +742,8 @@ def draw_true_errors(inst: Instance, rng) -> list:
     angles — absorbed exactly by a spherical S, hence dropped from the minimal set —
     visible at second order: a model error of 1–2 µm and µrad at zero noise on the
     example 3-RPS/3-PRS tripods, which no identification of the first-order minimal set
-    can remove.)  The random stream is the same as if they were drawn.
+    can remove.)  The random stream is the same as if they were drawn.  ``scale`` multiplies every
+    deviation (the same draws: ``scale = 0.1`` is the same machine built ten times more precisely).
     """
     out = []
     for li in inst.limbs:
@@ -685,7 +758,7 @@ def draw_true_errors(inst: Instance, rng) -> list:
                 v = rng.uniform(*STRUCT_LENGTH)
             else:
                 v = rng.uniform(0.2, 1.0) * STRUCT_ANGLE
-            e[p.nominal_name] = 0.0 if p.nominal_name in ball else float(sign * v)
+            e[p.nominal_name] = 0.0 if p.nominal_name in ball else float(scale * sign * v)
         out.append(e)
     return out
 
@@ -794,6 +867,7 @@ def simulate_measurements(
     pose_selection: str = "greedy",
     instance: Instance | None = None,
     progress=None,
+    error_scale: float = 1.0,
 ):
     """A rehearsal data set: a true machine, measured by a tracker.
 
@@ -822,9 +896,10 @@ def simulate_measurements(
     seed = _check_int("seed", seed, 0)
     sp_ = _check_number("noise_position", noise_position)
     so_ = _check_number("noise_orientation", noise_orientation)
+    error_scale = check_error_scale(error_scale)
     inst = instance or build_instance(mechanism, seed=seed)
     rng = np.random.default_rng([seed, 7])
-    true_err = draw_true_errors(inst, rng)
+    true_err = draw_true_errors(inst, rng, error_scale)
     Rf = _random_rotation(rng)
     d = rng.normal(size=3)
     frame = _pose(Rf, d / np.linalg.norm(d) * rng.uniform(*FRAME_DISTANCE))
@@ -880,6 +955,7 @@ def simulate_measurements(
         "position_only": bool(position_only),
         "pose_selection": pose_selection,
         "observability": obs,
+        "error_scale": error_scale,
     }
     return data, truth
 
@@ -1154,12 +1230,19 @@ def calibrate_measurements(
         return st, res, prob
 
     starts = [list(cfgs[k].q) for k in fit]
-    frame_probe = [lab for lab in sel.candidates if lab[0] in ("frame", "probe")]
+    # only the frame and probe parameters that the data determine (a translational platform confounds the
+    # probe position with the frame translation: fitted, it drifts along the null direction and turns the
+    # true machine's small parasitic rotations into position error)
+    frame_probe = [lab for lab in sel.labels if lab[0] in ("frame", "probe")]
     reg, _, pr = stage("registration", start, frame_probe, fit, starts)
     offsets = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
     coarse, _, pr = stage("coarse", reg, offsets + frame_probe, fit, pr.starts, tol=COARSE_TOL,
                           max_nfev=COARSE_EVALUATIONS)
     fine, res, pr = stage("fine", coarse, sel.labels, fit, pr.starts)
+    refined = None
+    if on_variety(inst):
+        fine, res, pr, sel, refined = refine_selection(inst, fine, res, pr, sel, position_only, w,
+                                              lambda labels, anchor, starts: stage("refine", anchor, labels, fit, starts))
 
     # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
     # (a removed blunder no longer inflates its neighbours), at most a tenth of the poses
@@ -1290,6 +1373,7 @@ def calibrate_measurements(
         "held_out_failed": sorted(set(fb) | set(fa)),
         "loss": loss,
         "model": model,
+        "refinement": refined,
     }
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
     # everything that, with the spec and the data, reproduces this calibration
@@ -1501,6 +1585,7 @@ def calibrate(
     pose_selection: str = "greedy",
     loss: str = "linear",
     progress=None,
+    error_scale: float = 1.0,
 ) -> CalibrationResult:
     """Simulated calibration study: :func:`simulate_measurements` then
     :func:`calibrate_measurements` (the same code path as real data), with the
@@ -1520,6 +1605,8 @@ def calibrate(
     pose_selection : {"greedy", "random"}
     loss : str
     progress : callable, optional
+    error_scale : float
+        Multiplies the simulated machine's deviations (:func:`draw_true_errors`; default 1).
 
     Raises
     ------
@@ -1542,7 +1629,7 @@ def calibrate(
     total = n_poses + n_validation
     data, truth = simulate_measurements(mechanism, total, seed=seed, noise_position=sp_, noise_orientation=so_,
                                         position_only=position_only, pose_selection=pose_selection, instance=inst,
-                                        progress=progress)
+                                        progress=progress, error_scale=error_scale)
     try:
         cal = calibrate_measurements(mechanism, data, sp_, so_, n_validation=n_validation, loss=loss,
                                      model=model, seed=seed, instance=inst, progress=progress)
@@ -1550,7 +1637,7 @@ def calibrate(
         raise SpecError(f"n_poses = {n_poses}: {str(exc).split(': ', 1)[-1]}") from None
     cal.simulation = {"seed": seed, "n_poses": n_poses, "n_validation": n_validation, "noise_position": sp_,
                       "noise_orientation": so_, "position_only": bool(position_only), "pose_selection": pose_selection,
-                      "instance_seed": seed}
+                      "instance_seed": seed, "error_scale": truth["error_scale"]}
     # against the noise-free truth on the held-out poses
     ts = truth_state(truth, inst)
     idx = [r - 1 for r in cal.poses["held_out"]]
@@ -1564,6 +1651,8 @@ def calibrate(
         Parameter.parse(p["parameter"]).nominal_name, 0.0))) for p in cal.parameters]
     m = cal.metrics
     it = {c["step"].split(" ")[0]: c["evaluations"] for c in cal.convergence}
+    if any(c["step"] == "refine" for c in cal.convergence):
+        it["refine"] = sum(c["evaluations"] for c in cal.convergence if c["step"] == "refine")
     return CalibrationResult(
         mechanism=mechanism.name, model=model, seed=seed, n_poses=m["fit_poses"], n_validation=m["held_out_poses"],
         n_parameters=m["parameters"], position_only=bool(position_only), pose_selection=pose_selection,
@@ -1572,7 +1661,8 @@ def calibrate(
         orientation_rms_before=m["orientation_rms_before"], orientation_rms_after=m["orientation_rms_after"],
         position_rms_after_true=_rms(et, slice(0, 3)),
         orientation_rms_after_true=None if position_only else _rms(et, slice(3, 6)),
-        iterations={"coarse": it.get("coarse", 0), "fine": it.get("fine", 0)}, condition_number=m["condition_number"],
+        iterations={"coarse": it.get("coarse", 0), "fine": it.get("fine", 0),
+                    **({"refine": it["refine"]} if "refine" in it else {})}, condition_number=m["condition_number"],
         singular_values=cal.singular_values, observability=truth["observability"], convergence=cal.convergence,
         parameters=params, dropped=cal.dropped,
         validation_errors_before=cal.residuals["held_out_before"], validation_errors_after=cal.residuals["held_out_after"],
@@ -1606,6 +1696,7 @@ def format_calibration(cal: Calibration, limit: int | None = None) -> str:
         lines.append(f"  held-out orientation rms: before {urad(m['orientation_rms_before'])}  after {urad(m['orientation_rms_after'])}")
     lines += [
         f"  reduced chi-square: {m['chi2_reduced']:.3g}; condition number (scaled): {m['condition_number']:.3g}",
+        *([line] if (line := refinement_line(m.get("refinement"))) else []),
         f"  outlier poses (flagged{'' if cal.poses['excluded'] else ', not excluded'}): "
         + (", ".join(f"row {o['row']}" for o in m["outliers"]) or "none"),
         f"  strongly correlated pairs (|r| >= {STRONG_CORRELATION}): {len(m['strongly_correlated'])}"
@@ -1623,6 +1714,19 @@ def format_calibration(cal: Calibration, limit: int | None = None) -> str:
         lines.append(f"    … {len(cal.parameters) - limit} more in the JSON")
     lines.append(f"  time: {cal.seconds:.1f} s")
     return "\n".join(lines)
+
+
+def refinement_line(refinement) -> str | None:
+    """One line on :func:`refine_selection`'s record (``metrics.refinement``), or None."""
+    if not refinement or not refinement.get("passes"):
+        return None
+    ps = refinement["passes"]
+    done = sum(1 for q in ps if q["accepted"])
+    last = ps[-1]
+    why = (f"last pass: {last['parameters']} parameters, chi-square drop {last['chi2_drop']:.3g} "
+           f"{'>' if last['accepted'] else '<='} {last['chi2_needed']:.3g}")
+    return (f"  on a variety: minimal set re-selected at the fitted machine, rank {refinement['rank_at_nominal']} at "
+            f"nominal -> {refinement['rank_at_estimate']} ({done} of {len(ps)} refits accepted; {why})")
 
 
 def format_result(res: CalibrationResult) -> str:
@@ -1649,7 +1753,9 @@ def format_result(res: CalibrationResult) -> str:
             f"  held-out orientation rms, against the noisy measurements: before {urad(res.orientation_rms_before)}, "
             f"after {urad(res.orientation_rms_after)}; against the noise-free true poses: {urad(res.orientation_rms_after_true)}")
     lines += [
-        f"  function evaluations: coarse {res.iterations['coarse']}, fine {res.iterations['fine']}",
+        f"  function evaluations: coarse {res.iterations['coarse']}, fine {res.iterations['fine']}"
+        + (f", refine {res.iterations['refine']}" if "refine" in res.iterations else ""),
+        *([line] if (line := refinement_line(res.calibration.get("metrics", {}).get("refinement"))) else []),
         f"  condition number (scaled identification matrix): {res.condition_number:.3g}",
         f"  observability O1 / sigma_min: greedy {o['greedy']['O1']:.3g} / {o['greedy']['sigma_min']:.3g}, "
         f"random {o['random']['O1']:.3g} / {o['random']['sigma_min']:.3g}",
@@ -1681,7 +1787,8 @@ __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
     "ball_joint_offsets", "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
-    "spec_fingerprint", "truth_state", "combined_selection", "model_parameters",
+    "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "refine_selection",
+    "refinement_line", "check_error_scale",
 ]
 
 

@@ -242,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--noise-orientation", type=float, default=2e-6, help="stated per-axis orientation noise, rad (default 2e-6)")
     c.add_argument("--poses", type=int, default=40, help=f"--simulate: measurement poses (default 40, at most {MAX_POSES})")
     c.add_argument("--validation", type=int, default=20, help=f"--simulate: held-out poses (default 20, at most {MAX_VALIDATION})")
+    c.add_argument("--error-scale", type=float, default=1.0, metavar="F",
+                   help="--simulate: multiply the simulated machine's deviations by F, 0 < F <= 10 (default 1)")
     _add_chain_options(c)
     _add_common(c)
 
@@ -253,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--noise-orientation", type=float, default=2e-6, help="per-axis orientation noise, rad (default 2e-6)")
     sm.add_argument("--position-only", action="store_true", help="write positions only (no quaternion columns)")
     sm.add_argument("--selection", choices=["greedy", "random"], default="greedy", help="pose selection (default greedy D-optimal)")
+    sm.add_argument("--error-scale", type=float, default=1.0, metavar="F",
+                    help="multiply the simulated machine's deviations by F, 0 < F <= 10 (default 1)")
     sm.add_argument("-o", "--output", required=True, metavar="CSV", help="data file to write")
     sm.add_argument("--truth", required=True, metavar="JSON", help="write the true machine here")
     _add_chain_options(sm)
@@ -513,15 +517,16 @@ def _cmd_calibrate(args, say):
 
     analyze_located(mech)  # limb errors name the spec file and key
     if any(l.has_variety for l in mech.limbs) and not getattr(args, "quiet", False):
-        print("symcal: note: the minimal set holds conditions the closure keeps (a variety); a machine with errors "
-              "leaves that variety, so the regrouping holds to first order only (see the README, 'Conditions held "
-              "by the mechanism')", file=sys.stderr)
+        print("symcal: note: the minimal set is minimal on a variety (conditions the closure keeps); a machine with "
+              "errors leaves it, so the set is selected again at the fitted machine (see the README, 'Calibrating a "
+              "machine on a variety')", file=sys.stderr)
     where = f"{mech.origin}: limbs" if mech.origin else ""
     if args.simulate:
         with located(where):
             res = cal.calibrate(mech, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
                                 noise_position=args.noise_position, noise_orientation=args.noise_orientation,
-                                position_only=args.position_only, model=args.model, loss=args.loss, progress=say)
+                                position_only=args.position_only, model=args.model, loss=args.loss, progress=say,
+                                error_scale=args.error_scale)
         if args.output:
             cal.write_json(args.output, res.calibration)
             print(f"wrote {args.output}", file=sys.stderr)
@@ -573,7 +578,8 @@ def _calibrate_serial(args, robot, say):
     if args.simulate:
         sim, truth = sc.simulate_serial(robot, args.poses + args.validation, seed=args.seed,
                                         noise_position=args.noise_position, noise_orientation=args.noise_orientation,
-                                        position_only=args.position_only, progress=say)
+                                        position_only=args.position_only, progress=say,
+                                        error_scale=args.error_scale)
         data, fraction = sim, args.validation / (args.poses + args.validation)
     else:
         data = read_measurements(args.data, robot.n, length_unit=args.length_unit, position_only=args.position_only,
@@ -594,7 +600,7 @@ def _simulate_serial(args, robot, say):
 
     data, truth = sc.simulate_serial(robot, args.poses, seed=args.seed, noise_position=args.noise_position,
                                      noise_orientation=args.noise_orientation, position_only=args.position_only,
-                                     pose_selection=args.selection, progress=say)
+                                     pose_selection=args.selection, progress=say, error_scale=args.error_scale)
     truth["spec_hash"] = sc.robot_fingerprint(args.target, robot)
     comments = [f"simulated by symcal for serial robot {robot.name} ({robot.base} -> {robot.tip}; seed {args.seed}, "
                 f"{args.selection} pose selection)",
@@ -624,7 +630,8 @@ def _cmd_simulate(args, say):
     mech = _mechanism(args.target, target)
     data, truth = cal.simulate_measurements(mech, args.poses, seed=args.seed, noise_position=args.noise_position,
                                             noise_orientation=args.noise_orientation, position_only=args.position_only,
-                                            pose_selection=args.selection, progress=say)
+                                            pose_selection=args.selection, progress=say,
+                                            error_scale=args.error_scale)
     truth["spec_hash"] = cal.spec_fingerprint(args.target)
     comments = [f"simulated by symcal for {mech.name} (seed {args.seed}, {args.selection} pose selection)",
                 f"noise per axis: position {args.noise_position:g} m"

@@ -49,7 +49,7 @@ import numpy as np
 
 from .calibration import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE, FRAME_NAMES, LOSSES, MAX_VALIDATION_FRACTION,
                           PROBE_NAMES, PROBE_OFFSET, REGROUPING_NOTE, SELECTION_CONFIGS, SELECTION_RTOL,
-                          draw_true_errors, errors_by_limb, greedy_selection, register)
+                          check_error_scale, draw_true_errors, errors_by_limb, greedy_selection, register)
 from .errors import DataError, SpecError
 from .geometry import FLOAT, inverse_transform, limb_frames, rotation_from_vector
 from .identification import error_twist, minimal_selection
@@ -268,7 +268,7 @@ def _check_limits(robot, data: Measurements):
 
 def simulate_serial(robot, n_poses: int = 60, seed: int = 0, noise_position: float = 1e-5,
                     noise_orientation: float = 2e-6, position_only: bool = False, pose_selection: str = "greedy",
-                    progress=None):
+                    progress=None, error_scale: float = 1.0):
     """A rehearsal data set of a serial robot: a true robot measured by a tracker.
 
     The true robot is the robot's MDH+β instance with complete deviations
@@ -300,7 +300,7 @@ def simulate_serial(robot, n_poses: int = 60, seed: int = 0, noise_position: flo
     inst = robot.instance()
     model = _Model(robot, inst.limbs[0], inverse_transform(robot.tool_offset), position_only)
     rng = np.random.default_rng([seed, 13])
-    true_err = draw_true_errors(inst, rng)[0]
+    true_err = draw_true_errors(inst, rng, check_error_scale(error_scale))[0]
     from scipy.spatial.transform import Rotation
 
     d = rng.normal(size=3)
@@ -350,6 +350,7 @@ def simulate_serial(robot, n_poses: int = 60, seed: int = 0, noise_position: flo
         "noise": {"position": sp_, "orientation": so_},
         "position_only": bool(position_only),
         "pose_selection": pose_selection,
+        "error_scale": float(error_scale),
     }
     return data, truth
 
