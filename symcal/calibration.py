@@ -66,7 +66,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -1569,8 +1569,12 @@ class CalibrationResult:
     skipped: list = field(default_factory=list)
     calibration: dict = field(repr=False, default_factory=dict)
 
+    #: The :class:`Calibration` itself (for the HTML report and ``emit --calibration``); not in the JSON,
+    #: whose ``calibration`` key holds its :meth:`Calibration.to_json`.
+    fit: object = field(repr=False, compare=False, default=None)
+
     def to_json(self) -> dict:
-        return _clean(asdict(self))
+        return _clean({f.name: getattr(self, f.name) for f in fields(self) if f.name != "fit"})
 
 
 def calibrate(
@@ -1586,6 +1590,7 @@ def calibrate(
     loss: str = "linear",
     progress=None,
     error_scale: float = 1.0,
+    reject_outliers: bool = False,
 ) -> CalibrationResult:
     """Simulated calibration study: :func:`simulate_measurements` then
     :func:`calibrate_measurements` (the same code path as real data), with the
@@ -1607,6 +1612,8 @@ def calibrate(
     progress : callable, optional
     error_scale : float
         Multiplies the simulated machine's deviations (:func:`draw_true_errors`; default 1).
+    reject_outliers : bool
+        As in :func:`calibrate_measurements`.
 
     Raises
     ------
@@ -1632,7 +1639,8 @@ def calibrate(
                                         progress=progress, error_scale=error_scale)
     try:
         cal = calibrate_measurements(mechanism, data, sp_, so_, n_validation=n_validation, loss=loss,
-                                     model=model, seed=seed, instance=inst, progress=progress)
+                                     model=model, seed=seed, instance=inst, progress=progress,
+                                     reject_outliers=reject_outliers)
     except DataError as exc:
         raise SpecError(f"n_poses = {n_poses}: {str(exc).split(': ', 1)[-1]}") from None
     cal.simulation = {"seed": seed, "n_poses": n_poses, "n_validation": n_validation, "noise_position": sp_,
@@ -1666,7 +1674,7 @@ def calibrate(
         singular_values=cal.singular_values, observability=truth["observability"], convergence=cal.convergence,
         parameters=params, dropped=cal.dropped,
         validation_errors_before=cal.residuals["held_out_before"], validation_errors_after=cal.residuals["held_out_after"],
-        seconds=time.perf_counter() - t0, skipped=cal.poses["skipped"], calibration=cal.to_json(),
+        seconds=time.perf_counter() - t0, skipped=cal.poses["skipped"], calibration=cal.to_json(), fit=cal,
     )
 
 

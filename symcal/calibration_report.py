@@ -51,7 +51,7 @@ def render_report(cal) -> str:
     kinds = [("position", slice(0, 3), 1e6, "µm")] + ([] if po else [("orientation", slice(3, 6), 1e6, "µrad")])
     figures = []
     for name, sl, f, unit in kinds:
-        fig, ax = plt.subplots(figsize=(10, 3.2))
+        fig, ax = plt.subplots(figsize=(9, 3.2))
         nb, na = _norms(res["fit_before"], sl) * f, _norms(res["fit_after"], sl) * f
         hb, ha = _norms(res["held_out_before"], sl) * f, _norms(res["held_out_after"], sl) * f
         x = np.arange(len(nb))
@@ -64,7 +64,7 @@ def render_report(cal) -> str:
         ax.set_xlabel("pose")
         ax.set_ylabel(f"|{name} residual| ({unit})")
         ax.set_title(f"Per-pose {name} residuals before and after calibration")
-        ax.legend(fontsize=8, ncol=4)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # outside: never over the points
         ax.grid(True, which="both", alpha=0.3)
         figures.append({"title": f"Per-pose {name} residuals", "png": _png(fig)})
         plt.close(fig)

@@ -526,10 +526,14 @@ def _cmd_calibrate(args, say):
             res = cal.calibrate(mech, seed=args.seed, n_poses=args.poses, n_validation=args.validation,
                                 noise_position=args.noise_position, noise_orientation=args.noise_orientation,
                                 position_only=args.position_only, model=args.model, loss=args.loss, progress=say,
-                                error_scale=args.error_scale)
+                                error_scale=args.error_scale, reject_outliers=args.reject_outliers)
         if args.output:
             cal.write_json(args.output, res.calibration)
             print(f"wrote {args.output}", file=sys.stderr)
+        if args.report:
+            from .calibration_report import render_report
+
+            _write(args.report, render_report(res.fit))
         sys.stderr.flush()
         _print(json.dumps(res.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
                else cal.format_result(res))

@@ -62,3 +62,27 @@ def test_report_renders_in_chromium(page, tmp_path):
     assert img.shape[0] == 3000 and img.shape[1] == 1200
     # the page drew something: many distinct grey levels, not a blank or error page
     assert np.std(img[..., :3]) > 0.05 and len(np.unique((img[::10, ::10, 0] * 255).astype(int))) > 20
+
+
+def test_simulated_study_writes_the_report(tmp_path, capsys):
+    """calibrate --simulate --report wrote no report (the option was silently ignored); now it writes
+    the same page as a calibration from data, and --reject-outliers reaches the fit."""
+    from symcal.cli import main
+
+    report, out = tmp_path / "r.html", tmp_path / "c.json"
+    argv = ["calibrate", "3-RPS", "--simulate", "--poses", "20", "--validation", "6", "--quiet",
+            "--report", str(report), "-o", str(out), "--reject-outliers"]
+    assert main(argv) == 0
+    html = report.read_text(encoding="utf-8")
+    assert html.startswith("<!DOCTYPE html>") and "Held-out poses" in html
+    import json
+
+    cal = json.loads(out.read_text(encoding="utf-8"))
+    assert cal["settings"]["reject_outliers"] is True
+    assert cal["metrics"]["refinement"] is None  # not on a variety
+
+
+def test_study_result_json_has_no_fit_object():
+    res = C.calibrate(catalog_mechanism("3-RPS"), n_poses=16, n_validation=5)
+    assert isinstance(res.fit, C.Calibration) and res.fit.to_json() == res.calibration
+    assert "fit" not in res.to_json()
