@@ -336,7 +336,7 @@ def test_simulated_calibration_records_the_simulation():
     assert d["seed"] == 3 and d["settings"]["n_validation"] == 8
     assert d["simulation"] == {"seed": 3, "n_poses": 30, "n_validation": 8, "noise_position": 1e-5,
                                "noise_orientation": 2e-6, "position_only": True, "pose_selection": "greedy",
-                               "instance_seed": 3}
+                               "instance_seed": 3, "error_scale": 1.0}
     # the recorded simulation reproduces it
     again = C.calibrate(mech, **{k: v for k, v in d["simulation"].items() if k != "instance_seed"})
     assert json.dumps(again.calibration) == json.dumps(d)
