@@ -73,12 +73,14 @@ import numpy as np
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
-from .kinematics import parallel_fk
+from .kinematics import is_overconstrained, parallel_fk
 from .mechanisms import Mechanism
 from .measurements import Measurements, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
 from .sampling import sample_configurations
 
+#: Overconstrained (least-squares closure): machine_jacobian refuses W only above this condition number.
+SINGULAR_W_OVERCONSTRAINED = 1e12
 #: Encoder (joint-variable) offsets of a simulated true machine: magnitude uniform up to these.
 OFFSET_LENGTH = 3e-3
 OFFSET_ANGLE = math.radians(1.0)
@@ -269,13 +271,37 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
         Ws.append(wrench_complement(Jp, li.limb.name, FLOAT))
     W = np.hstack(Ws)
     cw = np.linalg.cond(W)
-    if not np.isfinite(cw) or cw > W_COND_MAX:
+    # overconstrained: the Moore-Penrose solution exists up to a numerically singular W (a fit's trial
+    # machine can come near a singularity; the Jacobian is then only a search direction)
+    if not np.isfinite(cw) or cw > (SINGULAR_W_OVERCONSTRAINED if W.shape[1] > 6 else W_COND_MAX):
         raise SingularError(f"{inst.name}: wrenches of actuation and constraint are dependent (cond {cw:.3g})")
     off = np.cumsum([0] + [w.shape[1] for w in Ws])
-    Lam = np.zeros((6, len(params)))
+    Lam = np.zeros((W.shape[1], len(params)))
     for k, (i, p) in enumerate(params):
         Lam[off[i]: off[i + 1], k] = Ws[i].T @ deviated_error_twist(frames[i], p, c, errors[i])
+    if W.shape[1] > 6:  # redundant constraints: the least-squares closure (Wᵀ)⁺ Λ (symcal.overconstrained)
+        return least_squares_closure_model(W, Lam)
     return np.linalg.solve(W.T, Lam)
+
+
+def least_squares_closure_model(W, Lam) -> np.ndarray:
+    """The pose error of the least-squares closure, ``(Wᵀ)⁺ Λ`` (:mod:`symcal.overconstrained`).
+
+    Parameters
+    ----------
+    W : ndarray, shape (6, m), m > 6
+        The stacked orthonormal per-limb wrench bases (Eq. 7), of rank 6.
+    Lam : ndarray, shape (m, k)
+        Their projections ``W_iᵀ E_i`` of the error twists (Eq. 8).
+
+    Returns
+    -------
+    ndarray, shape (6, k)
+        The Moore–Penrose solution of ``Wᵀ ξ = Λ`` (``lstsq``).  Used as the
+        Gauss–Newton Jacobian of the fits at an errored configuration (its frames
+        closed in the least-squares sense), where it is exact to first order.
+    """
+    return np.linalg.lstsq(W.T, Lam, rcond=None)[0]
 
 
 def deviated_error_twist(F, p: Parameter, c, errors) -> np.ndarray:
@@ -720,6 +746,10 @@ def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -
     for k, a in enumerate(measured):
         try:
             st = None if starts is None else starts[k]
+            if st is None and is_overconstrained(inst):
+                # the least-squares closure of an errored overconstrained machine can be ill-conditioned
+                # near home (e.g. the Exechon example): close nominally, then continue in the errors
+                st = list(parallel_fk(inst, a).q)
             c = parallel_fk(inst, a, start=st, errors=names) if st is None else close_with_errors(inst, a, st, names)
         except SingularError:
             cfgs.append(None)
@@ -1679,7 +1709,7 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "ball_joint_offsets", "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "ball_joint_offsets", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters",
 ]

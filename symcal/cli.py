@@ -419,9 +419,6 @@ def _cmd_emit(args, say):
         return _emit_serial(args, target, out, say)
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
-    from .overconstrained import refuse_overconstrained
-
-    refuse_overconstrained(target, "emit")
     calibration = spec_hash = None
     if args.calibration:
         from .calibration import spec_fingerprint
@@ -478,9 +475,6 @@ def _mechanism(target_text, target=None):
     target = resolve(target_text) if target is None else target
     if isinstance(target, Limb):
         raise SymcalError(f"{escape_text(target_text)} is a limb; this command needs a mechanism (e.g. 3-RPS or a spec file)")
-    from .overconstrained import refuse_overconstrained
-
-    refuse_overconstrained(target, "simulation and calibration")
     return target
 
 

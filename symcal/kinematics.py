@@ -26,6 +26,7 @@ True
 
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import mpmath
@@ -244,6 +245,136 @@ def _newton(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30, state: lis
     raise SingularError(f"closure did not converge in {max_iter} Newton steps (residual {float(nr):.3g})")
 
 
+#: Gradient ``‖Jᵀ r‖`` at which :func:`least_squares_closure` stops at the latest
+#: (scipy's Levenberg–Marquardt, which finishes ill-conditioned closures, stops near 1e-12).
+LS_GRADIENT_TOL = 1e-11
+
+
+def is_overconstrained(instance: Instance) -> bool:
+    """Whether the closure of ``instance`` is the least-squares closure of an
+    overconstrained mechanism (:mod:`symcal.overconstrained`): more closure
+    residual rows than unknowns."""
+    mech = instance.mechanism
+    return bool(mech is not None and getattr(mech, "overconstrained", False))
+
+
+def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30, state: list | None = None):
+    """Gauss–Newton on the least-squares closure of an overconstrained mechanism.
+
+    Minimizes ``½ Σ_i ‖r_i‖²``, ``r_i = (p_i − p; vee(skew(R_i Rᵀ)))`` limb ``i``'s end
+    frame against the platform pose ``(R, p)`` (the residuals of :func:`parallel_fk`,
+    metres and radians, equal weights), over the platform pose and the passive
+    joints, the measured joints fixed.  With geometric errors the minimum is not zero
+    (the machine does not assemble rigidly); its linearization at a nominal
+    configuration is the model ``ξ = (Wᵀ)⁺ Λ η`` of :mod:`symcal.overconstrained`
+    (``tests/test_beyond.py``).  Steps: :func:`overdetermined_solve` (the Gauss–Newton
+    step; ``J`` the exact Jacobian of these residuals), halved until the residual
+    norm decreases; when no fraction down to 1/64 decreases it — the residual's
+    curvature dominates ``JᵀJ`` (an ill-conditioned closure), or the decrease is
+    below the rounding of the norm — scipy's Levenberg–Marquardt
+    (:func:`_levenberg_marquardt`) finishes, once, if it moves no joint and no
+    platform coordinate by more than :data:`MAX_STEP` (a farther minimum, of
+    another assembly branch or a spurious one, is refused).
+    **Convergence test:** the residual norm ``≤ tol`` (a closed, e.g. nominal,
+    machine) or the gradient ``‖Jᵀ r‖ ≤ max(tol,`` :data:`LS_GRADIENT_TOL` ``)`` (the
+    first-order condition of the minimum; the pose is then within about
+    ``‖Jᵀ r‖ / λ_min`` of it, ``λ_min`` the smallest eigenvalue of the objective's
+    Hessian).  Where Gauss–Newton converges (the sampled configurations of the
+    examples) it reaches ``‖Jᵀ r‖ ~ 1e-15``; Levenberg–Marquardt stops near 1e-12
+    (the Exechon example's home under its simulated errors: ``λ_min`` 3.5e-5, so
+    about 3e-8 from the minimum).  Float backend only.
+
+    Returns
+    -------
+    (qs, P, residual norm); ``state``, a list, receives ``[J, frames]`` at the solution.
+
+    Raises
+    ------
+    SingularError
+        If the closure Jacobian is singular, neither step decreases the residual,
+        or ``max_iter`` steps do not meet the test.
+    """
+    if bk.kind != "float":
+        raise SpecError(f"{inst.name}: the high-precision closure is not supported for overconstrained mechanisms")
+    r, J, F = _system(inst, qs, P, errs, bk)
+    nr = _norm(r, bk)
+    marquardt = False
+    gtol = max(tol, LS_GRADIENT_TOL)
+    for _ in range(max_iter + 1):
+        grad = float(np.linalg.norm(J.T @ r))
+        if nr <= tol or grad <= gtol:
+            break
+        if marquardt:
+            raise SingularError(f"least-squares closure stalled at residual {nr:.3g} (gradient {grad:.3g})")
+        dx = overdetermined_solve(J, r)
+        t = 1.0
+        while t >= 1.0 / 64:
+            q2, P2 = _apply(inst, qs, P, dx, t, bk)
+            r2, _, F2 = _system(inst, q2, P2, errs, bk, jacobian=False)
+            n2 = _norm(r2, bk)
+            if n2 < nr:
+                break
+            # near the minimum the decrease (about ‖J Δx‖² / 2‖r‖) is below the rounding of ‖r‖:
+            # a full step that leaves the norm unchanged to tol is taken if it decreases the gradient
+            if t == 1.0 and n2 <= nr + tol and float(np.linalg.norm(
+                    _system(inst, q2, P2, errs, bk, frames=F2)[1].T @ r2)) < grad:
+                break
+            t /= 2
+        else:
+            # no fraction of the Gauss-Newton step decreases the residual: the curvature of r dominates
+            # JᵀJ (an ill-conditioned closure), or the decrease is below rounding: Levenberg-Marquardt
+            q2, P2 = _levenberg_marquardt(inst, qs, P, errs)
+            r2, _, F2 = _system(inst, q2, P2, errs, bk, jacobian=False)
+            move = max(float(np.max(np.abs(P2[:3, 3] - P[:3, 3]))),
+                       max((float(np.max(np.abs(a - b), initial=0.0)) for a, b in zip(q2, qs)), default=0.0))
+            if not _norm(r2, bk) <= nr or move > MAX_STEP:  # a far minimum is another branch: refused
+                raise SingularError(f"least-squares closure stalled at residual {nr:.3g} (gradient {grad:.3g})")
+            marquardt = True
+        qs, P = q2, P2
+        r, J, F = _system(inst, qs, P, errs, bk, frames=F2)
+        nr = _norm(r, bk)
+    else:
+        raise SingularError(f"least-squares closure did not converge in {max_iter} steps (gradient {grad:.3g})")
+    if state is not None:
+        state[:] = [J, F]
+    return qs, P, nr
+
+
+def _left_jacobian(phi):
+    """Left Jacobian of SO(3): ``d exp([φ]) = [J_l(φ) dφ] exp([φ])``."""
+    t = float(np.linalg.norm(phi))
+    K = _skew(np.asarray(phi, dtype=float))
+    if t < 1e-8:
+        return np.eye(3) + K / 2
+    return np.eye(3) + (1 - math.cos(t)) / t ** 2 * K + (t - math.sin(t)) / t ** 3 * (K @ K)
+
+
+def _levenberg_marquardt(inst: Instance, qs, P, errs):
+    """The least-squares closure from ``(qs, P)`` by scipy's ``least_squares``
+    (Levenberg–Marquardt) in the increments ``x = (δp, φ, δq)`` of
+    :func:`_apply` (the platform rotation ``exp([φ]) R``; Jacobian of
+    :func:`_system` times ``blockdiag(I, J_l(φ), I)``).  Returns ``(qs, P)``."""
+    from scipy.optimize import least_squares
+
+    def moved(x):
+        return _apply(inst, qs, P, x, 1.0, FLOAT)
+
+    def fun(x):
+        q2, P2 = moved(x)
+        return _system(inst, q2, P2, errs, FLOAT, jacobian=False)[0]
+
+    def jac(x):
+        q2, P2 = moved(x)
+        J = _system(inst, q2, P2, errs, FLOAT)[1]
+        J[:, 3:6] = J[:, 3:6] @ _left_jacobian(x[3:6])
+        return J
+
+    n = 6 + sum(len(li.passive) for li in inst.limbs)
+    sol = least_squares(fun, np.zeros(n), jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                        max_nfev=200 * n)
+    return moved(sol.x)
+
+
 def _set_measured(inst: Instance, qs, values):
     out, k = [q.copy() for q in qs], 0
     for q, li in zip(out, inst.limbs):
@@ -268,6 +399,12 @@ def parallel_fk(
     stacked residuals ``(p_i − p; vee(skew(R_i Rᵀ)))``, continuing from ``start``
     in steps of at most ``max_step`` in the measured joints (tangent predictor,
     Newton corrector; a failed step is halved, down to 1/32 of the first).
+    For an overconstrained mechanism (:func:`is_overconstrained`) with errors the stacked
+    residuals are more than the unknowns and the corrector is the Gauss–Newton
+    of the *least-squares closure* (:func:`least_squares_closure`): with errors
+    the pose is the one minimizing the limbs' summed squared residuals, and
+    ``tol`` bounds the reducible part of the residual; the nominal machine
+    closes exactly.
 
     Parameters
     ----------
@@ -307,7 +444,10 @@ def parallel_fk(
     P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
     a0 = inst.measured_values(qs)
     state = []
-    qs, P, _ = _newton(inst, qs, P, errs, FLOAT, tol, state=state)
+    # the nominal machine closes exactly (Newton, as for every mechanism); with errors an
+    # overconstrained one closes in the least-squares sense
+    corrector = least_squares_closure if is_overconstrained(inst) and any(errs) else _newton
+    qs, P, _ = corrector(inst, qs, P, errs, FLOAT, tol, state=state)
     # adaptive continuation: tangent predictor, Newton corrector, halve the step on failure
     done, h, min_h = 0.0, None, None
     span = float(np.max(np.abs(target - a0), initial=0.0))
@@ -322,7 +462,7 @@ def parallel_fk(
             dx = _tangent(inst, qs, P, errs, da, state)
             guess_q, guess_P = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
             new_state = []
-            new_q, new_P, _ = _newton(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12, state=new_state)
+            new_q, new_P, _ = corrector(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12, state=new_state)
         except SingularError as exc:
             h = step / 2
             if h < min_h:
@@ -698,6 +838,7 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
 
 __all__ = [
     "CLOSED_FORM_PATTERNS", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "check_poses", "closure_condition",
-    "closure_jacobian", "closure_residual", "forward_kinematics", "ik_pattern", "inverse_kinematics", "limb_fk",
-    "parallel_fk", "refine_configuration",
+    "closure_jacobian", "closure_residual", "forward_kinematics", "ik_pattern", "inverse_kinematics",
+    "is_overconstrained", "least_squares_closure", "limb_fk", "overdetermined_solve", "parallel_fk",
+    "refine_configuration",
 ]

@@ -366,6 +366,11 @@ class ModuleRecord:
     #: Limbs whose kernels are the same code (copies of a limb type): per group the
     #: 0-based limb indices, the first one's kernel is emitted and evaluated for all.
     groups: tuple = ()
+    #: Overconstrained (symcal.overconstrained): more than 6 unit wrenches; the module's
+    #: identification matrix is (Wᵀ)⁺ Λ and its forward kinematics the least-squares closure.
+    overconstrained: bool = False
+    #: Number of unit wrenches of actuation and constraint, Σ (6 − #passive).
+    wrench_count: int = 6
 
 
 @dataclass(frozen=True)
@@ -711,8 +716,11 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
                 parameter_columns=(c0, len(parameters)),
             )
         )
-    if sum(6 - k.n_passive for k in kernels) != 6:
-        raise SpecError(f"{mechanism.name!r}: the limbs do not give 6 wrenches of actuation and constraint")
+    wrench_count = sum(6 - k.n_passive for k in kernels)
+    over = bool(mechanism.overconstrained)
+    if (wrench_count <= 6) if over else (wrench_count != 6):
+        raise SpecError(f"{mechanism.name!r}: the limbs give {wrench_count} wrenches of actuation and constraint, "
+                        f"{'not more than 6 (overconstrained)' if over else 'not 6'}")
     functions = sorted(name for names in printer.module_imports.values() for name in names)
     home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
     if home_reading.shape != (len(actuated_columns),):
@@ -725,6 +733,8 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
             groups.append([])
         groups[signatures[key]].append(i)
     return ModuleRecord(
+        overconstrained=over,
+        wrench_count=wrench_count,
         groups=tuple(tuple(g) for g in groups),
         version=version,
         version_literal=python_literal(version),
