@@ -1064,6 +1064,7 @@ def calibrate_measurements(
         raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
     if model not in MODELS:
         raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
+    _check_eq18_defined(mechanism, model)
     sp_ = _check_number("noise_position", noise_position)
     so_ = _check_number("noise_orientation", noise_orientation)
     F = _check_number("validation_fraction", validation_fraction)
@@ -1340,6 +1341,14 @@ def calibrate_measurements(
     )
 
 
+def _check_eq18_defined(mechanism, model: str) -> None:
+    """Refuse ``model="eq18"`` for an overconstrained mechanism: Eq. (18) assumes the G–K
+    count and is not defined with redundant constraints (:mod:`symcal.overconstrained`)."""
+    if model == "eq18" and getattr(mechanism, "overconstrained", False):
+        raise SpecError(f"{mechanism.name}: --model eq18: Eq. (18) is not defined for an overconstrained mechanism "
+                        f"(it assumes the G-K count); use --model minimal")
+
+
 def _eq18_columns(mechanism) -> list:
     from .identifiability import analyze_mechanism
 
@@ -1561,6 +1570,7 @@ def calibrate(
         raise SpecError(f"calibrate needs a mechanism, got {type(mechanism).__name__}")
     if model not in MODELS:
         raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
+    _check_eq18_defined(mechanism, model)
     if pose_selection not in SELECTIONS:
         raise SpecError(f"unknown pose_selection {pose_selection!r}; use 'greedy' or 'random'")
     seed = _check_int("seed", seed, 0)

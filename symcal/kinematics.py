@@ -245,9 +245,9 @@ def _newton(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 30, state: lis
     raise SingularError(f"closure did not converge in {max_iter} Newton steps (residual {float(nr):.3g})")
 
 
-#: Gradient ``‖Jᵀ r‖`` at which :func:`least_squares_closure` stops at the latest
-#: (scipy's Levenberg–Marquardt, which finishes ill-conditioned closures, stops near 1e-12).
-LS_GRADIENT_TOL = 1e-11
+#: Gradient ``‖Jᵀ r‖`` at which :func:`least_squares_closure` stops at the latest (near an
+#: ill-conditioned closure the rounding of the objective stops the descent near 1e-12–1e-11).
+LS_GRADIENT_TOL = 1e-10
 
 
 def is_overconstrained(instance: Instance) -> bool:
@@ -280,9 +280,11 @@ def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 
     first-order condition of the minimum; the pose is then within about
     ``‖Jᵀ r‖ / λ_min`` of it, ``λ_min`` the smallest eigenvalue of the objective's
     Hessian).  Where Gauss–Newton converges (the sampled configurations of the
-    examples) it reaches ``‖Jᵀ r‖ ~ 1e-15``; Levenberg–Marquardt stops near 1e-12
-    (the Exechon example's home under its simulated errors: ``λ_min`` 3.5e-5, so
-    about 3e-8 from the minimum).  Float backend only.
+    examples) it reaches ``‖Jᵀ r‖ ~ 1e-15``.  Near an ill-conditioned closure (the
+    Exechon example's home under errors of 1e-3: ``σ_min(J)`` 3e-3, ``λ_min`` 3.5e-5,
+    residual 3.6e-3) the objective's rounding hides the last decrease and the
+    gradient stops near 1e-12–1e-11 (at most 1e-10 accepted: within 3e-6 of the
+    minimum there).  Float backend only.
 
     Returns
     -------

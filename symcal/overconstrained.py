@@ -32,13 +32,24 @@ sense, independently of MDH.  The metric is the Euclidean one on
 radians; a different weighting of the closure would give a different ξ.
 Compliance models (errors taken up by elastic deformation weighted by
 stiffness) are not implemented.
+
+**The same model everywhere.** The nonlinear forward kinematics of an errored
+overconstrained machine is the least-squares closure itself
+(:func:`symcal.kinematics.least_squares_closure`, called by
+:func:`~symcal.kinematics.parallel_fk`): the platform pose and passive joints
+minimizing ``Σ_i ‖(p_i − p; vee(skew(R_i Rᵀ)))‖²`` with the actuated joints fixed;
+its derivative at a nominal configuration is ``(Wᵀ)⁺ Λ`` (``tests/test_beyond.py``).
+The calibration's Jacobian (:func:`symcal.calibration.machine_jacobian`) and the
+generated module (``identification_matrix``, ``forward_kinematics``) use the same
+``(Wᵀ)⁺ Λ`` and the same closure, so that ``simulate``, ``calibrate`` and ``emit``
+describe one model.  The nominal machine closes exactly.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .errors import GeometryError, NotSupportedError
+from .errors import GeometryError
 from .geometry import FLOAT, limb_frames
 from .identification import joint_twist
 
@@ -108,21 +119,4 @@ def redundant_constraints(instance, samples) -> dict:
             "model": "least-squares closure (Moore-Penrose solution of the stacked Eq. 8)"}
 
 
-def refuse_overconstrained(mechanism, what: str) -> None:
-    """Refuse ``what`` (``"emit"``, ``"simulate"``, ``"calibrate"``) for an
-    overconstrained mechanism: with geometric errors it does not assemble rigidly,
-    and the forward kinematics, the generated module and the calibration have no
-    least-squares closure yet (only ``analyze`` and ``table`` model it).
-
-    Raises
-    ------
-    NotSupportedError
-    """
-    if getattr(mechanism, "overconstrained", False):
-        raise NotSupportedError(
-            f"{mechanism.name}: {what}: not supported for an overconstrained mechanism yet (with geometric errors it "
-            f"does not assemble rigidly; only analyze and table model its least-squares closure)"
-        )
-
-
-__all__ = ["constraint_wrenches", "redundant_constraints", "refuse_overconstrained", "RANK_RTOL"]
+__all__ = ["constraint_wrenches", "redundant_constraints", "RANK_RTOL"]

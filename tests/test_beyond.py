@@ -26,7 +26,7 @@ from symcal.identification import stacked_matrix
 from symcal.limbs import CATALOG, Limb
 from symcal.mechanisms import Mechanism, catalog_mechanism
 from symcal.motion import check_motion, limb_variety
-from symcal.overconstrained import redundant_constraints, refuse_overconstrained
+from symcal.overconstrained import redundant_constraints
 from symcal.rank import true_rank
 from symcal.sampling import sample_configurations
 from symcal.specs import load_spec, parse_spec
@@ -260,17 +260,16 @@ def test_dai_huang_lipkin_counts():
         assert (c["redundant"], c["mobility"]) == (nu, 3)
 
 
-def test_overconstrained_is_refused_by_emit_and_calibrate(capsys):
-    with pytest.raises(NotSupportedError, match="overconstrained"):
-        refuse_overconstrained(catalog_mechanism("3-RRR"), "emit")
-    for cmd in (["emit", "3-RRR", "-o", "/tmp/never-written.py"], ["calibrate", "3-RRR", "--simulate"],
-                ["table", str(EXAMPLES / "exechon.toml"), "-o", "/dev/null"]):
-        code = main(cmd + ["--quiet"])
-        err = capsys.readouterr().err
-        if cmd[0] == "table":
-            assert code == 0
-        else:
-            assert code == 2 and err.count("\n") == 1 and "not supported for an overconstrained mechanism" in err
+def test_overconstrained_eq18_calibration_is_refused(capsys):
+    """Eq. (18) is not defined with redundant constraints: --model eq18 is one line, exit 2;
+    emit, simulate and calibrate --simulate run (the least-squares closure)."""
+    code = main(["calibrate", "3-RRR", "--simulate", "--model", "eq18", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Eq. (18) is not defined for an overconstrained mechanism" in err
+    with pytest.raises(SpecError, match="not defined for an overconstrained"):
+        from symcal.calibration import calibrate
+
+        calibrate(catalog_mechanism("3-RRR"), model="eq18")
 
 
 @pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
@@ -436,3 +435,180 @@ def test_table_shows_held_conditions_and_the_variety():
     assert r"held by the closure:} $\boldsymbol{w}_{1} = \boldsymbol{w}_{5}$" in tex
     assert r"$q_{4} = 0^{\circ} - q_{2}$, $q_{5} = \kappa_{5} - q_{1}$" in tex
     assert "held by the closure" not in render_table(analyze_mechanism(catalog_mechanism("3-UPU")))
+
+
+# --------------------------------------------------------------------------------------
+# overconstrained: the least-squares closure in the forward kinematics, the module and
+# the calibration (one model)
+# --------------------------------------------------------------------------------------
+
+def _closure_twist(P, P0):
+    from scipy.spatial.transform import Rotation
+
+    return np.r_[P[:3, 3] - P0[:3, 3], Rotation.from_matrix(P[:3, :3] @ P0[:3, :3].T).as_rotvec()]
+
+
+@pytest.mark.parametrize("example", ["planar_3rrr.toml", "exechon.toml"])
+def test_parallel_fk_is_the_least_squares_closure(example):
+    """parallel_fk of an errored overconstrained machine: (1) the same pose as the independent
+    scipy least-squares closure of _ls_closure_pose (to the O(θ³) difference between its rotation
+    vector and vee(skew) residual); (2) a stationary point, J^T r = 0; (3) its central differences
+    in the errors equal (W^T)^+ Λ; (4) the nominal machine closes exactly."""
+    from symcal.geometry import errors_per_limb
+    from symcal.identification import identification_matrix
+    from symcal.kinematics import LS_GRADIENT_TOL, _system, closure_residual, parallel_fk
+    from symcal.parameters import all_parameters
+
+    mech = load_spec(EXAMPLES / example)
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 2, seed=1)
+    rng = np.random.default_rng(11)
+    params = [list(all_parameters(li.n)) for li in inst.limbs]
+    for k in range(2):
+        q = [s[k] for s in S]
+        a = inst.measured_values(q)
+        nominal = parallel_fk(inst, a, start=q)
+        assert closure_residual(inst, nominal.q) < 1e-12
+        eta = [rng.normal(size=len(p)) for p in params]
+
+        def errs(scale):
+            return [{p.name: scale * v for p, v in zip(ps, e)} for ps, e in zip(params, eta)]
+
+        big = errs(1e-4)
+        c = parallel_fk(inst, a, start=q, errors=big)
+        r, J, _ = _system(inst, list(c.q), c.platform, errors_per_limb(inst, big), FLOAT)
+        assert np.linalg.norm(r) > 1e-6  # it does not assemble rigidly ...
+        assert np.linalg.norm(J.T @ r) <= LS_GRADIENT_TOL  # ... and the pose is the least-squares closure
+        ref = _ls_closure_pose(inst, q, big)
+        np.testing.assert_allclose(_closure_twist(c.platform, nominal.platform), ref, atol=1e-9)
+        eps = 1e-6
+        fd = (_closure_twist(parallel_fk(inst, a, start=q, errors=errs(eps)).platform, nominal.platform)
+              - _closure_twist(parallel_fk(inst, a, start=q, errors=errs(-eps)).platform, nominal.platform)) / (2 * eps)
+        lin = identification_matrix(inst, q, params) @ np.concatenate(eta)
+        np.testing.assert_allclose(fd, lin, rtol=1e-5, atol=1e-6 * np.abs(lin).max())
+
+
+def _load_module(path, name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("example", ["planar_3rrr.toml", "exechon.toml"])
+def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
+    """`symcal emit` of an overconstrained mechanism: the module's identification matrix is
+    symcal's (W^T)^+ Λ on the truly minimal columns; its forward kinematics is the same
+    least-squares closure as symcal's (nominal: the sampled configurations; with errors: the
+    same poses)."""
+    from symcal.identification import identification_matrix
+    from symcal.kinematics import forward_kinematics, limb_fk
+    from symcal.parameters import Parameter
+
+    out = tmp_path / "over_mod.py"
+    assert main(["emit", str(EXAMPLES / example), "-o", str(out), "--quiet"]) == 0
+    mod = _load_module(out, f"over_{example.split('.')[0]}")
+    mech = load_spec(EXAMPLES / example)
+    inst = build_instance(mech, seed=0)
+    tr = true_rank(mech)
+    assert len(mod.PARAMETERS) == tr.rank  # the truly minimal set over all columns
+    S = sample_configurations(inst, 4, seed=1)
+    params = [[] for _ in inst.limbs]
+    for label in mod.PARAMETERS:
+        key, name = label.split(".")
+        params[int(key[1:]) - 1].append(Parameter.parse(name))
+    G = mod.identification_matrix(np.hstack(S))
+    for k in range(4):
+        ref = identification_matrix(inst, [s[k] for s in S], params)
+        np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    readings = np.array([inst.readings([s[k] for s in S]) for k in range(4)])
+    poses, _, ok = mod.forward_kinematics(readings, return_ok=True)
+    assert ok.all()
+    for k in range(4):
+        np.testing.assert_allclose(poses[k], limb_fk(inst, 0, S[0][k]), atol=1e-9)
+    eta = np.random.default_rng(2).normal(size=len(mod.PARAMETERS)) * 1e-3
+    errors = [{} for _ in inst.limbs]
+    for label, v in zip(mod.PARAMETERS, eta):
+        key, name = label.split(".")
+        errors[int(key[1:]) - 1][name] = v
+    got, _, ok = mod.forward_kinematics(readings, eta, return_ok=True)
+    lib, _, ok_lib = forward_kinematics(inst, readings, errors=errors)
+    # both continue from home under the errors; near the Exechon example's ill-conditioned home
+    # (closure condition 437, against 35-140 at the samples) some continuations fail in both: ok False
+    # and NaN rows, never a wrong pose (README, "What the other commands do")
+    both = ok & ok_lib
+    assert both.sum() >= (4 if example == "planar_3rrr.toml" else 2)
+    assert np.all(np.isnan(got[~ok])) and np.all(np.isnan(lib[~ok_lib]))
+    assert np.max(np.abs(got[both] - lib[both])) < 1e-9
+    assert np.max(np.abs(got[both] - poses[both])) > 1e-5  # the errors moved the platform
+
+
+#: Simulated errors scaled by this (symcal.calibration's OFFSET_* and STRUCT_*): the minimal set of the
+#: least-squares closure is a first-order notion; at the default errors its nonlinear remainder exceeds
+#: the noise (README: 3600 -> 121 um for the 3-RRR), at a tenth of them it is below.
+OVER_ERROR_SCALE = 0.1
+
+
+@pytest.fixture(scope="module")
+def over_calibrated(tmp_path_factory):
+    from symcal import calibration as C
+
+    out = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(C, "OFFSET_LENGTH", C.OFFSET_LENGTH * OVER_ERROR_SCALE)
+        mp.setattr(C, "OFFSET_ANGLE", C.OFFSET_ANGLE * OVER_ERROR_SCALE)
+        mp.setattr(C, "STRUCT_LENGTH", tuple(x * OVER_ERROR_SCALE for x in C.STRUCT_LENGTH))
+        mp.setattr(C, "STRUCT_ANGLE", C.STRUCT_ANGLE * OVER_ERROR_SCALE)
+        for example in ("planar_3rrr.toml", "exechon.toml"):
+            mech = load_spec(EXAMPLES / example)
+            res = C.calibrate(mech, seed=0, n_poses=40, n_validation=20)
+            res.calibration["spec"]["hash"] = C.spec_fingerprint(str(EXAMPLES / example))  # as the CLI records it
+            d = tmp_path_factory.mktemp("overcal")
+            (d / "calibration.json").write_text(json.dumps(res.calibration), encoding="utf-8")
+            out[example] = (mech, res, d)
+    return out
+
+
+@pytest.mark.parametrize("example", ["planar_3rrr.toml", "exechon.toml"])
+def test_overconstrained_simulated_calibration_reaches_the_noise(over_calibrated, example):
+    """Simulate (the true machine's poses by the least-squares closure) -> calibrate (the same
+    model): the held-out rms reaches the noise, the reduced chi-square is about 1, and the
+    identified set is the truly minimal one of the combined model (machine rank + frame + probe)."""
+    mech, r, _ = over_calibrated[example]
+    print(f"{example}: position rms {r.position_rms_before:.3g} -> {r.position_rms_after:.3g} m, orientation "
+          f"{r.orientation_rms_before:.3g} -> {r.orientation_rms_after:.3g} rad, "
+          f"chi2 {r.calibration['metrics']['chi2_reduced']:.3f}")
+    assert not r.skipped
+    assert r.position_rms_after <= 3 * r.position_noise
+    assert r.orientation_rms_after <= 5 * r.orientation_noise
+    assert r.position_rms_before >= 10 * r.position_rms_after
+    assert r.calibration["metrics"]["chi2_reduced"] < 2.0
+    assert r.position_rms_after_true <= 2 * r.position_noise
+
+
+@pytest.mark.parametrize("example", ["planar_3rrr.toml", "exechon.toml"])
+def test_overconstrained_emit_calibration(over_calibrated, example, capsys):
+    """emit --calibration of an overconstrained machine: the module's calibrated forward
+    kinematics equals the library's (the same least-squares closure under the calibration) on
+    the held-out readings, and compensate() inverts it."""
+    from symcal import calibration as C
+
+    mech, r, d = over_calibrated[example]
+    out = d / "machine.py"
+    assert main(["emit", str(EXAMPLES / example), "--calibration", str(d / "calibration.json"), "-o", str(out),
+                 "--quiet"]) == 0
+    m = _load_module(out, f"overcal_{example.split('.')[0]}")
+    inst = build_instance(mech, seed=0)
+    S = sample_configurations(inst, 6, seed=4)
+    qs = [[s[k] for s in S] for k in range(6)]
+    readings = np.array([inst.readings(q) for q in qs])
+    poses, _, ok = m.calibrated_forward_kinematics(readings, return_ok=True)
+    lib, cfgs = C.measured_poses(inst, inst.measured_from_readings(readings),
+                                 C.load_calibration(r.calibration, inst), starts=qs)
+    both = ok & np.array([c is not None for c in cfgs])
+    assert both.sum() >= 4
+    assert np.max(np.abs(poses[both] - lib[both])) < 1e-9
+    back, ok_back = m.compensate(poses[both], return_ok=True)
+    assert ok_back.all() and np.max(np.abs(back - readings[both])) < 1e-8
