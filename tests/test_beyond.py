@@ -547,7 +547,7 @@ def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
 
 #: Simulated errors scaled by this (symcal.calibration's OFFSET_* and STRUCT_*): the minimal set of the
 #: least-squares closure is a first-order notion; at the default errors its nonlinear remainder exceeds
-#: the noise (README: 3600 -> 121 um for the 3-RRR), at a tenth of them it is below.
+#: the noise (README: 3600 -> 97.5 um for the 3-RRR), at a tenth of them it is below.
 OVER_ERROR_SCALE = 0.1
 
 
@@ -612,3 +612,52 @@ def test_overconstrained_emit_calibration(over_calibrated, example, capsys):
     assert np.max(np.abs(poses[both] - lib[both])) < 1e-9
     back, ok_back = m.compensate(poses[both], return_ok=True)
     assert ok_back.all() and np.max(np.abs(back - readings[both])) < 1e-8
+
+
+def test_planar_closure_in_plane_is_exact_out_of_plane_is_the_limb_mean():
+    """What a planar machine's calibration measures (README): under the least-squares closure
+    the 3-RRR's in-plane pose error (δp in the plane, δω along n) is that of the square planar
+    Eq. (8) (every limb's passive twists and its actuation wrench are in-plane, the complement is
+    block diagonal, so no weighting enters), while its out-of-plane pose error (δp · n, δω ⊥ n),
+    which every limb constrains fully, is the MEAN of the three limbs' out-of-plane error twists:
+    the equal weighting of the closure decides it (the assembly-error part)."""
+    from symcal.identification import error_twist, identification_matrix, joint_twist
+    from symcal.parameters import all_parameters
+
+    mech = catalog_mechanism("3-RRR")
+    inst = build_instance(mech, seed=0)
+    tr = true_rank(mech)
+    n = np.array(tr.motion_check["normal"])
+    e1 = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    inp = np.array([np.r_[e1, 0, 0, 0], np.r_[e2, 0, 0, 0], np.r_[0, 0, 0, n]])  # (3, 6) in-plane rows
+    out = np.array([np.r_[n, 0, 0, 0], np.r_[0, 0, 0, e1], np.r_[0, 0, 0, e2]])
+    S = sample_configurations(inst, 3, seed=2)
+    rng = np.random.default_rng(5)
+    params = [list(all_parameters(li.n)) for li in inst.limbs]
+    for k in range(3):
+        q = [s[k] for s in S]
+        F = [limb_frames(li, qi, {}, FLOAT) for li, qi in zip(inst.limbs, q)]
+        c = F[0][-1][:3, 3]
+        G = identification_matrix(inst, q, params)
+        # the square planar model: in-plane twists, one actuation wrench per limb
+        Wp, lam, col = [], [], 0
+        blocks = []
+        for i, (li, Fi) in enumerate(zip(inst.limbs, F)):
+            Jp = inp @ np.array([joint_twist(Fi, "R", j, c) for j in li.passive]).T  # (3, 2)
+            w = np.linalg.svd(Jp)[0][:, 2]  # the in-plane complement, as a twist-space direction
+            E = np.array([error_twist(Fi, p, c) for p in params[i]]).T
+            Wp.append(w)
+            blocks.append((i, col, col + len(params[i]), E))
+            col += len(params[i])
+        Wp = np.array(Wp)  # (3 limbs, 3)
+        for i, c0, c1, E in blocks:
+            eta = rng.normal(size=c1 - c0)
+            xi = G[:, c0:c1] @ eta
+            # in-plane: w_l · xi_in = w_l · (E_l eta_l) for every limb l (zero for l != i)
+            rhs = np.zeros(3)
+            rhs[i] = Wp[i] @ (inp @ (E @ eta))
+            np.testing.assert_allclose(inp @ xi, np.linalg.solve(Wp, rhs), atol=1e-10 * np.abs(E).max() * 10)
+            # out of plane: the mean of the limbs' out-of-plane end errors (only limb i has errors here)
+            np.testing.assert_allclose(out @ xi, (out @ (E @ eta)) / 3, atol=1e-10 * np.abs(E).max() * 10)
