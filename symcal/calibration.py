@@ -6,7 +6,9 @@ tracker frame ``M``)::
     T_pred(r) = T_MB · T_P(q(r); η) · T_probe
 
 * ``T_P`` — the platform frame ``P`` in the base frame, by the closure of the
-  MDH+β model with the deviations ``η`` (:func:`~symcal.kinematics.parallel_fk`);
+  MDH+β model with the deviations ``η`` (:func:`~symcal.kinematics.parallel_fk`;
+  for an overconstrained mechanism the least-squares closure, the model of
+  :mod:`symcal.overconstrained`);
   ``q(r)`` the measured joint values of the readings
   (:meth:`~symcal.geometry.Instance.measured_from_readings`);
 * ``T_MB`` — the measurement frame: the base frame in tracker coordinates
@@ -260,7 +262,9 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     under ``errors`` (per limb, by nominal name), frames of the deviated geometry.
 
     Columns: platform pose error twist ``(δp; δω)`` about ``P`` in base coordinates per
-    unit deviation of ``params`` (``[(limb index, Parameter), …]``).
+    unit deviation of ``params`` (``[(limb index, Parameter), …]``).  For an
+    overconstrained mechanism (more than 6 unit wrenches) the least-squares closure's
+    ``(Wᵀ)⁺ Λ`` (:func:`least_squares_closure_model`, :mod:`symcal.overconstrained`).
     """
     frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errors)]
     c = frames[0][-1][:3, 3]

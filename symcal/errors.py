@@ -91,5 +91,5 @@ class BudgetError(SymcalError):
 
 
 class NotSupportedError(SymcalError):
-    """A request symcal cannot answer yet (e.g. emitting or calibrating an
+    """A request symcal cannot answer yet (e.g. the high-precision rank of an
     overconstrained mechanism); refused rather than answered approximately."""

@@ -405,8 +405,8 @@ def parallel_fk(
     residuals are more than the unknowns and the corrector is the Gauss–Newton
     of the *least-squares closure* (:func:`least_squares_closure`): with errors
     the pose is the one minimizing the limbs' summed squared residuals, and
-    ``tol`` bounds the reducible part of the residual; the nominal machine
-    closes exactly.
+    the corrector stops at the gradient ``‖Jᵀ r‖ ≤ max(tol,`` :data:`LS_GRADIENT_TOL` ``)``;
+    the nominal machine closes exactly (Newton, residual ``≤ tol``).
 
     Parameters
     ----------
