@@ -6,7 +6,9 @@ tracker frame ``M``)::
     T_pred(r) = T_MB · T_P(q(r); η) · T_probe
 
 * ``T_P`` — the platform frame ``P`` in the base frame, by the closure of the
-  MDH+β model with the deviations ``η`` (:func:`~symcal.kinematics.parallel_fk`);
+  MDH+β model with the deviations ``η`` (:func:`~symcal.kinematics.parallel_fk`;
+  for an overconstrained mechanism the least-squares closure, the model of
+  :mod:`symcal.overconstrained`);
   ``q(r)`` the measured joint values of the readings
   (:meth:`~symcal.geometry.Instance.measured_from_readings`);
 * ``T_MB`` — the measurement frame: the base frame in tracker coordinates
@@ -73,12 +75,14 @@ import numpy as np
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
-from .kinematics import parallel_fk
+from .kinematics import is_overconstrained, parallel_fk
 from .mechanisms import Mechanism
 from .measurements import Measurements, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
 from .sampling import sample_configurations
 
+#: Overconstrained (least-squares closure): machine_jacobian refuses W only above this condition number.
+SINGULAR_W_OVERCONSTRAINED = 1e12
 #: Encoder (joint-variable) offsets of a simulated true machine: magnitude uniform up to these.
 OFFSET_LENGTH = 3e-3
 OFFSET_ANGLE = math.radians(1.0)
@@ -273,7 +277,9 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     under ``errors`` (per limb, by nominal name), frames of the deviated geometry.
 
     Columns: platform pose error twist ``(δp; δω)`` about ``P`` in base coordinates per
-    unit deviation of ``params`` (``[(limb index, Parameter), …]``).
+    unit deviation of ``params`` (``[(limb index, Parameter), …]``).  For an
+    overconstrained mechanism (more than 6 unit wrenches) the least-squares closure's
+    ``(Wᵀ)⁺ Λ`` (:func:`least_squares_closure_model`, :mod:`symcal.overconstrained`).
     """
     frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errors)]
     c = frames[0][-1][:3, 3]
@@ -284,13 +290,37 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
         Ws.append(wrench_complement(Jp, li.limb.name, FLOAT))
     W = np.hstack(Ws)
     cw = np.linalg.cond(W)
-    if not np.isfinite(cw) or cw > W_COND_MAX:
+    # overconstrained: the Moore-Penrose solution exists up to a numerically singular W (a fit's trial
+    # machine can come near a singularity; the Jacobian is then only a search direction)
+    if not np.isfinite(cw) or cw > (SINGULAR_W_OVERCONSTRAINED if W.shape[1] > 6 else W_COND_MAX):
         raise SingularError(f"{inst.name}: wrenches of actuation and constraint are dependent (cond {cw:.3g})")
     off = np.cumsum([0] + [w.shape[1] for w in Ws])
-    Lam = np.zeros((6, len(params)))
+    Lam = np.zeros((W.shape[1], len(params)))
     for k, (i, p) in enumerate(params):
         Lam[off[i]: off[i + 1], k] = Ws[i].T @ deviated_error_twist(frames[i], p, c, errors[i])
+    if W.shape[1] > 6:  # redundant constraints: the least-squares closure (Wᵀ)⁺ Λ (symcal.overconstrained)
+        return least_squares_closure_model(W, Lam)
     return np.linalg.solve(W.T, Lam)
+
+
+def least_squares_closure_model(W, Lam) -> np.ndarray:
+    """The pose error of the least-squares closure, ``(Wᵀ)⁺ Λ`` (:mod:`symcal.overconstrained`).
+
+    Parameters
+    ----------
+    W : ndarray, shape (6, m), m > 6
+        The stacked orthonormal per-limb wrench bases (Eq. 7), of rank 6.
+    Lam : ndarray, shape (m, k)
+        Their projections ``W_iᵀ E_i`` of the error twists (Eq. 8).
+
+    Returns
+    -------
+    ndarray, shape (6, k)
+        The Moore–Penrose solution of ``Wᵀ ξ = Λ`` (``lstsq``).  Used as the
+        Gauss–Newton Jacobian of the fits at an errored configuration (its frames
+        closed in the least-squares sense), where it is exact to first order.
+    """
+    return np.linalg.lstsq(W.T, Lam, rcond=None)[0]
 
 
 def deviated_error_twist(F, p: Parameter, c, errors) -> np.ndarray:
@@ -793,6 +823,10 @@ def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -
     for k, a in enumerate(measured):
         try:
             st = None if starts is None else starts[k]
+            if st is None and is_overconstrained(inst):
+                # the least-squares closure of an errored overconstrained machine can be ill-conditioned
+                # near home (e.g. the Exechon example): close nominally, then continue in the errors
+                st = list(parallel_fk(inst, a).q)
             c = parallel_fk(inst, a, start=st, errors=names) if st is None else close_with_errors(inst, a, st, names)
         except SingularError:
             cfgs.append(None)
@@ -1110,6 +1144,7 @@ def calibrate_measurements(
         raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
     if model not in MODELS:
         raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
+    _check_eq18_defined(mechanism, model)
     sp_ = _check_number("noise_position", noise_position)
     so_ = _check_number("noise_orientation", noise_orientation)
     F = _check_number("validation_fraction", validation_fraction)
@@ -1394,6 +1429,14 @@ def calibrate_measurements(
     )
 
 
+def _check_eq18_defined(mechanism, model: str) -> None:
+    """Refuse ``model="eq18"`` for an overconstrained mechanism: Eq. (18) assumes the G–K
+    count and is not defined with redundant constraints (:mod:`symcal.overconstrained`)."""
+    if model == "eq18" and getattr(mechanism, "overconstrained", False):
+        raise SpecError(f"{mechanism.name}: --model eq18: Eq. (18) is not defined for an overconstrained mechanism "
+                        f"(it assumes the G-K count); use --model minimal")
+
+
 def _eq18_columns(mechanism) -> list:
     from .identifiability import analyze_mechanism
 
@@ -1625,6 +1668,7 @@ def calibrate(
         raise SpecError(f"calibrate needs a mechanism, got {type(mechanism).__name__}")
     if model not in MODELS:
         raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
+    _check_eq18_defined(mechanism, model)
     if pose_selection not in SELECTIONS:
         raise SpecError(f"unknown pose_selection {pose_selection!r}; use 'greedy' or 'random'")
     seed = _check_int("seed", seed, 0)
@@ -1793,7 +1837,7 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "ball_joint_offsets", "close_with_errors", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "ball_joint_offsets", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "refine_selection",
     "refinement_line", "check_error_scale",
