@@ -382,6 +382,16 @@ def _float_slots(li: LimbInstance) -> tuple:
     return cached
 
 
+def float_slots(li: LimbInstance) -> tuple:
+    """Per transform ``j = 0..n+1`` of limb ``li``: ``(values, joint slot, names, trig)`` —
+    the float parameter values (the joint variable's slot 0.0), the index of that slot
+    (None for ``j = 0`` and the tool transform), the nominal names of the slots and
+    ``(cos, sin)`` (``math``) of the nominal θ, α, β (θ only for the tool transform).
+    Cached on the limb; none of it depends on the copy's placement (used by
+    :mod:`symcal.closure`)."""
+    return _float_slots(li)
+
+
 def _float_frames(li: LimbInstance, q, errors: dict, base) -> list:
     """:func:`limb_frames` for float64: the same operations in the same order as
     :func:`mdh_matrix` / :func:`tool_matrix` (``math`` trigonometry, one float product
@@ -1333,6 +1343,6 @@ __all__ = [
     "GEOMETRY_ATOL", "GEOMETRY_RTOL", "GivenGeometry", "GivenGeometryError", "axes_from_json", "check_platform_frame",
     "instance_from_axes", "instance_from_geometry", "serial_instance_from_axes", "COMPACT_FAMILIES", "axes_from_joints",
     "LimbInstance", "MPBackend", "PRISMATIC_HOME", "build_instance", "check_configuration", "check_errors",
-    "check_joint_vector", "check_limb_index", "check_seed", "errors_per_limb", "inverse_transform", "limb_frames",
-    "mdh_matrix", "mp_instance", "rotation_from_vector", "tool_matrix",
+    "check_joint_vector", "check_limb_index", "check_seed", "errors_per_limb", "float_slots", "inverse_transform",
+    "limb_frames", "mdh_matrix", "mp_instance", "rotation_from_vector", "tool_matrix",
 ]

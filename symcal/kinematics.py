@@ -33,6 +33,7 @@ import numpy as np
 
 from scipy.spatial import cKDTree
 
+from .closure import FloatClosure, float_closure
 from .errors import SingularError, SpecError
 from .geometry import (
     FLOAT,
@@ -306,8 +307,9 @@ def parallel_fk(
     errs = errors_per_limb(inst, errors)
     P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
     a0 = inst.measured_values(qs)
-    state = []
-    qs, P, _ = _newton(inst, qs, P, errs, FLOAT, tol, state=state)
+    fc = float_closure(inst)
+    dev = fc.deviations(errs)
+    q, P, _, ev = _fast_newton(fc, fc.flat(qs), P, dev, tol)
     # adaptive continuation: tangent predictor, Newton corrector, halve the step on failure
     done, h, min_h = 0.0, None, None
     span = float(np.max(np.abs(target - a0), initial=0.0))
@@ -319,10 +321,11 @@ def parallel_fk(
         a = a0 + (target - a0) * (done + step)
         da = (target - a0) * step
         try:
-            dx = _tangent(inst, qs, P, errs, da, state)
-            guess_q, guess_P = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
-            new_state = []
-            new_q, new_P, _ = _newton(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12, state=new_state)
+            dx = _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
+            moved = q.copy()
+            moved[fc.measured] = a
+            guess_q, guess_P = _fast_apply(fc, moved, P, dx, 1.0)
+            new_q, new_P, _, new_ev = _fast_newton(fc, guess_q, guess_P, dev, tol, max_iter=12)
         except SingularError as exc:
             h = step / 2
             if h < min_h:
@@ -330,9 +333,46 @@ def parallel_fk(
                     f"{inst.name}: forward kinematics failed at {100 * done:.0f}% of the way to the target: {exc}"
                 ) from None
             continue
-        qs, P, done, state = new_q, new_P, done + step, new_state
+        q, P, done, ev = new_q, new_P, done + step, new_ev
         h = min(2 * step, max_step / span)
-    return Configuration(tuple(qs), P)
+    return Configuration(tuple(fc.split(q)), P)
+
+
+def _fast_apply(fc: FloatClosure, q, P, dx, t):
+    """:func:`_apply` on a flat joint vector (the same operations)."""
+    P2 = P.copy()
+    dv, dw = dx[:3] * t, dx[3:6] * t
+    P2[:3, 3] = P[:3, 3] + dv
+    P2[:3, :3] = rotation_from_vector(dw) @ P[:3, :3]
+    q2 = q.copy()
+    q2[fc.passive] = q[fc.passive] + t * dx[6:]
+    return q2, P2
+
+
+def _fast_newton(fc: FloatClosure, q, P, dev, tol, max_iter: int = 30):
+    """:func:`_newton` in float on a :class:`~symcal.closure.FloatClosure` (the same
+    steps and line search, bitwise the same iterates); returns ``(q, P, residual norm,
+    evaluation at the solution)``.  The Jacobian is formed only when a step needs it."""
+    ev = fc.evaluate(q, P, dev)
+    nr = float(np.linalg.norm(ev.r))
+    for _ in range(max_iter):
+        if nr <= tol:
+            return q, P, nr, ev
+        dx = _solve(fc.jacobian(ev), ev.r, FLOAT)
+        t = 1.0
+        while t >= 1.0 / 64:
+            q2, P2 = _fast_apply(fc, q, P, dx, t)
+            ev2 = fc.evaluate(q2, P2, dev)
+            n2 = float(np.linalg.norm(ev2.r))
+            if n2 < nr:
+                break
+            t /= 2
+        else:
+            raise SingularError(f"closure Newton stalled at residual {float(nr):.3g}")
+        q, P, ev, nr = q2, P2, ev2, n2
+    if nr <= tol:
+        return q, P, nr, ev
+    raise SingularError(f"closure did not converge in {max_iter} Newton steps (residual {float(nr):.3g})")
 
 
 def _tangent(inst: Instance, qs, P, errs, da, state=None):

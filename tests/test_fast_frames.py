@@ -68,3 +68,101 @@ def test_closure_jacobian_rotation_columns(name):
             M = E @ S
             vee = np.array([(M[2, 1] - M[1, 2]) / 2, (M[0, 2] - M[2, 0]) / 2, (M[1, 0] - M[0, 1]) / 2])
             assert np.array_equal(J[6 * i + 3:6 * i + 6, 3 + k], -vee)
+
+
+# --------------------------------------------------------------------------------------
+# The closure system vectorised over limbs (symcal.closure) and parallel_fk on it
+# --------------------------------------------------------------------------------------
+
+def _same_bits(a, b) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def _deviations(inst, rng, count):
+    names = [[p.nominal_name for p in all_parameters(li.n)] for li in inst.limbs]
+    return [{k: float(rng.normal(scale=1e-3)) for k in rng.choice(nm, size=count)} for nm in names]
+
+
+@pytest.mark.parametrize("name", MECHANISMS + ["3-UPU"])
+def test_float_closure_is_bitwise_the_per_limb_system(name):
+    """Residuals, Jacobian and tangent right-hand side of FloatClosure equal, bit for bit
+    (signed zeros included), those of kinematics._system / _tangent at perturbed
+    configurations, with and without deviations (limbs of different joint counts in 3-UPS&UP)."""
+    from symcal.closure import float_closure
+    from symcal.kinematics import _system, _tangent
+
+    inst = build_instance(catalog_mechanism(name), seed=1)
+    fc = float_closure(inst)
+    assert float_closure(inst) is fc
+    rng = np.random.default_rng(11)
+    for trial in range(4):
+        qs = [li.home + rng.uniform(-0.3, 0.3, size=li.n) for li in inst.limbs]
+        errs = [{} for _ in inst.limbs] if trial == 0 else _deviations(inst, rng, 3 + 5 * trial)
+        P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
+        P[:3, 3] += rng.normal(scale=1e-2, size=3)
+        r, J, F = _system(inst, qs, P, errs, FLOAT)
+        ev = fc.evaluate(fc.flat(qs), P, fc.deviations(errs))
+        assert _same_bits(ev.r, r)
+        assert _same_bits(fc.jacobian(ev), J)
+        da = rng.uniform(-0.05, 0.05, size=inst.n_measured)
+        rhs = fc.tangent_rhs(ev, da)
+        J2 = fc.jacobian(ev)
+        assert _same_bits(np.linalg.solve(J2, -rhs), _tangent(inst, qs, P, errs, da, [J, F]))
+
+
+def _reference_parallel_fk(inst, target, errors=None, max_step=0.05, tol=1e-13):
+    """The per-limb continuation of parallel_fk before the vectorised closure (issue 14)."""
+    from symcal.errors import SingularError
+    from symcal.geometry import Configuration, errors_per_limb
+    from symcal.kinematics import _apply, _newton, _set_measured, _tangent
+
+    qs, errs = inst.home, errors_per_limb(inst, errors)
+    P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
+    a0 = inst.measured_values(qs)
+    state = []
+    qs, P, _ = _newton(inst, qs, P, errs, FLOAT, tol, state=state)
+    done, span = 0.0, float(np.max(np.abs(target - a0), initial=0.0))
+    h = min(1.0, max_step / span)
+    min_h = h / 32
+    while done < 1.0:
+        step = min(h, 1.0 - done)
+        a, da = a0 + (target - a0) * (done + step), (target - a0) * step
+        try:
+            dx = _tangent(inst, qs, P, errs, da, state)
+            gq, gP = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
+            new_state = []
+            nq, nP, _ = _newton(inst, gq, gP, errs, FLOAT, tol, max_iter=12, state=new_state)
+        except SingularError:
+            h = step / 2
+            if h < min_h:
+                raise
+            continue
+        qs, P, done, state = nq, nP, done + step, new_state
+        h = min(2 * step, max_step / span)
+    return Configuration(tuple(qs), P)
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-UPS&UP"])
+def test_parallel_fk_is_bitwise_the_per_limb_continuation(name):
+    from symcal.errors import SingularError
+    from symcal.kinematics import parallel_fk
+
+    inst = build_instance(catalog_mechanism(name), seed=0)
+    rng = np.random.default_rng(3)
+    a_home = inst.measured_values(inst.home)
+    solved = 0
+    for trial in range(10):
+        target = a_home + rng.uniform(-0.08, 0.08, size=a_home.shape)
+        errs = None if trial % 2 == 0 else [{"d" + k: v for k, v in d.items()} for d in _deviations(inst, rng, 8)]
+        try:
+            want = _reference_parallel_fk(inst, target, errs)
+        except SingularError:
+            with pytest.raises(SingularError):
+                parallel_fk(inst, target, errors=errs)
+            continue
+        got = parallel_fk(inst, target, errors=errs)
+        solved += 1
+        assert _same_bits(got.platform, want.platform)
+        assert all(_same_bits(a, b) for a, b in zip(got.q, want.q))
+    assert solved >= 3
