@@ -1163,9 +1163,11 @@ def calibrate_measurements(
 
     # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
     # (a removed blunder no longer inflates its neighbours), at most a tenth of the poses
-    from scipy.stats import chi2
+    # the χ² upper quantile is scipy.stats.chi2.isf's own kernel (chdtri, the same number): scipy.special
+    # imports in a fraction of the time of scipy.stats (~0.5 s of a cold CLI run)
+    from scipy.special import chdtri
 
-    threshold = float(chi2.isf(OUTLIER_TAIL, rows_per))
+    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
 
     def detect(J, r):
         P = len(r) // rows_per

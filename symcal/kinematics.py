@@ -31,8 +31,6 @@ from typing import Mapping
 import mpmath
 import numpy as np
 
-from scipy.spatial import cKDTree
-
 from .closure import FloatClosure, float_closure
 from .errors import SingularError, SpecError
 from .geometry import (
@@ -189,12 +187,35 @@ def _solve(J, r, bk):
     if bk.kind == "float" and J.shape[0] != J.shape[1]:
         return overdetermined_solve(J, r)
     if bk.kind == "float":
-        c = np.linalg.cond(J)
-        if not np.isfinite(c) or c > SINGULAR_COND:
-            raise SingularError(f"closure Jacobian is singular (condition number {c:.3g})")
+        if not _surely_conditioned(J):
+            c = np.linalg.cond(J)
+            if not np.isfinite(c) or c > SINGULAR_COND:
+                raise SingularError(f"closure Jacobian is singular (condition number {c:.3g})")
         return np.linalg.solve(J, -r)
     x = mpmath.lu_solve(mpmath.matrix(J.tolist()), mpmath.matrix([-v for v in r]))
     return np.array([x[k] for k in range(len(r))], dtype=object)
+
+
+#: :func:`_surely_conditioned` accepts a square Jacobian without its SVD when the bound
+#: ``‖J‖_F ‖J⁻¹‖_F`` on its condition number is at most this (a factor 100 below
+#: :data:`SINGULAR_COND`).
+SURE_COND = SINGULAR_COND / 100
+
+
+def _surely_conditioned(J) -> bool:
+    """Is the 2-norm condition number of the square ``J`` certainly at most
+    :data:`SINGULAR_COND`?  ``κ₂(J) ≤ ‖J‖_F ‖J⁻¹‖_F`` (each Frobenius norm bounds the
+    2-norm); the bound is accepted when it is at most :data:`SURE_COND`, where the
+    computed inverse is accurate to ~``κ ε n`` (≤ 1e-5 relative) and the SVD condition
+    number of :func:`numpy.linalg.cond` cannot exceed the limit.  An LU inverse costs
+    a fifth of the SVD of a 36×36 closure Jacobian; False (decide by the SVD) when the
+    bound is larger or the inverse fails.  The decision of :func:`_solve` is unchanged."""
+    try:
+        inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        return False
+    b = float(np.linalg.norm(J)) * float(np.linalg.norm(inv))
+    return bool(np.isfinite(b) and b <= SURE_COND)
 
 
 def overdetermined_solve(J, r):
@@ -713,6 +734,8 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
     a_home = inst.measured_values(home)
     pool_a, pool_q = [a_home], [home]
     order = np.argsort(np.linalg.norm(targets - a_home, axis=1), kind="stable")
+    from scipy.spatial import cKDTree  # imported here: scipy.spatial costs ~0.3 s of a cold CLI start
+
     for first in range(0, batch, block):
         tree = cKDTree(np.array(pool_a))
         rows = order[first:first + block]

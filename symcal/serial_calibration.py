@@ -629,7 +629,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         return np.array(out).reshape(-1, 6)
 
     # strongly correlated pairs and outlier poses (weighted chi-square per fitted pose, not studentized)
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # scipy.stats.chi2.isf's kernel, the same number
 
     from .calibration import OUTLIER_TAIL, STRONG_CORRELATION
 
@@ -638,7 +638,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     pairs = [{"a": _label_name(labels[a]), "b": _label_name(labels[b]), "correlation": float(corr[a, b])}
              for a in range(n) for b in range(a + 1, n) if abs(corr[a, b]) >= STRONG_CORRELATION]
     pairs.sort(key=lambda d: -abs(d["correlation"]))
-    threshold = float(chi2.isf(OUTLIER_TAIL, rows_per))
+    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
     per_pose = np.sum(res.fun.reshape(-1, rows_per) ** 2, axis=1)
     outliers = [{"row": row_of[fit[k]], "chi2": float(per_pose[k])} for k in np.flatnonzero(per_pose > threshold)]
     hb, ha = diffs({}, Mr, Pr, held), diffs(e_f, Mf, Pf, held)

@@ -166,3 +166,15 @@ def test_parallel_fk_is_bitwise_the_per_limb_continuation(name):
         assert _same_bits(got.platform, want.platform)
         assert all(_same_bits(a, b) for a, b in zip(got.q, want.q))
     assert solved >= 3
+
+
+def test_outlier_threshold_kernel_is_scipy_stats_chi2():
+    """calibrate's outlier threshold uses scipy.special.chdtri (scipy.stats is slow to import):
+    the same numbers as scipy.stats.chi2.isf for every block size."""
+    from scipy.special import chdtri
+    from scipy.stats import chi2
+
+    from symcal.calibration import OUTLIER_TAIL
+
+    for rows in range(1, 13):
+        assert float(chdtri(rows, OUTLIER_TAIL)) == float(chi2.isf(OUTLIER_TAIL, rows))
