@@ -38,6 +38,56 @@ def float_closure(instance: Instance) -> "FloatClosure":
     return fc
 
 
+def _link_matrices(CS, vals, out) -> None:
+    """Fill ``out[..., :, :]`` (…, 4, 4) with Eq. (1)'s MDH+β link transforms: ``CS``
+    (…, 3, 2) the (cos, sin) of θ, α, β, ``vals`` (…, 5) the values (θ, d, a, α, β).
+    The products and sums of :func:`symcal.geometry.limb_frames`' float path, entry
+    for entry (a negated product ``-x * y`` is ``-(x y)`` exactly), two rows at a time."""
+    U = CS[..., 0, :]  # (ct, st)
+    Ur = U[..., ::-1]  # (st, ct)
+    ca, sa = CS[..., 1, 0, None], CS[..., 1, 1, None]
+    B = CS[..., 2, :]  # (cb, sb)
+    cb, sb = B[..., 0, None], B[..., 1, None]
+    V = Ur * sa  # (r02, r12) = (st sa, -ct sa)
+    V[..., 1] = -V[..., 1]
+    out[..., 0:2, 0] = cb * U - sb * V
+    out[..., 0:2, 2] = sb * U + cb * V
+    out[..., 0:2, 3] = vals[..., 2, None] * U
+    W = Ur * ca  # (-st ca, ct ca)
+    W[..., 0] = -W[..., 0]
+    out[..., 0:2, 1] = W
+    Z, Y = B * 0.0, B * ca
+    out[..., 2, 0] = Z[..., 0] - Y[..., 1]
+    out[..., 2, 1] = sa[..., 0]
+    out[..., 2, 2] = Z[..., 1] + Y[..., 0]
+    out[..., 2, 3] = vals[..., 1]
+    out[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
+
+
+def _tool_matrices(c, s, d, out) -> None:
+    """``Rot(z, θ) Trans(z, d)`` (the tool transform) into ``out`` (L, 4, 4)."""
+    out[:] = 0.0
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+    out[:, 2, 2], out[:, 2, 3], out[:, 3, 3] = 1.0, d, 1.0
+
+
+class _Fixed:
+    """What stays fixed over one solve (fixed deviations): the parameter values and
+    (cos, sin) of every slot that is not a joint variable, link 0 and the tool
+    transform, ``K_1 = base A_0``, and the deviations added to joint variables."""
+
+    __slots__ = ("vals", "cs", "A", "K1", "jpos", "jadd")
+
+    def __init__(self, group, vals, cs, tool, tcs, jpos, jadd):
+        L, n = len(group.limbs), group.n
+        A = np.empty((L, n + 2, 4, 4))
+        _link_matrices(cs[:, :1], vals[:, :1], A[:, :1])
+        _tool_matrices(tcs[:, 0], tcs[:, 1], tool[:, 1], A[:, n + 1])
+        self.vals, self.cs, self.A = vals, cs, A
+        self.K1 = np.matmul(group.base, A[:, 0])
+        self.jpos, self.jadd = np.array(jpos, dtype=np.intp), np.array(jadd, dtype=float)
+
+
 class _Group:
     """The limbs of one joint count ``n``: nominal tables stacked over the group."""
 
@@ -48,45 +98,43 @@ class _Group:
         self.n = n
         self.base = np.array([inst.limbs[i].base for i in limbs], dtype=float)
         vals = np.zeros((L, n + 1, 5))
-        cos0 = np.zeros((L, n + 1, 3))
-        sin0 = np.zeros((L, n + 1, 3))
+        cs0 = np.zeros((L, n + 1, 3, 2))  # (cos, sin) of the nominal θ, α, β
         tool = np.zeros((L, 2))
-        tcos0 = np.zeros(L)
-        tsin0 = np.zeros(L)
+        tcs0 = np.zeros((L, 2))
         joint = np.zeros((L, n + 1, 5), dtype=bool)
         names = []  # per limb: nominal name -> (link j, slot k)
-        qdst, qsrc = [], []  # flat index into vals, flat index into the configuration vector
+        qdst, qsrc, rval, rdst = [], [], [], []
         for g, i in enumerate(limbs):
             pos = {}
             for j, (row, slot, nm, trig) in enumerate(float_slots(inst.limbs[i])):
                 if j <= n:
                     vals[g, j] = row
-                    for t, (c, s) in enumerate(trig):
-                        cos0[g, j, t], sin0[g, j, t] = c, s
+                    cs0[g, j] = trig
                     if slot is not None:
                         joint[g, j, slot] = True
-                        qdst.append((g * (n + 1) + j) * 5 + slot)
+                        qdst.append((g * (n + 1) + j) * 5 + slot)  # vals[g, j, slot]
                         qsrc.append(offsets[i] + j - 1)
+                        if slot == 0:  # θ of an R joint
+                            rval.append((g * (n + 1) + j) * 5)  # vals[g, j, 0]
+                            rdst.append((g * (n + 1) + j) * 6)  # cs0[g, j, 0, 0]
                 else:
                     tool[g] = row
-                    tcos0[g], tsin0[g] = trig[0]
+                    tcs0[g] = trig[0]
                 for k, name in enumerate(nm):
                     pos[name] = (j, k)
             names.append(pos)
-        self.vals, self.cos0, self.sin0 = vals, cos0, sin0
-        self.tool, self.tcos0, self.tsin0 = tool, tcos0, tsin0
-        self.joint = joint
-        self.names = names
-        self.qdst, self.qsrc = np.array(qdst, dtype=np.intp), np.array(qsrc, dtype=np.intp)
+        self.vals, self.cs0, self.tool, self.tcs0, self.joint, self.names = vals, cs0, tool, tcs0, joint, names
+        ip = lambda x: np.array(x, dtype=np.intp)  # noqa: E731
+        self.qdst, self.qsrc, self.rval, self.rdst = ip(qdst), ip(qsrc), ip(rval), ip(rdst)
+        self.nominal = _Fixed(self, vals, cs0, tool, tcs0, (), ())
 
-    def deviations(self, errs: list) -> tuple:
-        """Per-call deviation arrays: ``(add (L, n+1, 5), mask, tool add (L, 2), tool mask)``
-        from the per-limb dicts by nominal name (None when no limb of the group has one)."""
-        L, n = len(self.limbs), self.n
-        add = np.zeros((L, n + 1, 5))
-        mask = np.zeros((L, n + 1, 5), dtype=bool)
-        tadd = np.zeros((L, 2))
-        tmask = np.zeros((L, 2), dtype=bool)
+    def deviations(self, errs: list) -> _Fixed:
+        """The fixed part of a solve under per-limb deviation dicts (by nominal name);
+        the nominal one when no limb of the group has a deviation of its slots."""
+        cos, sin = math.cos, math.sin
+        n = self.n
+        vals, cs, tool, tcs = self.vals.copy(), self.cs0.copy(), self.tool.copy(), self.tcs0.copy()
+        jpos, jadd = [], []
         any_ = False
         for g, i in enumerate(self.limbs):
             e = errs[i]
@@ -99,67 +147,43 @@ class _Group:
                     continue
                 any_ = True
                 j, k = p
-                if j <= n:
-                    add[g, j, k], mask[g, j, k] = float(v), True
+                v = float(v)
+                if j > n:
+                    tool[g, k] = tool[g, k] + v
+                    if k == 0:
+                        tcs[g] = cos(tool[g, 0]), sin(tool[g, 0])
+                elif self.joint[g, j, k]:
+                    jpos.append((g * (n + 1) + j) * 5 + k)
+                    jadd.append(v)
                 else:
-                    tadd[g, k], tmask[g, k] = float(v), True
-        return (add, mask, tadd, tmask) if any_ else None
+                    vals[g, j, k] = vals[g, j, k] + v
+                    if k in (0, 3, 4):
+                        t = vals[g, j, k]
+                        cs[g, j, (0, 3, 4).index(k)] = cos(t), sin(t)
+        return _Fixed(self, vals, cs, tool, tcs, jpos, jadd) if any_ else self.nominal
 
-    def frames(self, q: np.ndarray, dev) -> np.ndarray:
+    def frames(self, q: np.ndarray, fixed: _Fixed) -> np.ndarray:
         """All frames ``K_0 .. K_{n+2}`` of the group's limbs, shape ``(L, n+3, 4, 4)``:
-        the operations of :func:`symcal.geometry.limb_frames` (float), stacked."""
+        the operations of :func:`symcal.geometry.limb_frames` (float), stacked; only the
+        joint variables (and the cos, sin of R joints) are computed per call."""
         cos, sin = math.cos, math.sin
         L, n = len(self.limbs), self.n
-        vals = self.vals.copy()
-        vals.reshape(-1)[self.qdst] = q[self.qsrc]
-        tool = self.tool
-        moved = self.joint
-        tmoved = None
-        if dev is not None:
-            add, mask, tadd, tmask = dev
-            vals[mask] = vals[mask] + add[mask]
-            moved = moved | mask
-            if tmask.any():
-                tool = tool.copy()
-                tool[tmask] = tool[tmask] + tadd[tmask]
-                tmoved = tmask[:, 0]
-        ang = vals[..., (0, 3, 4)]
-        amoved = moved[..., (0, 3, 4)]
-        C, S = self.cos0.copy(), self.sin0.copy()
-        xs = ang[amoved].tolist()
-        C[amoved] = [cos(x) for x in xs]
-        S[amoved] = [sin(x) for x in xs]
-        ct, ca, cb = C[..., 0], C[..., 1], C[..., 2]
-        st, sa, sb = S[..., 0], S[..., 1], S[..., 2]
-        d, a = vals[..., 1], vals[..., 2]
-        A = np.zeros((L, n + 2, 4, 4))
-        M = A[:, : n + 1]
-        r02, r12 = st * sa, -ct * sa
-        M[..., 0, 0] = cb * ct - sb * r02
-        M[..., 0, 1] = -st * ca
-        M[..., 0, 2] = sb * ct + cb * r02
-        M[..., 0, 3] = a * ct
-        M[..., 1, 0] = cb * st - sb * r12
-        M[..., 1, 1] = ct * ca
-        M[..., 1, 2] = sb * st + cb * r12
-        M[..., 1, 3] = a * st
-        M[..., 2, 0] = cb * 0.0 - sb * ca
-        M[..., 2, 1] = sa
-        M[..., 2, 2] = sb * 0.0 + cb * ca
-        M[..., 2, 3] = d
-        M[..., 3, 3] = 1.0
-        tc, ts = self.tcos0, self.tsin0
-        if tmoved is not None and tmoved.any():
-            tc, ts = tc.copy(), ts.copy()
-            xs = tool[tmoved, 0].tolist()
-            tc[tmoved] = [cos(x) for x in xs]
-            ts[tmoved] = [sin(x) for x in xs]
-        T = A[:, n + 1]
-        T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = tc, -ts, ts, tc
-        T[:, 2, 2], T[:, 2, 3], T[:, 3, 3] = 1.0, tool[:, 1], 1.0
+        vals = fixed.vals.copy()
+        vflat = vals.reshape(-1)
+        vflat[self.qdst] = q[self.qsrc]
+        if fixed.jpos.size:
+            vflat[fixed.jpos] = vflat[fixed.jpos] + fixed.jadd
+        xs = vflat[self.rval].tolist()
+        CS = fixed.cs.copy()
+        flat = CS.reshape(-1)
+        flat[self.rdst] = [cos(x) for x in xs]
+        flat[self.rdst + 1] = [sin(x) for x in xs]
+        A = fixed.A.copy()
+        _link_matrices(CS[:, 1:], vals[:, 1:], A[:, 1: n + 1])
         F = np.empty((L, n + 3, 4, 4))
         F[:, 0] = self.base
-        for k in range(n + 2):
+        F[:, 1] = fixed.K1
+        for k in range(1, n + 2):
             np.matmul(F[:, k], A[:, k], out=F[:, k + 1])
         return F
 
@@ -186,6 +210,16 @@ def _skew_of(W) -> np.ndarray:
     K[:, 1, 0], K[:, 1, 2] = W[:, 2], -W[:, 0]
     K[:, 2, 0], K[:, 2, 1] = -W[:, 1], W[:, 0]
     return K
+
+
+#: Platform-rotation block of the closure Jacobian (``kinematics._system``, float):
+#: entry (row r0 + rr, column 3 + cc) is ``-((x - y) / 2)``, in the order (cc, rr) of
+#: :data:`_ROT_ORDER`; x and y index ``[E.flat (9), -E.flat (9), 0.0]``.
+_ROT_ORDER = [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)]
+_NEG, _ZERO = 9, 18
+# (E22 - -E11), (-E01 - 0), (0 - E02); (0 - E10), (E00 - -E22), (-E12 - 0); (-E20 - 0), (0 - E21), (E11 - -E00)
+_ROT_X = np.array([8, _NEG + 1, _ZERO, _ZERO, 0, _NEG + 5, _NEG + 6, _ZERO, 4], dtype=np.intp)
+_ROT_Y = np.array([_NEG + 4, _ZERO, 2, 3, _NEG + 8, _ZERO, _ZERO, 7, _NEG + 0], dtype=np.intp)
 
 
 class FloatClosure:
@@ -249,7 +283,8 @@ class FloatClosure:
         return [q[self.offsets[i]: self.offsets[i + 1]].copy() for i in range(self.l)]
 
     def deviations(self, errs: list) -> list:
-        """Per-group deviation arrays of per-limb dicts by nominal name (computed once per solve)."""
+        """Per group, the part fixed over a solve under per-limb deviation dicts by nominal name
+        (computed once per solve, see :meth:`evaluate`)."""
         return [g.deviations(errs) for g in self.groups]
 
     def evaluate(self, q: np.ndarray, P: np.ndarray, dev: list) -> Evaluation:
@@ -287,31 +322,49 @@ class FloatClosure:
         top[~rev] = W[~rev]
         return top, bottom, rev
 
+    def _jacobian_maps(self) -> list:
+        """Per group: flat indices into J of the 9 platform-rotation entries per limb, of the
+        passive twists' translation rows and of the R joints' rotation rows (built once)."""
+        maps = getattr(self, "_jmaps", None)
+        if maps is None:
+            width = 6 + self.npas
+            maps = []
+            for g, (_, _, limbs, cols, rev) in zip(self.groups, self._pas):
+                r0 = 6 * g.limbs + 3
+                rot = np.stack([(r0 + rr) * width + 3 + cc for cc, rr in _ROT_ORDER], axis=-1)
+                c = 6 + cols
+                top = np.stack([(6 * limbs + k) * width + c for k in range(3)], axis=-1)
+                bottom = np.stack([(6 * limbs[rev] + 3 + k) * width + c[rev] for k in range(3)], axis=-1)
+                maps.append((rot, top, bottom))
+            J0 = np.zeros((6 * self.l, width))
+            for k in range(3):
+                J0[k::6, k] = -1.0
+            self._J0 = J0
+            self._jmaps = maps
+        return maps
+
     def jacobian(self, ev: Evaluation) -> np.ndarray:
         """The closure Jacobian (6l × (6 + Σ passive)) at an evaluation (cached on it):
-        ``kinematics._system``'s, entry by entry."""
+        ``kinematics._system``'s, entry by entry: the platform-rotation block
+        ``-vee(E [e_k]×)`` as there, ``−((x − y)/2)`` with x, y entries of E, their
+        negatives or 0.0 (:data:`_ROT_X`, :data:`_ROT_Y`), and the passive joint twists."""
         if ev.J is not None:
             return ev.J
-        J = np.zeros((6 * self.l, 6 + self.npas))
-        for k in range(3):
-            J[k::6, k] = -1.0
-        for g, F, E, tab in zip(self.groups, ev.frames, ev.E, self._pas):
-            r0 = 6 * g.limbs + 3
-            J[r0, 3], J[r0 + 1, 3], J[r0 + 2, 3] = (
-                -((E[:, 2, 2] - -E[:, 1, 1]) / 2), -((-E[:, 0, 1] - 0.0) / 2), -((0.0 - E[:, 0, 2]) / 2))
-            J[r0, 4], J[r0 + 1, 4], J[r0 + 2, 4] = (
-                -((0.0 - E[:, 1, 0]) / 2), -((E[:, 0, 0] - -E[:, 2, 2]) / 2), -((-E[:, 1, 2] - 0.0) / 2))
-            J[r0, 5], J[r0 + 1, 5], J[r0 + 2, 5] = (
-                -((-E[:, 2, 0] - 0.0) / 2), -((0.0 - E[:, 2, 1]) / 2), -((E[:, 1, 1] - -E[:, 0, 0]) / 2))
+        maps = self._jacobian_maps()
+        J = self._J0.copy()
+        Jf = J.reshape(-1)
+        for F, E, tab, (rot, top_i, bottom_i) in zip(ev.frames, ev.E, self._pas, maps):
+            L = E.shape[0]
+            ext = np.empty((L, 19))
+            ext[:, :9] = E.reshape(L, 9)
+            ext[:, 9:18] = -ext[:, :9]
+            ext[:, 18] = 0.0
+            Jf[rot] = -((ext[:, _ROT_X] - ext[:, _ROT_Y]) / 2)
             if not len(tab[0]):
                 continue
             top, bottom, rev = self._twists(F, E, tab)
-            _, _, limbs, cols, _ = tab
-            c = 6 + cols
-            for k in range(3):
-                J[6 * limbs + k, c] = top[:, k]
-            for k in range(3):
-                J[6 * limbs[rev] + 3 + k, c[rev]] = bottom[rev, k]
+            Jf[top_i] = top
+            Jf[bottom_i] = bottom[rev]
         ev.J = J
         return J
 
