@@ -28,9 +28,11 @@ mechanism can make.  This module measures the truth on a numeric instance:
 
 from __future__ import annotations
 
+import copy
 import math
 import time
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from types import SimpleNamespace
 
@@ -299,6 +301,55 @@ def _exact_relation_cached(limb: Limb, kept: tuple, p: Parameter):
     return None
 
 
+#: Results of :func:`true_rank` kept per process (least recently used beyond this many).
+TRUE_RANK_CACHE_SIZE = 16
+_TRUE_RANK_CACHE: "OrderedDict[tuple, TrueRank]" = OrderedDict()
+
+
+def clear_true_rank_cache() -> None:
+    """Forget every cached :func:`true_rank` result."""
+    _TRUE_RANK_CACHE.clear()
+
+
+def _settings() -> tuple:
+    """The module-level settings a true rank depends on (read at call time, so that a
+    changed setting is a different cache key)."""
+    from . import identification, kinematics, sampling
+
+    return (RANK_MARGIN_CONFIGS, MAX_CONFIGS, MIN_CONFIGS, NUMERIC_LENGTHS, identification.LIMB_RCOND,
+            identification.W_COND_MAX, identification.CLOSURE_TOL, identification.RTOL_DOUBLE,
+            identification.COEF_RTOL, sampling.COND_MAX, repr(sampling.TARGET_RANGE), kinematics.SINGULAR_COND,
+            kinematics.SURE_COND, kinematics.MAX_STEP)
+
+
+def _cache_key(mechanism, seed, configs, precision, analysis, exact_dependencies, grow):
+    """The identity of a :func:`true_rank` call, or None when it is not cached (an
+    analysis other than the mechanism's own, an unhashable argument).
+
+    The mechanism's equality covers its name, limbs (with held conditions), motion and
+    overconstrained flag; its given geometry and origin are not part of it and are keyed
+    separately.  Arguments are keyed with their types (``True`` is not the seed ``1``:
+    it is refused)."""
+    if not isinstance(mechanism, Mechanism):
+        return None
+    try:
+        if analysis is not None and analysis != analyze_mechanism(mechanism):
+            return None
+        key = (mechanism, mechanism.geometry, mechanism.origin) + tuple(
+            (type(v), v) for v in (seed, configs, precision, exact_dependencies, grow)) + (_settings(),)
+        hash(key)
+    except Exception:  # noqa: BLE001 - an argument that cannot be keyed: computed, uncached (and checked there)
+        return None
+    return key
+
+
+def _fresh(tr: TrueRank) -> TrueRank:
+    """A copy of a cached result whose mutable parts (dicts of the limbs' dependencies, the
+    checks) are the caller's own; the instance and the numbers are shared (immutable)."""
+    return replace(tr, limbs=copy.deepcopy(tr.limbs), motion_check=copy.deepcopy(tr.motion_check),
+                   constraints=copy.deepcopy(tr.constraints), held_check=copy.deepcopy(tr.held_check))
+
+
 def true_rank(
     mechanism: Mechanism,
     seed: int = 0,
@@ -308,6 +359,7 @@ def true_rank(
     exact_dependencies: bool = True,
     progress=None,
     grow: bool = True,
+    cache: bool = True,
 ) -> TrueRank:
     """Measure the true identifiable set of ``mechanism`` on a seeded instance.
 
@@ -348,6 +400,12 @@ def true_rank(
         True: start at ``configs`` and raise the number until the conditions
         hold (up to :data:`MAX_CONFIGS`); the result is measured on all the
         configurations drawn.  False: use exactly ``configs`` and check it.
+    cache : bool
+        Reuse the result of an earlier call with the same mechanism (name, limbs,
+        held conditions, motion, given geometry, origin), seed, configs, precision,
+        exact_dependencies, grow and module settings in this process (the last
+        :data:`TRUE_RANK_CACHE_SIZE`; :func:`clear_true_rank_cache`).  A cached result
+        is a copy whose ``seconds`` is that of the computation; errors are not cached.
 
     Raises
     ------
@@ -355,6 +413,23 @@ def true_rank(
         ``grow=False`` and ``configs`` is too few (the message says how many are
         needed), or the rank still grows at :data:`MAX_CONFIGS`.
     """
+    key = _cache_key(mechanism, seed, configs, precision, analysis, exact_dependencies, grow) if cache else None
+    if key is not None and key in _TRUE_RANK_CACHE:
+        _TRUE_RANK_CACHE.move_to_end(key)
+        if progress:
+            progress("true rank: the result of an earlier identical call")
+        return _fresh(_TRUE_RANK_CACHE[key])
+    tr = _true_rank(mechanism, seed, configs, precision, analysis, exact_dependencies, progress, grow)
+    if key is not None:
+        _TRUE_RANK_CACHE[key] = tr
+        while len(_TRUE_RANK_CACHE) > TRUE_RANK_CACHE_SIZE:
+            _TRUE_RANK_CACHE.popitem(last=False)
+        return _fresh(tr)
+    return tr
+
+
+def _true_rank(mechanism, seed, configs, precision, analysis, exact_dependencies, progress, grow) -> TrueRank:
+    """:func:`true_rank`, computed."""
     t0 = time.perf_counter()
     say = progress or (lambda msg: None)
     configs = _check_configs(configs, "configs")
