@@ -178,3 +178,31 @@ def test_outlier_threshold_kernel_is_scipy_stats_chi2():
 
     for rows in range(1, 13):
         assert float(chdtri(rows, OUTLIER_TAIL)) == float(chi2.isf(OUTLIER_TAIL, rows))
+
+
+def test_surely_conditioned_never_accepts_what_the_svd_refuses():
+    """The bound ‖J‖_F‖J⁻¹‖_F that lets kinematics._solve skip the SVD: whenever it accepts,
+    numpy's SVD condition number is within SINGULAR_COND; singular and nearly singular
+    matrices go to the SVD (and are refused there)."""
+    from symcal.errors import SingularError
+    from symcal.kinematics import SINGULAR_COND, _solve, _surely_conditioned
+
+    rng = np.random.default_rng(0)
+    accepted = 0
+    for size in (6, 18, 36):
+        for scale in (0.0, 1e-3, 1e-6, 1e-9, 1e-12, 1e-15):
+            for _ in range(5):
+                U, _ = np.linalg.qr(rng.normal(size=(size, size)))
+                V, _ = np.linalg.qr(rng.normal(size=(size, size)))
+                s = np.ones(size)
+                s[-1] = scale
+                J = (U * s) @ V.T
+                if _surely_conditioned(J):
+                    accepted += 1
+                    assert np.linalg.cond(J) <= SINGULAR_COND
+                if not np.linalg.cond(J) <= SINGULAR_COND:
+                    assert not _surely_conditioned(J)
+                    with pytest.raises(SingularError):
+                        _solve(J, np.ones(size), FLOAT)
+    assert accepted >= 30  # the well-conditioned ones (scale >= 1e-6) take the short way
+    assert not _surely_conditioned(np.zeros((6, 6)))
