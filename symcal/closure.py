@@ -71,20 +71,58 @@ def _tool_matrices(c, s, d, out) -> None:
     out[:, 2, 2], out[:, 2, 3], out[:, 3, 3] = 1.0, d, 1.0
 
 
+# The joint links by gathers on one work array per call (the same products and sums as
+# _link_matrices, so bitwise the same): columns 0-11 the inputs ct st ca sa cb sb a d -ct -st
+# 0.0 1.0; 12-25 the products; 26-29 the products with r02 = st sa and r12 = -ct sa; 30-35
+# the sums (x - y is x + (-y) exactly, -y = y * -1.0 exactly).
+_CT, _ST, _CA, _SA, _CB, _SB, _A, _D, _NCT, _NST, _Z0, _ONE = range(12)
+_P1 = ((_ST, _SA), (_NCT, _SA), (_NST, _CA), (_CT, _CA), (_A, _CT), (_A, _ST), (_CB, _CT), (_SB, _CT),
+       (_CB, _ST), (_SB, _ST), (_CB, _Z0), (_SB, _Z0), (_SB, _CA), (_CB, _CA))
+_R02, _R12, _M01, _M11, _M03, _M13, _CBCT, _SBCT, _CBST, _SBST, _CB0, _SB0, _SBCA, _CBCA = range(12, 26)
+_P2 = ((_SB, _R02), (_CB, _R02), (_SB, _R12), (_CB, _R12))
+_SBR02, _CBR02, _SBR12, _CBR12 = range(26, 30)
+_S3 = ((_CBCT, _SBR02, -1.0), (_SBCT, _CBR02, 1.0), (_CBST, _SBR12, -1.0), (_SBST, _CBR12, 1.0),
+       (_CB0, _SBCA, -1.0), (_SB0, _CBCA, 1.0))
+_M00, _M02, _M10, _M12, _M20, _M22 = range(30, 36)
+_I1, _J1 = (np.array(x, dtype=np.intp) for x in zip(*_P1))
+_I2, _J2 = (np.array(x, dtype=np.intp) for x in zip(*_P2))
+_I3, _J3, _SG = np.array([a for a, _, _ in _S3], dtype=np.intp), np.array([b for _, b, _ in _S3], dtype=np.intp), \
+    np.array([c for _, _, c in _S3])
+_ENTRIES = np.array([_M00, _M01, _M02, _M03, _M10, _M11, _M12, _M13, _M20, _SA, _M22, _D, _Z0, _Z0, _Z0, _ONE],
+                    dtype=np.intp)
+
+
+def _joint_links(W, out) -> None:
+    """Link transforms from the work array ``W`` (36, m) with its inputs set (one column per
+    link), into ``out`` (m, 4, 4)."""
+    W[_NCT:_NST + 1] = -W[_CT:_ST + 1]
+    W[12:26] = W[_I1] * W[_J1]
+    W[26:30] = W[_I2] * W[_J2]
+    W[30:36] = W[_I3] + W[_J3] * _SG[:, None]
+    out[...] = W[_ENTRIES].T.reshape(out.shape)
+
+
 class _Fixed:
     """What stays fixed over one solve (fixed deviations): the parameter values and
     (cos, sin) of every slot that is not a joint variable, link 0 and the tool
     transform, ``K_1 = base A_0``, and the deviations added to joint variables."""
 
-    __slots__ = ("vals", "cs", "A", "K1", "jpos", "jadd")
+    __slots__ = ("vals", "cs", "A", "K1", "jpos", "jadd", "W")
 
     def __init__(self, group, vals, cs, tool, tcs, jpos, jadd):
         L, n = len(group.limbs), group.n
+        # the joint links' work array, link-major columns (link j = 1..n, then the limb)
+        W = np.zeros((36, n * L))
+        W[:6] = cs[:, 1:].transpose(1, 0, 2, 3).reshape(n * L, 6).T
+        W[_A], W[_D] = vals[:, 1:, 2].T.reshape(-1), vals[:, 1:, 1].T.reshape(-1)
+        W[_Z0], W[_ONE] = 0.0, 1.0
+        self.W = W
         A = np.empty((L, n + 2, 4, 4))
         _link_matrices(cs[:, :1], vals[:, :1], A[:, :1])
         _tool_matrices(tcs[:, 0], tcs[:, 1], tool[:, 1], A[:, n + 1])
-        self.vals, self.cs, self.A = vals, cs, A
-        self.K1 = np.matmul(group.base, A[:, 0])
+        self.vals, self.cs = vals, cs
+        self.A = np.ascontiguousarray(A.transpose(1, 0, 2, 3))  # link-major (n + 2, L, 4, 4)
+        self.K1 = np.matmul(group.base, self.A[0])
         self.jpos, self.jadd = np.array(jpos, dtype=np.intp), np.array(jadd, dtype=float)
 
 
@@ -103,7 +141,7 @@ class _Group:
         tcs0 = np.zeros((L, 2))
         joint = np.zeros((L, n + 1, 5), dtype=bool)
         names = []  # per limb: nominal name -> (link j, slot k)
-        qdst, qsrc, rval, rdst = [], [], [], []
+        qdst, qsrc, rval, rdst, pval, pdst = [], [], [], [], [], []
         for g, i in enumerate(limbs):
             pos = {}
             for j, (row, slot, nm, trig) in enumerate(float_slots(inst.limbs[i])):
@@ -116,7 +154,10 @@ class _Group:
                         qsrc.append(offsets[i] + j - 1)
                         if slot == 0:  # θ of an R joint
                             rval.append((g * (n + 1) + j) * 5)  # vals[g, j, 0]
-                            rdst.append((g * (n + 1) + j) * 6)  # cs0[g, j, 0, 0]
+                            rdst.append(_CT * n * L + (j - 1) * L + g)  # W[ct, column of (j, g)]
+                        else:  # d of a P joint
+                            pval.append((g * (n + 1) + j) * 5 + 1)  # vals[g, j, 1]
+                            pdst.append(_D * n * L + (j - 1) * L + g)  # W[d, column of (j, g)]
                 else:
                     tool[g] = row
                     tcs0[g] = trig[0]
@@ -126,6 +167,7 @@ class _Group:
         self.vals, self.cs0, self.tool, self.tcs0, self.joint, self.names = vals, cs0, tool, tcs0, joint, names
         ip = lambda x: np.array(x, dtype=np.intp)  # noqa: E731
         self.qdst, self.qsrc, self.rval, self.rdst = ip(qdst), ip(qsrc), ip(rval), ip(rdst)
+        self.pval, self.pdst = ip(pval), ip(pdst)
         self.nominal = _Fixed(self, vals, cs0, tool, tcs0, (), ())
 
     def deviations(self, errs: list) -> _Fixed:
@@ -163,7 +205,7 @@ class _Group:
         return _Fixed(self, vals, cs, tool, tcs, jpos, jadd) if any_ else self.nominal
 
     def frames(self, q: np.ndarray, fixed: _Fixed) -> np.ndarray:
-        """All frames ``K_0 .. K_{n+2}`` of the group's limbs, shape ``(L, n+3, 4, 4)``:
+        """All frames ``K_0 .. K_{n+2}`` of the group's limbs, link-major: shape ``(n+3, L, 4, 4)``:
         the operations of :func:`symcal.geometry.limb_frames` (float), stacked; only the
         joint variables (and the cos, sin of R joints) are computed per call."""
         cos, sin = math.cos, math.sin
@@ -174,17 +216,18 @@ class _Group:
         if fixed.jpos.size:
             vflat[fixed.jpos] = vflat[fixed.jpos] + fixed.jadd
         xs = vflat[self.rval].tolist()
-        CS = fixed.cs.copy()
-        flat = CS.reshape(-1)
-        flat[self.rdst] = [cos(x) for x in xs]
-        flat[self.rdst + 1] = [sin(x) for x in xs]
+        W = fixed.W.copy()
+        Wf = W.reshape(-1)
+        Wf[self.rdst] = [cos(x) for x in xs]
+        Wf[self.rdst + n * L] = [sin(x) for x in xs]  # the st row follows the ct row
+        Wf[self.pdst] = vflat[self.pval]
         A = fixed.A.copy()
-        _link_matrices(CS[:, 1:], vals[:, 1:], A[:, 1: n + 1])
-        F = np.empty((L, n + 3, 4, 4))
-        F[:, 0] = self.base
-        F[:, 1] = fixed.K1
+        _joint_links(W, A[1: n + 1].reshape(n * L, 4, 4))
+        F = np.empty((n + 3, L, 4, 4))
+        F[0] = self.base
+        F[1] = fixed.K1
         for k in range(1, n + 2):
-            np.matmul(F[:, k], A[:, k], out=F[:, k + 1])
+            np.matmul(F[k], A[k], out=F[k + 1])
         return F
 
 
@@ -294,7 +337,7 @@ class FloatClosure:
         RPt = P[:3, :3].T
         for g, d in zip(self.groups, dev):
             F = g.frames(q, d)
-            T = F[:, -1]
+            T = F[-1]
             E = np.matmul(T[:, :3, :3], RPt)
             r[g.limbs, :3] = T[:, :3, 3] - P[:3, 3]
             v0, v1, v2 = _vee_of(E)
@@ -307,9 +350,9 @@ class FloatClosure:
         """Joint twist columns about ``P`` (6, m) of the joints in ``table``: an R joint
         ``(w × (p_e − a); vee(skew([w]× E)))``, a P joint ``(w; ·)`` (rotation rows unset)."""
         rows, js, _, _, rev = table
-        W = F[rows, js, :3, 2]
-        A = F[rows, js, :3, 3]
-        B = F[rows, -1, :3, 3] - A
+        W = F[js, rows, :3, 2]
+        A = F[js, rows, :3, 3]
+        B = F[-1, rows, :3, 3] - A
         top = np.empty((len(rows), 3))
         top[:, 0] = W[:, 1] * B[:, 2] - W[:, 2] * B[:, 1]
         top[:, 1] = W[:, 2] * B[:, 0] - W[:, 0] * B[:, 2]

@@ -45,6 +45,9 @@ _TWIST = {
 }
 
 _NAME_RE = re.compile(r"d(theta|d|a|alpha|beta)(0|[1-9][0-9]?)")
+#: Names already parsed by :meth:`Parameter.parse` (the validation of every deviation
+#: dict of every forward kinematics call parses the same few names).
+_PARSED: dict = {}
 _NOMINAL_RE = re.compile(r"(theta|d|a|alpha|beta)(0|[1-9][0-9]?)")
 
 
@@ -105,10 +108,17 @@ class Parameter:
     @classmethod
     def parse(cls, name: str) -> "Parameter":
         """Parse an error-parameter name such as ``dalpha3``."""
+        if cls is Parameter and isinstance(name, str):
+            p = _PARSED.get(name)
+            if p is not None:  # parsed before (Parameter is immutable)
+                return p
         m = _NAME_RE.fullmatch(name) if isinstance(name, str) else None
         if not m:
             raise SpecError(f"not an error-parameter name: {name!r} (expected e.g. 'dtheta2', 'dd3')")
-        return cls(m.group(1), int(m.group(2)))
+        p = cls(m.group(1), int(m.group(2)))
+        if cls is Parameter and type(name) is str and len(_PARSED) < 4096:
+            _PARSED[name] = p
+        return p
 
     @classmethod
     def parse_nominal(cls, name: str) -> "Parameter":
