@@ -70,6 +70,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
@@ -260,7 +261,7 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     Columns: platform pose error twist ``(δp; δω)`` about ``P`` in base coordinates per
     unit deviation of ``params`` (``[(limb index, Parameter), …]``).
     """
-    frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errors)]
+    frames = float_closure(inst).limb_frames(qs, errors)  # bitwise limb_frames of every limb, all at once
     c = frames[0][-1][:3, 3]
     Ws = []
     for li, F in zip(inst.limbs, frames):

@@ -330,6 +330,18 @@ class FloatClosure:
         (computed once per solve, see :meth:`evaluate`)."""
         return [g.deviations(errs) for g in self.groups]
 
+    def limb_frames(self, qs, errs: list) -> list:
+        """Per limb, the frames ``K_0 .. K_{n_i+2}`` (array ``(n_i + 3, 4, 4)``) at the
+        per-limb configuration ``qs`` under ``errs`` (per-limb dicts by nominal name):
+        bitwise :func:`symcal.geometry.limb_frames` ``(li, q, e, FLOAT)`` of every limb."""
+        q = self.flat(qs)
+        out = [None] * self.l
+        for g, fixed in zip(self.groups, self.deviations(errs)):
+            F = g.frames(q, fixed)
+            for gi, i in enumerate(g.limbs):
+                out[i] = F[:, gi]
+        return out
+
     def evaluate(self, q: np.ndarray, P: np.ndarray, dev: list) -> Evaluation:
         """Frames and stacked residuals ``(p_i − p; vee(skew(R_i Rᵀ)))`` at ``(q, P)``."""
         r = np.empty((self.l, 6))

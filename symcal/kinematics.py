@@ -434,8 +434,8 @@ def closure_jacobian(instance: Instance, q) -> np.ndarray:
     """
     qs = check_configuration(instance, q)
     P = limb_fk(instance, 0, qs[0])
-    _, J, _ = _system(instance, qs, P, [{} for _ in instance.limbs], FLOAT)
-    return J
+    fc = float_closure(instance)
+    return fc.jacobian(fc.evaluate(fc.flat(qs), P, fc.deviations([{} for _ in instance.limbs])))
 
 
 def closure_condition(instance: Instance, q) -> float:

@@ -206,3 +206,25 @@ def test_surely_conditioned_never_accepts_what_the_svd_refuses():
                         _solve(J, np.ones(size), FLOAT)
     assert accepted >= 30  # the well-conditioned ones (scale >= 1e-6) take the short way
     assert not _surely_conditioned(np.zeros((6, 6)))
+
+
+@pytest.mark.parametrize("name", ["3-UPS&UP", "6-UPS"])
+def test_float_closure_limb_frames_and_closure_jacobian(name):
+    """FloatClosure.limb_frames (used by the calibration's machine Jacobian) is bitwise
+    limb_frames of every limb, and closure_jacobian (on FloatClosure) is _system's."""
+    from symcal.closure import float_closure
+    from symcal.kinematics import _system
+
+    inst = build_instance(catalog_mechanism(name), seed=3)
+    fc = float_closure(inst)
+    rng = np.random.default_rng(8)
+    for trial in range(3):
+        qs = [li.home + rng.uniform(-0.2, 0.2, size=li.n) for li in inst.limbs]
+        errs = [{} for _ in inst.limbs] if trial == 0 else _deviations(inst, rng, 40)
+        got = fc.limb_frames(qs, errs)
+        for li, q, e, F in zip(inst.limbs, qs, errs, got):
+            want = limb_frames(li, q, e, FLOAT)
+            assert len(F) == len(want) and all(_same_bits(a, b) for a, b in zip(F, want))
+    qs = inst.home
+    P = limb_frames(inst.limbs[0], qs[0], {}, FLOAT)[-1]
+    assert _same_bits(closure_jacobian(inst, qs), _system(inst, qs, P, [{} for _ in inst.limbs], FLOAT)[1])
