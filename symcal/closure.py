@@ -278,8 +278,7 @@ class FloatClosure:
     """
 
     def __init__(self, instance: Instance):
-        inst = instance
-        self.instance = inst
+        inst = instance  # not kept: the cache of float_closure holds the instance weakly
         sizes = [li.n for li in inst.limbs]
         self.offsets = np.cumsum([0] + sizes)
         self.l = len(inst.limbs)
@@ -294,11 +293,10 @@ class FloatClosure:
                                  dtype=np.intp)
         self.npas = len(self.passive)
         # per group and joint set: (rows in the group, link frame index j, limb index, column or measured index, is R)
-        self._pas = [self._joint_table(g, "passive") for g in self.groups]
-        self._meas = [self._joint_table(g, "measured") for g in self.groups]
+        self._pas = [self._joint_table(inst, g, "passive") for g in self.groups]
+        self._meas = [self._joint_table(inst, g, "measured") for g in self.groups]
 
-    def _joint_table(self, g: _Group, which: str) -> tuple:
-        inst = self.instance
+    def _joint_table(self, inst: Instance, g: _Group, which: str) -> tuple:
         count = 0
         order = {}
         for i, li in enumerate(inst.limbs):

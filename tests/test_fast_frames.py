@@ -228,3 +228,17 @@ def test_float_closure_limb_frames_and_closure_jacobian(name):
     qs = inst.home
     P = limb_frames(inst.limbs[0], qs[0], {}, FLOAT)[-1]
     assert _same_bits(closure_jacobian(inst, qs), _system(inst, qs, P, [{} for _ in inst.limbs], FLOAT)[1])
+
+
+def test_float_closure_cache_does_not_keep_instances_alive():
+    import gc
+    import weakref
+
+    from symcal.closure import float_closure
+
+    inst = build_instance(catalog_mechanism("3-RPS"), seed=4)
+    float_closure(inst)
+    ref = weakref.ref(inst)
+    del inst
+    gc.collect()
+    assert ref() is None
