@@ -21,12 +21,15 @@ from __future__ import annotations
 
 import math
 import weakref
+from collections import OrderedDict
 
 import numpy as np
 
 from .geometry import Instance, float_slots
 
 _CACHE: "weakref.WeakKeyDictionary[Instance, FloatClosure]" = weakref.WeakKeyDictionary()
+#: Deviation sets whose fixed part :meth:`FloatClosure.deviations` keeps (least recently used beyond).
+DEVIATION_MEMO = 8
 
 
 def float_closure(instance: Instance) -> "FloatClosure":
@@ -279,6 +282,7 @@ class FloatClosure:
 
     def __init__(self, instance: Instance):
         inst = instance  # not kept: the cache of float_closure holds the instance weakly
+        self._dev_memo: OrderedDict = OrderedDict()
         sizes = [li.n for li in inst.limbs]
         self.offsets = np.cumsum([0] + sizes)
         self.l = len(inst.limbs)
@@ -325,8 +329,25 @@ class FloatClosure:
 
     def deviations(self, errs: list) -> list:
         """Per group, the part fixed over a solve under per-limb deviation dicts by nominal name
-        (computed once per solve, see :meth:`evaluate`)."""
-        return [g.deviations(errs) for g in self.groups]
+        (see :meth:`evaluate`).  The last :data:`DEVIATION_MEMO` results are kept, keyed by
+        the names and the exact float64 bits of the values (all the part depends on), so
+        that the closures of many poses under one deviated machine build it once."""
+        try:
+            key = tuple((tuple(e), np.array(list(e.values()), dtype=float).tobytes()) for e in errs)
+        except (TypeError, ValueError):
+            key = None
+        memo = self._dev_memo
+        if key is not None:
+            hit = memo.get(key)
+            if hit is not None:
+                memo.move_to_end(key)
+                return hit
+        out = [g.deviations(errs) for g in self.groups]  # read-only to its users (frames copies)
+        if key is not None:
+            memo[key] = out
+            while len(memo) > DEVIATION_MEMO:
+                memo.popitem(last=False)
+        return out
 
     def limb_frames(self, qs, errs: list) -> list:
         """Per limb, the frames ``K_0 .. K_{n_i+2}`` (array ``(n_i + 3, 4, 4)``) at the

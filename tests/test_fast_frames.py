@@ -242,3 +242,22 @@ def test_float_closure_cache_does_not_keep_instances_alive():
     del inst
     gc.collect()
     assert ref() is None
+
+
+def test_deviation_memo_is_keyed_by_the_exact_values():
+    """FloatClosure.deviations reuses the fixed part of an equal deviation set (names and
+    float64 bits), and never that of a different one: -0.0 is not 0.0, a changed value or
+    an added name misses, and the frames stay bitwise limb_frames."""
+    from symcal.closure import float_closure
+
+    inst = build_instance(catalog_mechanism("3-RPS"), seed=0)
+    fc = float_closure(inst)
+    e1 = [{"alpha0": 1e-3, "d0": 0.0} for _ in inst.limbs]
+    assert fc.deviations(e1) is fc.deviations([dict(d) for d in e1])
+    for other in ([{"alpha0": 1e-3, "d0": -0.0} for _ in inst.limbs],
+                  [{"alpha0": 1e-3 + 1e-18, "d0": 0.0} for _ in inst.limbs],
+                  [{"alpha0": 1e-3, "d0": 0.0, "a1": 2e-4} for _ in inst.limbs]):
+        assert fc.deviations(other) is not fc.deviations(e1)
+        got = fc.limb_frames(inst.home, other)
+        for li, q, e, F in zip(inst.limbs, inst.home, other, got):
+            assert all(_same_bits(a, b) for a, b in zip(F, limb_frames(li, q, e, FLOAT)))
