@@ -72,6 +72,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
@@ -281,7 +282,7 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     overconstrained mechanism (more than 6 unit wrenches) the least-squares closure's
     ``(Wᵀ)⁺ Λ`` (:func:`least_squares_closure_model`, :mod:`symcal.overconstrained`).
     """
-    frames = [limb_frames(li, q, e, FLOAT) for li, q, e in zip(inst.limbs, qs, errors)]
+    frames = float_closure(inst).limb_frames(qs, errors)  # bitwise limb_frames of every limb, all at once
     c = frames[0][-1][:3, 3]
     Ws = []
     for li, F in zip(inst.limbs, frames):
@@ -1281,9 +1282,11 @@ def calibrate_measurements(
 
     # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
     # (a removed blunder no longer inflates its neighbours), at most a tenth of the poses
-    from scipy.stats import chi2
+    # the χ² upper quantile is scipy.stats.chi2.isf's own kernel (chdtri, the same number): scipy.special
+    # imports in a fraction of the time of scipy.stats (~0.5 s of a cold CLI run)
+    from scipy.special import chdtri
 
-    threshold = float(chi2.isf(OUTLIER_TAIL, rows_per))
+    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
 
     def detect(J, r):
         P = len(r) // rows_per

@@ -32,8 +32,7 @@ from typing import Mapping
 import mpmath
 import numpy as np
 
-from scipy.spatial import cKDTree
-
+from .closure import FloatClosure, float_closure
 from .errors import SingularError, SpecError
 from .geometry import (
     FLOAT,
@@ -189,12 +188,35 @@ def _solve(J, r, bk):
     if bk.kind == "float" and J.shape[0] != J.shape[1]:
         return overdetermined_solve(J, r)
     if bk.kind == "float":
-        c = np.linalg.cond(J)
-        if not np.isfinite(c) or c > SINGULAR_COND:
-            raise SingularError(f"closure Jacobian is singular (condition number {c:.3g})")
+        if not _surely_conditioned(J):
+            c = np.linalg.cond(J)
+            if not np.isfinite(c) or c > SINGULAR_COND:
+                raise SingularError(f"closure Jacobian is singular (condition number {c:.3g})")
         return np.linalg.solve(J, -r)
     x = mpmath.lu_solve(mpmath.matrix(J.tolist()), mpmath.matrix([-v for v in r]))
     return np.array([x[k] for k in range(len(r))], dtype=object)
+
+
+#: :func:`_surely_conditioned` accepts a square Jacobian without its SVD when the bound
+#: ``‖J‖_F ‖J⁻¹‖_F`` on its condition number is at most this (a factor 100 below
+#: :data:`SINGULAR_COND`).
+SURE_COND = SINGULAR_COND / 100
+
+
+def _surely_conditioned(J) -> bool:
+    """Is the 2-norm condition number of the square ``J`` certainly at most
+    :data:`SINGULAR_COND`?  ``κ₂(J) ≤ ‖J‖_F ‖J⁻¹‖_F`` (each Frobenius norm bounds the
+    2-norm); the bound is accepted when it is at most :data:`SURE_COND`, where the
+    computed inverse is accurate to ~``κ ε n`` (≤ 1e-5 relative) and the SVD condition
+    number of :func:`numpy.linalg.cond` cannot exceed the limit.  An LU inverse costs
+    a fifth of the SVD of a 36×36 closure Jacobian; False (decide by the SVD) when the
+    bound is larger or the inverse fails.  The decision of :func:`_solve` is unchanged."""
+    try:
+        inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        return False
+    b = float(np.linalg.norm(J)) * float(np.linalg.norm(inv))
+    return bool(np.isfinite(b) and b <= SURE_COND)
 
 
 def overdetermined_solve(J, r):
@@ -445,12 +467,46 @@ def parallel_fk(
     errs = errors_per_limb(inst, errors)
     P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
     a0 = inst.measured_values(qs)
-    state = []
-    # the nominal machine closes exactly (Newton, as for every mechanism); with errors an
-    # overconstrained one closes in the least-squares sense
-    corrector = least_squares_closure if is_overconstrained(inst) and any(errs) else _newton
-    qs, P, _ = corrector(inst, qs, P, errs, FLOAT, tol, state=state)
+    if is_overconstrained(inst) and any(errs):
+        # with errors an overconstrained machine closes in the least-squares sense (the nominal one
+        # closes exactly, by the Newton below, as every mechanism)
+        return _least_squares_continuation(inst, qs, P, errs, target, a0, max_step, tol)
+    fc = float_closure(inst)
+    dev = fc.deviations(errs)
+    q, P, _, ev = _fast_newton(fc, fc.flat(qs), P, dev, tol)
     # adaptive continuation: tangent predictor, Newton corrector, halve the step on failure
+    done, h, min_h = 0.0, None, None
+    span = float(np.max(np.abs(target - a0), initial=0.0))
+    if span > 0:
+        h = min(1.0, max_step / span)
+        min_h = h / 32
+    while span > 0 and done < 1.0:
+        step = min(h, 1.0 - done)
+        a = a0 + (target - a0) * (done + step)
+        da = (target - a0) * step
+        try:
+            dx = _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
+            moved = q.copy()
+            moved[fc.measured] = a
+            guess_q, guess_P = _fast_apply(fc, moved, P, dx, 1.0)
+            new_q, new_P, _, new_ev = _fast_newton(fc, guess_q, guess_P, dev, tol, max_iter=12)
+        except SingularError as exc:
+            h = step / 2
+            if h < min_h:
+                raise SingularError(
+                    f"{inst.name}: forward kinematics failed at {100 * done:.0f}% of the way to the target: {exc}"
+                ) from None
+            continue
+        q, P, done, ev = new_q, new_P, done + step, new_ev
+        h = min(2 * step, max_step / span)
+    return Configuration(tuple(fc.split(q)), P)
+
+
+def _least_squares_continuation(inst: Instance, qs, P, errs, target, a0, max_step, tol) -> Configuration:
+    """:func:`parallel_fk` of an overconstrained machine with errors: the same adaptive
+    continuation, with :func:`least_squares_closure` as the corrector."""
+    state = []
+    qs, P, _ = least_squares_closure(inst, qs, P, errs, FLOAT, tol, state=state)
     done, h, min_h = 0.0, None, None
     span = float(np.max(np.abs(target - a0), initial=0.0))
     if span > 0:
@@ -464,7 +520,8 @@ def parallel_fk(
             dx = _tangent(inst, qs, P, errs, da, state)
             guess_q, guess_P = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
             new_state = []
-            new_q, new_P, _ = corrector(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12, state=new_state)
+            new_q, new_P, _ = least_squares_closure(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12,
+                                                    state=new_state)
         except SingularError as exc:
             h = step / 2
             if h < min_h:
@@ -475,6 +532,43 @@ def parallel_fk(
         qs, P, done, state = new_q, new_P, done + step, new_state
         h = min(2 * step, max_step / span)
     return Configuration(tuple(qs), P)
+
+
+def _fast_apply(fc: FloatClosure, q, P, dx, t):
+    """:func:`_apply` on a flat joint vector (the same operations)."""
+    P2 = P.copy()
+    dv, dw = dx[:3] * t, dx[3:6] * t
+    P2[:3, 3] = P[:3, 3] + dv
+    P2[:3, :3] = rotation_from_vector(dw) @ P[:3, :3]
+    q2 = q.copy()
+    q2[fc.passive] = q[fc.passive] + t * dx[6:]
+    return q2, P2
+
+
+def _fast_newton(fc: FloatClosure, q, P, dev, tol, max_iter: int = 30):
+    """:func:`_newton` in float on a :class:`~symcal.closure.FloatClosure` (the same
+    steps and line search, bitwise the same iterates); returns ``(q, P, residual norm,
+    evaluation at the solution)``.  The Jacobian is formed only when a step needs it."""
+    ev = fc.evaluate(q, P, dev)
+    nr = float(np.linalg.norm(ev.r))
+    for _ in range(max_iter):
+        if nr <= tol:
+            return q, P, nr, ev
+        dx = _solve(fc.jacobian(ev), ev.r, FLOAT)
+        t = 1.0
+        while t >= 1.0 / 64:
+            q2, P2 = _fast_apply(fc, q, P, dx, t)
+            ev2 = fc.evaluate(q2, P2, dev)
+            n2 = float(np.linalg.norm(ev2.r))
+            if n2 < nr:
+                break
+            t /= 2
+        else:
+            raise SingularError(f"closure Newton stalled at residual {float(nr):.3g}")
+        q, P, ev, nr = q2, P2, ev2, n2
+    if nr <= tol:
+        return q, P, nr, ev
+    raise SingularError(f"closure did not converge in {max_iter} Newton steps (residual {float(nr):.3g})")
 
 
 def _tangent(inst: Instance, qs, P, errs, da, state=None):
@@ -515,8 +609,8 @@ def closure_jacobian(instance: Instance, q) -> np.ndarray:
     """
     qs = check_configuration(instance, q)
     P = limb_fk(instance, 0, qs[0])
-    _, J, _ = _system(instance, qs, P, [{} for _ in instance.limbs], FLOAT)
-    return J
+    fc = float_closure(instance)
+    return fc.jacobian(fc.evaluate(fc.flat(qs), P, fc.deviations([{} for _ in instance.limbs])))
 
 
 def closure_condition(instance: Instance, q) -> float:
@@ -815,6 +909,8 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
     a_home = inst.measured_values(home)
     pool_a, pool_q = [a_home], [home]
     order = np.argsort(np.linalg.norm(targets - a_home, axis=1), kind="stable")
+    from scipy.spatial import cKDTree  # imported here: scipy.spatial costs ~0.3 s of a cold CLI start
+
     for first in range(0, batch, block):
         tree = cKDTree(np.array(pool_a))
         rows = order[first:first + block]
