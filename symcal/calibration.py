@@ -643,13 +643,23 @@ def on_variety(inst: Instance) -> bool:
     return any(li.limb.has_variety for li in inst.limbs)
 
 
+def nominal_is_special(inst: Instance) -> bool:
+    """Whether :func:`calibrate_measurements` refines the minimal set at the fitted machine
+    (:func:`refine_selection`): the machine is on a variety (:func:`on_variety`), or it is
+    overconstrained (:func:`~symcal.kinematics.is_overconstrained`: its nominal machine
+    assembles without stress, a machine with errors has finite assembly errors; the planar
+    3-RRR's axes are parallel only at nominal).  A mechanism of the paper's family is not."""
+    return on_variety(inst) or is_overconstrained(inst)
+
+
 def refine_selection(inst: Instance, state: MachineState, res, prob, sel: ModelSelection, position_only: bool, w,
                      fit_stage) -> tuple:
     """Re-select the combined minimal set at the fitted machine and fit again while it grows.
 
     On a variety (:func:`on_variety`) the nominal machine is a special point: parameters
     whose error twists do no work on the variety's wrenches (Eq. 13 there) act on a machine
-    with errors, which has left the variety (its held parallelism is broken).  After the fit
+    with errors, which has left the variety (its held parallelism is broken).  So is the
+    nominal machine of an overconstrained mechanism (:func:`nominal_is_special`).  After the fit
     of the nominal minimal set, the set is selected again at the fitted machine (its closed
     configurations); if it is larger, the larger set is fitted from there.  The refit is
     accepted when the weighted residual's χ² falls by more than the ``1 - REFINE_TAIL``
@@ -1276,7 +1286,7 @@ def calibrate_measurements(
                           max_nfev=COARSE_EVALUATIONS)
     fine, res, pr = stage("fine", coarse, sel.labels, fit, pr.starts)
     refined = None
-    if on_variety(inst):
+    if nominal_is_special(inst):
         fine, res, pr, sel, refined = refine_selection(inst, fine, res, pr, sel, position_only, w,
                                               lambda labels, anchor, starts: stage("refine", anchor, labels, fit, starts))
 
@@ -1780,7 +1790,7 @@ def refinement_line(refinement) -> str | None:
     last = ps[-1]
     why = (f"last pass: {last['parameters']} parameters, chi-square drop {last['chi2_drop']:.3g} "
            f"{'>' if last['accepted'] else '<='} {last['chi2_needed']:.3g}")
-    return (f"  on a variety: minimal set re-selected at the fitted machine, rank {refinement['rank_at_nominal']} at "
+    return (f"  minimal set re-selected at the fitted machine, rank {refinement['rank_at_nominal']} at "
             f"nominal -> {refinement['rank_at_estimate']} ({done} of {len(ps)} refits accepted; {why})")
 
 
@@ -1842,7 +1852,7 @@ __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
     "ball_joint_offsets", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
-    "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "refine_selection",
+    "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "nominal_is_special", "refine_selection",
     "refinement_line", "check_error_scale",
 ]
 

@@ -40,16 +40,19 @@ def trips():
     return get
 
 
-@pytest.mark.parametrize("spec, error_scale", [("delta_3ruu.toml", 1.0), ("tsai_3upu.toml", 0.1)])
+@pytest.mark.parametrize("spec, error_scale", [("delta_3ruu.toml", 1.0), ("tsai_3upu.toml", 0.1),
+                                               ("planar_3rrr.toml", 1.0)])
 def test_round_trip_on_a_variety_reaches_the_noise(trips, spec, error_scale):
     """The same bounds as the paper-family round trips (test_calibration_data.py): held-out within
-    3x the per-axis noise, 10x better than before, chi-square near 1."""
+    3x the per-axis noise, 10x better than before, chi-square near 1.  The planar 3-RRR is
+    overconstrained, not on a variety; its nominal machine is special too (its axes are parallel only
+    there), and at the default errors it reaches the noise only with the refinement (97.5 µm without)."""
     mech, inst, truth, cal = trips(spec, error_scale)
     m = cal.metrics
     print(f"{spec} x{error_scale}: {m['parameters']} parameters, held-out position {m['position_rms_before']:.3g} -> "
           f"{m['position_rms_after']:.3g} m, orientation {m['orientation_rms_before']:.3g} -> "
           f"{m['orientation_rms_after']:.3g} rad, chi2 {m['chi2_reduced']:.3g}, refinement {m['refinement']}")
-    assert C.on_variety(inst)
+    assert C.nominal_is_special(inst) and C.on_variety(inst) == (spec != "planar_3rrr.toml")
     assert m["held_out_poses"] >= 5 and not cal.poses["skipped"] and not m["held_out_failed"]
     assert m["position_rms_after"] <= 3 * NOISE_P and m["orientation_rms_after"] <= 3 * NOISE_O
     assert m["position_rms_before"] >= 10 * m["position_rms_after"]
