@@ -10,7 +10,9 @@ for CLI rows, user + system):
   configurations per second and the percentage of the bandwidth limit; with an
   ``out=`` argument too when the generated module has one;
 * emitted ``forward_kinematics`` of 3-RPS at several B (distinct readings around
-  the workspace, as in bench_module.py);
+  the workspace, as in bench_module.py), with the rows that did not close and
+  the largest difference of the module's inverse kinematics of the poses from
+  the readings (the answer checked by an independent path);
 * ``symcal analyze 6-UPS`` as a cold CLI (a fresh interpreter);
 * ``symcal analyze examples/hexapod_rus.toml`` (the 6-RUS spec);
 * ``symcal calibrate 3-RPS --simulate`` and ``symcal calibrate 6-UPS --simulate``.
@@ -130,15 +132,21 @@ def fk_rows(directory: Path, batches, repeat: int) -> None:
     module, inst = _module("3-RPS", directory)
     for batch in batches:
         readings = _readings(module, inst, batch, seed=3)
-        failed = []
+        failed, result = [], []
 
         def run():
-            _, _, ok = module.forward_kinematics(readings, return_ok=True)
+            poses, joints, ok = module.forward_kinematics(readings, return_ok=True)
             failed.append(int((~ok).sum()))
+            result[:] = [poses, joints, ok]
 
         wall, cpu = _median_timing(run, repeat if batch <= 10_000 else 1)
+        # the answer checked by the inverse kinematics (branch of the FK joints): readings back
+        poses, joints, ok = result
+        back, _, reached = module.inverse_kinematics(poses[ok], reference=joints[ok], return_ok=True)
+        gap = float(np.max(np.abs(back - readings[ok]), initial=0.0)) if reached.all() else float("nan")
         print(f"  emitted forward_kinematics 3-RPS B = {batch:>7,d}: {batch / wall:10,.0f} /s "
-              f"(wall {wall:.3f} s, CPU {cpu:.3f} s: {batch / cpu:,.0f} per CPU second; {failed[-1]} rows did not close)")
+              f"(wall {wall:.3f} s, CPU {cpu:.3f} s: {batch / cpu:,.0f} per CPU second; {failed[-1]} rows did not close; "
+              f"max |IK(FK(r)) - r| {gap:.1e})")
 
 
 def cli_rows(repeat: int) -> None:
