@@ -134,3 +134,27 @@ def test_singular_limb_is_reported_with_its_configuration(modules):
     joints[row, 2] = 0.0  # the leg of limb 1 at zero length: its U and S twists are dependent
     with pytest.raises(ValueError, match=f"limb L1 is singular at configuration {row} "):
         mod.identification_matrix(joints)
+
+
+@pytest.mark.parametrize("errors", [False, True])
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-PRS"])
+def test_pose_formulation_agrees_with_newton_on_all_passive_joints(modules, name, errors, monkeypatch):
+    """forward_kinematics in the pose formulation (every leg ends in an S) against the
+    general path of the module (continuation on all passive joints), on readings
+    around the golden ones, nominal and with errors (then the S axes need not meet:
+    the full closure polishes the answer)."""
+    mod = modules(name)
+    assert mod._pose_model(mod._offsets(None)) is not None
+    rng = np.random.default_rng(11)
+    golden = np.array(GOLDEN["mechanisms"][name]["readings"])
+    readings = np.concatenate([golden, golden[rng.integers(0, golden.shape[0], 30)]
+                               + rng.uniform(-0.01, 0.01, size=(30, golden.shape[1]))])
+    values = rng.uniform(-1e-3, 1e-3, size=len(mod.PARAMETERS)) if errors else None
+    poses, joints, ok = mod.forward_kinematics(readings, values, return_ok=True)
+    monkeypatch.setattr(mod, "_pose_model", lambda offsets: None)
+    ref_poses, ref_joints, ref_ok = mod.forward_kinematics(readings, values, return_ok=True)
+    assert ok.sum() >= golden.shape[0]
+    np.testing.assert_array_equal(ok, ref_ok)
+    np.testing.assert_allclose(poses[ok], ref_poses[ok], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(joints[ok], ref_joints[ok], rtol=0, atol=1e-9)
+    assert np.all(np.isnan(poses[~ok]))
