@@ -474,7 +474,26 @@ def parallel_fk(
     fc = float_closure(inst)
     dev = fc.deviations(errs)
     q, P, _, ev = _fast_newton(fc, fc.flat(qs), P, dev, tol)
-    # adaptive continuation: tangent predictor, Newton corrector, halve the step on failure
+
+    def advance(state, a, da):
+        q, P, ev = state
+        dx = _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
+        moved = q.copy()
+        moved[fc.measured] = a
+        guess_q, guess_P = _fast_apply(fc, moved, P, dx, 1.0)
+        new_q, new_P, _, new_ev = _fast_newton(fc, guess_q, guess_P, dev, tol, max_iter=12)
+        return new_q, new_P, new_ev
+
+    q, P, _ = _continuation(inst, (q, P, ev), target, a0, max_step, advance)
+    return Configuration(tuple(fc.split(q)), P)
+
+
+def _continuation(inst: Instance, state, target, a0, max_step, advance):
+    """The adaptive continuation of :func:`parallel_fk` in the measured joints, from
+    ``a0`` to ``target``: ``advance(state, a, da)`` (tangent predictor, corrector) moves a
+    closed ``state`` to the measured values ``a`` (a step ``da``) or raises
+    :class:`SingularError`; a failed step is halved, down to 1/32 of the first, a
+    successful one doubled (at most ``max_step`` in any measured joint)."""
     done, h, min_h = 0.0, None, None
     span = float(np.max(np.abs(target - a0), initial=0.0))
     if span > 0:
@@ -485,11 +504,7 @@ def parallel_fk(
         a = a0 + (target - a0) * (done + step)
         da = (target - a0) * step
         try:
-            dx = _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
-            moved = q.copy()
-            moved[fc.measured] = a
-            guess_q, guess_P = _fast_apply(fc, moved, P, dx, 1.0)
-            new_q, new_P, _, new_ev = _fast_newton(fc, guess_q, guess_P, dev, tol, max_iter=12)
+            new_state = advance(state, a, da)
         except SingularError as exc:
             h = step / 2
             if h < min_h:
@@ -497,40 +512,27 @@ def parallel_fk(
                     f"{inst.name}: forward kinematics failed at {100 * done:.0f}% of the way to the target: {exc}"
                 ) from None
             continue
-        q, P, done, ev = new_q, new_P, done + step, new_ev
+        state, done = new_state, done + step
         h = min(2 * step, max_step / span)
-    return Configuration(tuple(fc.split(q)), P)
+    return state
 
 
 def _least_squares_continuation(inst: Instance, qs, P, errs, target, a0, max_step, tol) -> Configuration:
     """:func:`parallel_fk` of an overconstrained machine with errors: the same adaptive
-    continuation, with :func:`least_squares_closure` as the corrector."""
-    state = []
-    qs, P, _ = least_squares_closure(inst, qs, P, errs, FLOAT, tol, state=state)
-    done, h, min_h = 0.0, None, None
-    span = float(np.max(np.abs(target - a0), initial=0.0))
-    if span > 0:
-        h = min(1.0, max_step / span)
-        min_h = h / 32
-    while span > 0 and done < 1.0:
-        step = min(h, 1.0 - done)
-        a = a0 + (target - a0) * (done + step)
-        da = (target - a0) * step
-        try:
-            dx = _tangent(inst, qs, P, errs, da, state)
-            guess_q, guess_P = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
-            new_state = []
-            new_q, new_P, _ = least_squares_closure(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12,
-                                                    state=new_state)
-        except SingularError as exc:
-            h = step / 2
-            if h < min_h:
-                raise SingularError(
-                    f"{inst.name}: forward kinematics failed at {100 * done:.0f}% of the way to the target: {exc}"
-                ) from None
-            continue
-        qs, P, done, state = new_q, new_P, done + step, new_state
-        h = min(2 * step, max_step / span)
+    continuation (:func:`_continuation`), with :func:`least_squares_closure` as the corrector."""
+    jac_state = []
+    qs, P, _ = least_squares_closure(inst, qs, P, errs, FLOAT, tol, state=jac_state)
+
+    def advance(state, a, da):
+        qs, P, jac_state = state
+        dx = _tangent(inst, qs, P, errs, da, jac_state)
+        guess_q, guess_P = _apply(inst, _set_measured(inst, qs, a), P, dx, 1.0, FLOAT)
+        new_state = []
+        new_q, new_P, _ = least_squares_closure(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12,
+                                                state=new_state)
+        return new_q, new_P, new_state
+
+    qs, P, _ = _continuation(inst, (qs, P, jac_state), target, a0, max_step, advance)
     return Configuration(tuple(qs), P)
 
 
