@@ -272,24 +272,23 @@ def test_overconstrained_eq18_calibration_is_refused(capsys):
         calibrate(catalog_mechanism("3-RRR"), model="eq18")
 
 
-@pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
-def test_variety_module_matches_symcal(tmp_path, name):
-    """The emitted module of a held-condition mechanism reproduces symcal's identification
-    matrix, and its forward kinematics reaches the sampled configurations."""
+def _load_module(path, name):
     import importlib.util
 
-    from symcal.emit.module import render_module
-    from symcal.identification import identification_matrix
-    from symcal.parameters import Parameter
-
-    mech = catalog_mechanism(name)
-    src = render_module(mech, seed=0, cse=True, source=f"catalog:{name}")
-    path = tmp_path / "variety_mod.py"
-    path.write_text(src, encoding="utf-8")
-    spec = importlib.util.spec_from_file_location(f"variety_mod_{name.replace('-', '_')}", path)
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    inst = build_instance(mech, seed=0)
+    return mod
+
+
+def _assert_module_is_symcal(mod, inst):
+    """At 4 sampled configurations the module's identification matrix equals symcal's on its
+    PARAMETERS, and its nominal forward kinematics of their readings reaches them; returns
+    (readings, poses)."""
+    from symcal.identification import identification_matrix
+    from symcal.kinematics import limb_fk
+    from symcal.parameters import Parameter
+
     S = sample_configurations(inst, 4, seed=1)
     params = [[] for _ in inst.limbs]
     for label in mod.PARAMETERS:
@@ -299,13 +298,26 @@ def test_variety_module_matches_symcal(tmp_path, name):
     for k in range(4):
         ref = identification_matrix(inst, [s[k] for s in S], params)
         np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
-    from symcal.kinematics import limb_fk
-
     readings = np.array([inst.readings([s[k] for s in S]) for k in range(4)])
     poses, _, ok = mod.forward_kinematics(readings, return_ok=True)
     assert ok.all()
     for k in range(4):
         np.testing.assert_allclose(poses[k], limb_fk(inst, 0, S[0][k]), atol=1e-9)
+    return readings, poses
+
+
+@pytest.mark.parametrize("name", ["3-UPU-T", "DELTA"])
+def test_variety_module_matches_symcal(tmp_path, name):
+    """The emitted module of a held-condition mechanism reproduces symcal's identification
+    matrix, and its forward kinematics reaches the sampled configurations."""
+    from symcal.emit.module import render_module
+
+    mech = catalog_mechanism(name)
+    src = render_module(mech, seed=0, cse=True, source=f"catalog:{name}")
+    path = tmp_path / "variety_mod.py"
+    path.write_text(src, encoding="utf-8")
+    mod = _load_module(path, f"variety_mod_{name.replace('-', '_')}")
+    _assert_module_is_symcal(mod, build_instance(mech, seed=0))
 
 
 def test_held_condition_is_checked_on_the_instance():
@@ -488,14 +500,6 @@ def test_parallel_fk_is_the_least_squares_closure(example):
         np.testing.assert_allclose(fd, lin, rtol=1e-5, atol=1e-6 * np.abs(lin).max())
 
 
-def _load_module(path, name):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 @pytest.mark.parametrize("example", ["planar_3rrr.toml", "exechon.toml"])
 def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
@@ -503,9 +507,7 @@ def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
     symcal's (W^T)^+ Λ on the truly minimal columns; its forward kinematics is the same
     least-squares closure as symcal's (nominal: the sampled configurations; with errors: the
     same poses)."""
-    from symcal.identification import identification_matrix
-    from symcal.kinematics import forward_kinematics, limb_fk
-    from symcal.parameters import Parameter
+    from symcal.kinematics import forward_kinematics
 
     out = tmp_path / "over_mod.py"
     assert main(["emit", str(EXAMPLES / example), "-o", str(out), "--quiet"]) == 0
@@ -514,20 +516,7 @@ def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
     inst = build_instance(mech, seed=0)
     tr = true_rank(mech)
     assert len(mod.PARAMETERS) == tr.rank  # the truly minimal set over all columns
-    S = sample_configurations(inst, 4, seed=1)
-    params = [[] for _ in inst.limbs]
-    for label in mod.PARAMETERS:
-        key, name = label.split(".")
-        params[int(key[1:]) - 1].append(Parameter.parse(name))
-    G = mod.identification_matrix(np.hstack(S))
-    for k in range(4):
-        ref = identification_matrix(inst, [s[k] for s in S], params)
-        np.testing.assert_allclose(G[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
-    readings = np.array([inst.readings([s[k] for s in S]) for k in range(4)])
-    poses, _, ok = mod.forward_kinematics(readings, return_ok=True)
-    assert ok.all()
-    for k in range(4):
-        np.testing.assert_allclose(poses[k], limb_fk(inst, 0, S[0][k]), atol=1e-9)
+    readings, poses = _assert_module_is_symcal(mod, inst)
     eta = np.random.default_rng(2).normal(size=len(mod.PARAMETERS)) * 1e-3
     errors = [{} for _ in inst.limbs]
     for label, v in zip(mod.PARAMETERS, eta):
@@ -545,9 +534,9 @@ def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
     assert np.max(np.abs(got[both] - poses[both])) > 1e-5  # the errors moved the platform
 
 
-#: Simulated errors scaled by this (symcal.calibration's OFFSET_* and STRUCT_*): the minimal set of the
-#: least-squares closure is a first-order notion; at the default errors its nonlinear remainder exceeds
-#: the noise (README: 3600 -> 97.5 um for the 3-RRR), at a tenth of them it is below.
+#: Simulated errors scaled by this (``error_scale``): the minimal set of the least-squares closure is a
+#: first-order notion; at the default errors the Exechon's nonlinear remainder exceeds the noise (README:
+#: 7951 -> 567 um), at a tenth of them it is below.
 OVER_ERROR_SCALE = 0.1
 
 
@@ -556,18 +545,13 @@ def over_calibrated(tmp_path_factory):
     from symcal import calibration as C
 
     out = {}
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(C, "OFFSET_LENGTH", C.OFFSET_LENGTH * OVER_ERROR_SCALE)
-        mp.setattr(C, "OFFSET_ANGLE", C.OFFSET_ANGLE * OVER_ERROR_SCALE)
-        mp.setattr(C, "STRUCT_LENGTH", tuple(x * OVER_ERROR_SCALE for x in C.STRUCT_LENGTH))
-        mp.setattr(C, "STRUCT_ANGLE", C.STRUCT_ANGLE * OVER_ERROR_SCALE)
-        for example in ("planar_3rrr.toml", "exechon.toml"):
-            mech = load_spec(EXAMPLES / example)
-            res = C.calibrate(mech, seed=0, n_poses=40, n_validation=20)
-            res.calibration["spec"]["hash"] = C.spec_fingerprint(str(EXAMPLES / example))  # as the CLI records it
-            d = tmp_path_factory.mktemp("overcal")
-            (d / "calibration.json").write_text(json.dumps(res.calibration), encoding="utf-8")
-            out[example] = (mech, res, d)
+    for example in ("planar_3rrr.toml", "exechon.toml"):
+        mech = load_spec(EXAMPLES / example)
+        res = C.calibrate(mech, seed=0, n_poses=40, n_validation=20, error_scale=OVER_ERROR_SCALE)
+        res.calibration["spec"]["hash"] = C.spec_fingerprint(str(EXAMPLES / example))  # as the CLI records it
+        d = tmp_path_factory.mktemp("overcal")
+        (d / "calibration.json").write_text(json.dumps(res.calibration), encoding="utf-8")
+        out[example] = (mech, res, d)
     return out
 
 
