@@ -678,7 +678,7 @@ def refine_selection(inst: Instance, state: MachineState, res, prob, sel: ModelS
         ``passes``: per pass ``rank``, ``parameters``, ``chi2_drop``, ``chi2_needed``,
         ``accepted``), the ``metrics.refinement`` of calibration.json.
     """
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # scipy.stats.chi2.isf's kernel, the same number (scipy.stats imports slowly)
 
     record = {"rank_at_nominal": sel.rank, "rank_at_estimate": sel.rank, "passes": []}
     for _ in range(REFINE_PASSES):
@@ -691,7 +691,7 @@ def refine_selection(inst: Instance, state: MachineState, res, prob, sel: ModelS
             break
         st2, res2, pr2 = fit_stage(new.labels, state, prob.starts)
         drop = float(2.0 * (res.cost - res2.cost))
-        need = float(chi2.isf(REFINE_TAIL, added))
+        need = float(chdtri(added, REFINE_TAIL))
         accepted = drop > need
         record["passes"].append({"rank": int(new.rank), "parameters": len(new.labels), "chi2_drop": drop,
                                  "chi2_needed": need, "accepted": bool(accepted)})

@@ -521,16 +521,7 @@ def _cmd_calibrate(args, say):
                                 noise_position=args.noise_position, noise_orientation=args.noise_orientation,
                                 position_only=args.position_only, model=args.model, loss=args.loss, progress=say,
                                 error_scale=args.error_scale, reject_outliers=args.reject_outliers)
-        if args.output:
-            cal.write_json(args.output, res.calibration)
-            print(f"wrote {args.output}", file=sys.stderr)
-        if args.report:
-            from .calibration_report import render_report
-
-            _write(args.report, render_report(res.fit))
-        sys.stderr.flush()
-        _print(json.dumps(res.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
-               else cal.format_result(res))
+        _calibration_outputs(args, res.fit, cal.format_result, printed=res)  # stdout: the study with the truth
         return
     from .geometry import build_instance
     from .measurements import read_measurements
@@ -548,9 +539,10 @@ def _cmd_calibrate(args, say):
     _calibration_outputs(args, result, cal.format_calibration)
 
 
-def _calibration_outputs(args, result, format_result):
-    """calibration.json (``-o``), the HTML report (``--report``) and stdout (JSON or readable)
-    of a calibration of a mechanism or a serial robot."""
+def _calibration_outputs(args, result, format_result, printed=None):
+    """calibration.json (``-o``) and the HTML report (``--report``) of a calibration ``result`` of a
+    mechanism or a serial robot, and on stdout (JSON or readable, ``format_result``) ``printed``
+    (default ``result``; a simulated study prints itself, with the truth)."""
     from .calibration import write_json
 
     if args.output:
@@ -561,8 +553,9 @@ def _calibration_outputs(args, result, format_result):
 
         _write(args.report, render_report(result))
     sys.stderr.flush()
-    _print(json.dumps(result.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
-           else format_result(result))
+    shown = result if printed is None else printed
+    _print(json.dumps(shown.to_json(), indent=2, ensure_ascii=not _can_encode(sys.stdout, "⊥§δ")) if args.json
+           else format_result(shown))
 
 
 def _calibrate_serial(args, robot, say):
