@@ -220,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-cse", action="store_true")
     e.add_argument("--calibration", metavar="JSON",
                    help="calibration.json of symcal calibrate: also emit the calibrated machine and compensate()")
+    e.add_argument("--backend", choices=["numpy", "numba"], default="numpy",
+                   help="code of identification_matrix: numpy (default) or numba (compiled; needs "
+                        "pip install 'symcal[numba]' where the module runs, else it falls back to numpy)")
     _add_chain_options(e)
     _add_common(e)
 
@@ -433,7 +436,7 @@ def _cmd_emit(args, say):
     say(f"generating the module for {target.name}" + (f" calibrated by {args.calibration}" if calibration else ""))
     with located(f"{target.origin}: limbs" if target.origin else ""):
         text = render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target, calibration=calibration,
-                             spec_hash=spec_hash, calibration_source=args.calibration)
+                             spec_hash=spec_hash, calibration_source=args.calibration, backend=args.backend)
     _write(out, text, args.output)
 
 
@@ -443,6 +446,8 @@ def _emit_serial(args, robot, out, say):
 
     if args.no_cse or args.seed != 0:
         raise SymcalError("--seed and --no-cse are for mechanisms; a serial robot's module is fixed by its file")
+    if args.backend != "numpy":
+        raise SymcalError(f"--backend {args.backend} is for mechanisms; a serial robot's module has the numpy code only")
     calibration = None
     if args.calibration:
         calibration = _read_calibration(args.calibration)

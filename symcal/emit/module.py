@@ -49,6 +49,7 @@ from ..rank import TrueRank, true_rank
 from .environment import python_environment, symcal_version
 
 __all__ = [
+    "BACKENDS",
     "IDENTIFIER",
     "TEMPLATE",
     "CalibrationData",
@@ -69,6 +70,12 @@ __all__ = [
 
 #: The template every generated module comes from.
 TEMPLATE = "module.py.jinja"
+#: The code identification_matrix can be emitted as (``render_module(backend=...)``):
+#: ``"numpy"`` (the default) or ``"numba"`` (compiled scalar code, template
+#: ``module_numba.py.jinja``; numpy fallback when numba is not importable).
+BACKENDS = ("numpy", "numba")
+#: The functions of kernel expressions the numba backend compiles (numpy's, on scalars).
+NUMBA_FUNCTIONS = frozenset({"cos", "sin", "tan", "sqrt", "exp", "log", "arcsin", "arccos", "arctan", "arctan2"})
 #: What an identifier in generated code must look like.
 IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: Names the kernel functions use themselves (CSE and joint symbols must not clash).
@@ -302,6 +309,9 @@ class Kernel:
         ``sympy.count_ops`` of the emitted code (terms and outputs).
     ops_unsimplified : int
         ``sympy.count_ops`` of the expressions before CSE.
+    constants : tuple of str
+        Names of the terms that depend on nominal dimensions only (no joint value):
+        the numba backend evaluates them once per call, not per configuration.
     """
 
     name: str
@@ -315,6 +325,7 @@ class Kernel:
     n_errors: int
     ops: int
     ops_unsimplified: int
+    constants: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -371,6 +382,10 @@ class ModuleRecord:
     overconstrained: bool = False
     #: Number of unit wrenches of actuation and constraint, Σ (6 − #passive).
     wrench_count: int = 6
+    #: Code of identification_matrix (:data:`BACKENDS`): ``"numpy"`` (vectorized over the
+    #: batch), or ``"numba"`` (scalar code per configuration, compiled by numba at the
+    #: first call; ``module_numba.py.jinja``).
+    backend: str = "numpy"
 
 
 @dataclass(frozen=True)
@@ -471,6 +486,10 @@ def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter)
     inputs = tuple(Input(_identifier(q.name), k) for k, q in enumerate(twists.joints) if q in used)
     nominal = tuple(NominalInput(_identifier(x.name)) for x in twists.nominal if x in used)
     terms = tuple(Term(_identifier(s.name), printer.doprint(e)) for s, e in replacements)
+    constant = set(twists.nominal)
+    for s, e in replacements:  # evaluation order: a term's operands come before it
+        if e.free_symbols <= constant:
+            constant.add(s)
     names = [t.name for t in terms] + [x.name for x in inputs] + [x.name for x in nominal]
     if len(set(names)) != len(names) or _KERNEL_LOCALS & set(names):
         raise SpecError(f"kernel {number}: clashing names in generated code")
@@ -489,6 +508,7 @@ def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter)
         n_errors=twists.errors.shape[1],
         ops=ops,
         ops_unsimplified=ops_raw,
+        constants=tuple(t.name for t, (sym, _) in zip(terms, replacements) if sym in constant),
     )
 
 
@@ -652,7 +672,7 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
 
 def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
                   rank=None, calibration=None, spec_hash: str | None = None,
-                  calibration_source: str | None = None) -> ModuleRecord:
+                  calibration_source: str | None = None, backend: str = "numpy") -> ModuleRecord:
     """The typed record of a generated module (see :func:`render_module`).
 
     ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank` result for the
@@ -661,6 +681,8 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     """
     if not isinstance(mechanism, Mechanism):
         raise SpecError(f"a generated module needs a Mechanism, got {type(mechanism).__name__}")
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise SpecError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r:.40}")
     if not isinstance(cse, bool):
         raise SpecError(f"cse must be True or False, got {cse!r}")
     if source is not None and not isinstance(source, str):
@@ -722,6 +744,10 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         raise SpecError(f"{mechanism.name!r}: the limbs give {wrench_count} wrenches of actuation and constraint, "
                         f"{'not more than 6 (overconstrained)' if over else 'not 6'}")
     functions = sorted(name for names in printer.module_imports.values() for name in names)
+    unsupported = sorted(set(functions) - NUMBA_FUNCTIONS)
+    if backend == "numba" and unsupported:
+        raise SpecError(f"{mechanism.name!r}: backend numba: the kernels use {', '.join(unsupported)}, "
+                        f"which the numba template does not support (emit with the numpy backend)")
     home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
     if home_reading.shape != (len(actuated_columns),):
         raise SpecError(f"home_reading: expected {len(actuated_columns)} values, got {home_reading.shape}")
@@ -733,6 +759,7 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
             groups.append([])
         groups[signatures[key]].append(i)
     return ModuleRecord(
+        backend=backend,
         overconstrained=over,
         wrench_count=wrench_count,
         groups=tuple(tuple(g) for g in groups),
@@ -769,7 +796,7 @@ def runtime_source() -> str:
 
 def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
                   rank=None, calibration=None, spec_hash: str | None = None,
-                  calibration_source: str | None = None) -> str:
+                  calibration_source: str | None = None, backend: str = "numpy") -> str:
     """Generate a standalone numpy module of the mechanism's identification model.
 
     Parameters
@@ -796,6 +823,14 @@ def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         Hash of the spec being emitted; must match the calibration's (:func:`calibration_data`).
     calibration_source : str, optional
         The calibration file's name (preamble, error messages).
+    backend : {"numpy", "numba"}
+        The code of ``identification_matrix``.  ``"numpy"`` (default): vectorized
+        over the batch, numpy only.  ``"numba"``: the same module plus scalar code
+        per configuration compiled by numba (``@njit(cache=True)``, at the first
+        call), with the same API and errors and a constant ``BACKEND`` (``"numba"``,
+        or ``"numpy"`` where numba is not importable: then the module warns once at
+        import and runs the numpy code).  The numpy module is the same, byte for
+        byte, as before the option existed.
 
     Returns
     -------
@@ -811,8 +846,9 @@ def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     Raises
     ------
     SpecError
-        If ``mechanism`` is not a :class:`Mechanism` or an argument is malformed.
+        If ``mechanism`` is not a :class:`Mechanism` or an argument is malformed
+        (an unknown ``backend`` too).
     """
     record = module_record(mechanism, seed=seed, cse=cse, source=source, rank=rank, calibration=calibration,
-                           spec_hash=spec_hash, calibration_source=calibration_source)
+                           spec_hash=spec_hash, calibration_source=calibration_source, backend=backend)
     return python_environment().get_template(TEMPLATE).render(module=record)
