@@ -9,6 +9,11 @@ for CLI rows, user + system):
 * emitted ``identification_matrix`` of 3-RPS and 6-UPS (seed 0) at B = 1e5:
   configurations per second and the percentage of the bandwidth limit; with an
   ``out=`` argument too when the generated module has one;
+* the numba backend (``emit --backend numba``, when numba is installed): emitted
+  ``identification_matrix`` of 3-RPS and 6-UPS at B = 1e5 with ``out=``, numba and
+  numpy alternating in the same run: rate per CPU second, percentage of the bandwidth
+  limit, speed-up over numpy, the compile time of the first call (separately) and
+  ``max |G_numba - G_numpy| / max |G|``;
 * emitted ``forward_kinematics`` of 3-RPS at several B (distinct readings around
   the workspace, as in bench_module.py), with the rows that did not close and
   the largest difference of the module's inverse kinematics of the poses from
@@ -21,7 +26,7 @@ The machine has shared cores: read the medians, and compare runs made side by
 side.  Single-threaded BLAS (set before numpy is imported), as in bench_rank.py.
 
 Run:  PYTHONPATH=. python3 benchmarks/bench_performance.py [--repeat 3] [--cli-repeat 3]
-      [--fk-batches 1000 10000] [--only im fk cli]
+      [--fk-batches 1000 10000] [--only im numba fk cli]
 """
 
 from __future__ import annotations
@@ -118,6 +123,44 @@ def identification_rows(bandwidth: float, directory: Path, batch: int, repeat: i
                   f"{batch / cpu:,.0f} per CPU second)")
 
 
+def numba_rows(bandwidth: float, directory: Path, batch: int, repeat: int) -> None:
+    """The numba backend against the numpy module of the same mechanism, both with out=,
+    alternating run by run (the same load); CPU seconds of this process."""
+    try:
+        import numba
+    except ImportError:
+        print("  numba backend: numba is not installed (pip install 'symcal[numba]'): skipped")
+        return
+    for name in ("3-RPS", "6-UPS"):
+        mech = catalog_mechanism(name)
+        tr = true_rank(mech, seed=0)
+        stem = "bench_" + name.replace("-", "_").replace("&", "_")
+        numpy_module = _load(render_module(mech, seed=0, rank=tr), directory, stem + "_numpy")
+        numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), directory, stem + "_numba")
+        joints = np.hstack(sample_configurations(tr.instance, 64, seed=1))
+        q = np.ascontiguousarray(np.tile(joints, (batch // joints.shape[0] + 1, 1))[:batch])
+        n_par = len(numpy_module.PARAMETERS)
+        limit = bandwidth / (6 * n_par * 8)
+        c = time.process_time()
+        numba_module.identification_matrix(q[:2])
+        compile_cpu = time.process_time() - c
+        numpy_module.identification_matrix(q[:1024])  # warm up
+        out = {key: np.zeros((batch, 6, n_par)) for key in ("numpy", "numba")}
+        cpus = {"numpy": [], "numba": []}
+        for _ in range(repeat):
+            for key, module in (("numpy", numpy_module), ("numba", numba_module)):
+                c = time.process_time()
+                module.identification_matrix(q, out=out[key])
+                cpus[key].append(time.process_time() - c)
+        diff = float(np.max(np.abs(out["numba"] - out["numpy"])) / np.max(np.abs(out["numpy"])))
+        rate = {key: batch / statistics.median(values) for key, values in cpus.items()}
+        print(f"  numba identification_matrix {name:6s} B = {batch:.0e}, out=: {rate['numba']:12,.0f} per CPU second "
+              f"({100 * rate['numba'] / limit:5.1f}% of the limit {limit:,.0f}/s); numpy in the same run "
+              f"{rate['numpy']:,.0f} ({100 * rate['numpy'] / limit:.1f}%): speed-up {rate['numba'] / rate['numpy']:.2f}x; "
+              f"compile {compile_cpu:.1f} s CPU (numba {numba.__version__}); max |G_numba - G_numpy| / max |G| "
+              f"{diff:.1e}; load average {os.getloadavg()[0]:.2f}")
+
+
 def _readings(module, instance, count: int, seed: int) -> np.ndarray:
     """Distinct readings near the workspace (as bench_module.py): the readings of 64
     sampled closed configurations, each repeated with ±0.02 uniform noise."""
@@ -176,7 +219,7 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=100_000, help="B of the identification_matrix rows")
     ap.add_argument("--fk-batches", type=int, nargs="*", default=[1_000, 10_000, 100_000])
     ap.add_argument("--copy-mib", type=int, default=512)
-    ap.add_argument("--only", nargs="*", choices=["im", "fk", "cli"], default=["im", "fk", "cli"])
+    ap.add_argument("--only", nargs="*", choices=["im", "numba", "fk", "cli"], default=["im", "numba", "fk", "cli"])
     args = ap.parse_args(argv)
     print(f"code under test: {ROOT}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, BLAS threads "
@@ -187,6 +230,8 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         if "im" in args.only:
             identification_rows(bandwidth, Path(tmp), args.batch, args.repeat)
+        if "numba" in args.only:
+            numba_rows(bandwidth, Path(tmp), args.batch, args.repeat)
         if "fk" in args.only:
             fk_rows(Path(tmp), args.fk_batches, max(1, min(args.repeat, 3)))
     if "cli" in args.only:
