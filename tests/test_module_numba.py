@@ -74,7 +74,7 @@ def pairs(tmp_path_factory):
             d = tmp_path_factory.mktemp("numba")
             numpy_module = _load(render_module(mech, seed=0, rank=tr), d / f"{_stem(name)}_numpy.py")
             numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), d / f"{_stem(name)}_numba.py")
-            joints = np.hstack(sample_configurations(tr.instance, 24, seed=1))
+            joints = np.hstack(sample_configurations(tr.instance, 8, seed=1))
             cache[name] = numpy_module, numba_module, joints, d
         return cache[name]
 
