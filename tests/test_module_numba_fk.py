@@ -1,0 +1,186 @@
+"""The numba backend's forward kinematics (``symcal emit --backend numba``, issue 14).
+
+Oracles:
+
+* the numpy module of the same mechanism (its forward kinematics is checked in
+  test_module.py against symcal's parallel_fk): the same closed / failed rows, and poses
+  and joints equal to the solver's tolerance.  Both solvers stop at a closure residual
+  of ``tol`` = 1e-12; their iterates differ by rounding (Gaussian elimination here,
+  LAPACK there), so the answers agree to about ``tol`` times the conditioning, not
+  bitwise: the bound asserted is 1e-10 (measured: at most 4e-12, 6-UPS);
+* an independent path: the numpy ``_closure_norm`` of the numba answers (the full
+  MDH+beta closure, not the pose formulation the numba code solves) is below tol, and
+  the module's inverse kinematics of the numba poses gives back the readings;
+* bad input gives the numpy module's ValueErrors.
+
+Each module compiles its forward kinematics at the first call (about 20 s here).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba", reason="the numba backend needs numba (pip install 'symcal[numba]')")
+
+from symcal.cli import main  # noqa: E402
+from symcal.emit.module import render_module  # noqa: E402
+from symcal.mechanisms import catalog_mechanism  # noqa: E402
+from symcal.rank import true_rank  # noqa: E402
+from symcal.sampling import sample_configurations  # noqa: E402
+from symcal.specs import load_spec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The pose formulation's leg structures: RPS (P actuated, one free R), UPS (two free R,
+#: then the actuated P), RUS (R actuated, then two free R); 3-UPS&UP has a leg without
+#: an S, so the numpy forward kinematics runs (with the compiled nearest-start search).
+MECHANISMS = ["3-RPS", "6-UPS", "examples/hexapod_rus.toml", "3-UPS&UP"]
+#: Agreement of two solvers that both stop at tol = 1e-12 (see the module docstring).
+AGREE = 1e-10
+
+
+def _mechanism(name):
+    return load_spec(ROOT / name) if name.endswith(".toml") else catalog_mechanism(name)
+
+
+def _load(path: Path):
+    name = "numbafk_" + path.stem
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        del sys.modules[name]
+    return module
+
+
+def _write(text: str, path: Path):
+    path.write_text(text, encoding="utf-8")
+    return _load(path)
+
+
+@pytest.fixture(scope="module")
+def pairs(tmp_path_factory):
+    """(numpy module, numba module, readings) per mechanism, generated once."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            mech = _mechanism(name)
+            tr = true_rank(mech, seed=0)
+            d = tmp_path_factory.mktemp("numbafk")
+            stem = "".join(c if c.isalnum() else "_" for c in Path(name).stem)
+            numpy_module = _write(render_module(mech, seed=0, rank=tr), d / f"{stem}_numpy.py")
+            numba_module = _write(render_module(mech, seed=0, rank=tr, backend="numba"), d / f"{stem}_numba.py")
+            assert numba_module.BACKEND == "numba"
+            joints = np.hstack(sample_configurations(tr.instance, 16, seed=2))
+            base = joints[:, numpy_module._ACTUATED_COLUMNS] - numpy_module.HOME_ACTUATED + numpy_module.HOME_READING
+            rng = np.random.default_rng(5)
+            readings = base[rng.integers(0, base.shape[0], size=300)]
+            readings = readings + rng.uniform(-0.02, 0.02, size=readings.shape)
+            cache[name] = numpy_module, numba_module, readings
+        return cache[name]
+
+    return get
+
+
+def _wrapped(a, b):
+    return np.abs(np.remainder(a - b + np.pi, 2.0 * np.pi) - np.pi)
+
+
+def _compare(numpy_module, numba_module, readings, errors):
+    p0, j0, ok0 = numpy_module.forward_kinematics(readings, errors, return_ok=True)
+    p1, j1, ok1 = numba_module.forward_kinematics(readings, errors, return_ok=True)
+    np.testing.assert_array_equal(ok1, ok0)
+    assert ok1.sum() >= 0.8 * len(ok1), "the test readings should mostly be reachable"
+    assert np.all(np.isnan(p1[~ok1])) and np.all(np.isnan(j1[~ok1]))
+    assert np.max(np.abs(p1[ok1] - p0[ok1])) <= AGREE
+    assert np.max(_wrapped(j1[ok1], j0[ok1])) <= AGREE
+    # independent path: the full closure of the numba answers (numpy code), and IK back to the readings
+    closure = numpy_module._closure_norm(j1[ok1], p1[ok1], numpy_module._offsets(errors))
+    assert np.max(closure) <= 1e-12
+    return p1[ok1], j1[ok1], ok1
+
+
+@pytest.mark.parametrize("name", MECHANISMS)
+def test_forward_kinematics_matches_numpy(pairs, name):
+    numpy_module, numba_module, readings = pairs(name)
+    poses, joints, ok = _compare(numpy_module, numba_module, readings, None)
+    back, _, reached = numba_module.inverse_kinematics(poses, reference=joints, return_ok=True)
+    assert reached.all()
+    assert np.max(np.abs(back - readings[ok])) <= 1e-9
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS"])
+def test_forward_kinematics_with_errors_matches_numpy(pairs, name):
+    """Errors: the S axes need not meet, so most rows are finished by Newton on the full
+    closure (compiled too)."""
+    numpy_module, numba_module, readings = pairs(name)
+    errors = np.random.default_rng(11).normal(0.0, 1e-4, len(numpy_module.PARAMETERS))
+    _compare(numpy_module, numba_module, readings[:120], errors)
+
+
+def test_pose_formulation_is_used(pairs):
+    """The compiled solver replaces the numpy one where the legs end in an S."""
+    _, numba_module, _ = pairs("3-RPS")
+    assert numba_module._pose_solve is numba_module._numba_pose_solve
+    assert numba_module._nearest is numba_module._numba_nearest
+    assert numba_module._numpy_pose_solve is not numba_module._numba_pose_solve
+
+
+def test_nearest_matches_numpy(pairs):
+    _, numba_module, _ = pairs("3-RPS")
+    rng = np.random.default_rng(3)
+    pool, goal = rng.normal(size=(200, 3)), rng.normal(size=(500, 3))
+    np.testing.assert_array_equal(numba_module._numba_nearest(pool, goal), numba_module._numpy_nearest(pool, goal))
+
+
+@pytest.mark.parametrize("bad, message", [
+    (np.zeros((2, 4)), "actuated"),
+    (np.full((2, 3), np.nan), "finite"),
+])
+def test_bad_readings_same_error(pairs, bad, message):
+    numpy_module, numba_module, _ = pairs("3-RPS")
+    with pytest.raises(ValueError) as numpy_error:
+        numpy_module.forward_kinematics(bad)
+    with pytest.raises(ValueError) as numba_error:
+        numba_module.forward_kinematics(bad)
+    assert str(numba_error.value) == str(numpy_error.value)
+    assert message in str(numba_error.value)
+
+
+@pytest.mark.parametrize("kwargs", [{"errors": np.zeros(3)}, {"errors": "calibrated"}, {"max_step": -1.0},
+                                    {"max_step": True}])
+def test_bad_arguments_same_error(pairs, kwargs):
+    numpy_module, numba_module, readings = pairs("3-RPS")
+    with pytest.raises(ValueError) as numpy_error:
+        numpy_module.forward_kinematics(readings[:2], **kwargs)
+    with pytest.raises(ValueError) as numba_error:
+        numba_module.forward_kinematics(readings[:2], **kwargs)
+    assert str(numba_error.value) == str(numpy_error.value)
+
+
+def test_calibrated_forward_kinematics(tmp_path):
+    """A calibration module (emit --calibration --backend numba): calibrated_forward_kinematics
+    equals the numpy module's."""
+    cal = tmp_path / "calibration.json"
+    assert main(["calibrate", "3-RPS", "--simulate", "--quiet", "-o", str(cal)]) == 0
+    modules = []
+    for backend in ("numpy", "numba"):
+        out = tmp_path / f"machine_{backend}.py"
+        assert main(["emit", "3-RPS", "--calibration", str(cal), "--backend", backend, "-o", str(out)]) == 0
+        modules.append(_load(out))
+    numpy_module, numba_module = modules
+    joints = np.hstack(sample_configurations(true_rank(catalog_mechanism("3-RPS"), seed=0).instance, 12, seed=4))
+    readings = joints[:, numpy_module._ACTUATED_COLUMNS] - numpy_module.HOME_ACTUATED + numpy_module.HOME_READING
+    p0, j0, ok0 = numpy_module.calibrated_forward_kinematics(readings, return_ok=True)
+    p1, j1, ok1 = numba_module.calibrated_forward_kinematics(readings, return_ok=True)
+    np.testing.assert_array_equal(ok1, ok0)
+    assert ok1.all()
+    assert np.max(np.abs(p1 - p0)) <= AGREE
+    assert np.max(_wrapped(j1, j0)) <= AGREE
