@@ -13,7 +13,11 @@ for CLI rows, user + system):
   ``identification_matrix`` of 3-RPS and 6-UPS at B = 1e5 with ``out=``, numba and
   numpy alternating in the same run: rate per CPU second, percentage of the bandwidth
   limit, speed-up over numpy, the compile time of the first call (separately) and
-  ``max |G_numba - G_numpy| / max |G|``;
+  ``max |G_numba - G_numpy| / max |G|``; and the numba ``forward_kinematics`` of
+  3-RPS at the ``--fk-batches`` (and at B = 1e4 with errors of 1e-4) against the
+  numpy module's on the same readings, alternating: rate per CPU second, speed-up,
+  rows not closed, the largest differences and the full closure residual of the
+  numba answers (computed by the numpy code);
 * emitted ``forward_kinematics`` of 3-RPS at several B (distinct readings around
   the workspace, as in bench_module.py), with the rows that did not close and
   the largest difference of the module's inverse kinematics of the poses from
@@ -161,6 +165,49 @@ def numba_rows(bandwidth: float, directory: Path, batch: int, repeat: int) -> No
               f"{diff:.1e}; load average {os.getloadavg()[0]:.2f}")
 
 
+def numba_fk_rows(directory: Path, batches, repeat: int) -> None:
+    """The numba backend's forward_kinematics of 3-RPS against the numpy module's, on
+    the same readings, alternating run by run (CPU seconds of this process), without
+    errors and with seeded errors of 1e-4 (then most rows are finished by Newton on the
+    full closure); the rows not closed, max |difference| of the poses (and joints),
+    and IK(FK(r)) against r of the numba answers."""
+    try:
+        import numba
+    except ImportError:
+        print("  numba forward_kinematics: numba is not installed (pip install 'symcal[numba]'): skipped")
+        return
+    mech = catalog_mechanism("3-RPS")
+    tr = true_rank(mech, seed=0)
+    numpy_module = _load(render_module(mech, seed=0, rank=tr), directory, "bench_fk_3_RPS_numpy")
+    numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), directory, "bench_fk_3_RPS_numba")
+    errors = np.random.default_rng(0).normal(0.0, 1e-4, len(numpy_module.PARAMETERS))
+    c = time.process_time()
+    for e in (None, errors):
+        numba_module.forward_kinematics(_readings(numpy_module, tr.instance, 8, seed=3), e)
+    print(f"  numba forward_kinematics: compile {time.process_time() - c:.1f} s CPU (numba {numba.__version__})")
+    for batch, e in [(b, None) for b in batches] + [(min(batches[-1], 10_000), errors)]:
+        readings = _readings(numpy_module, tr.instance, batch, seed=3)
+        cpus, results = {"numpy": [], "numba": []}, {}
+        for _ in range(repeat if batch <= 10_000 else 1):
+            for key, module in (("numpy", numpy_module), ("numba", numba_module)):
+                c = time.process_time()
+                results[key] = module.forward_kinematics(readings, e, return_ok=True)
+                cpus[key].append(time.process_time() - c)
+        (p0, j0, ok0), (p1, j1, ok1) = results["numpy"], results["numba"]
+        both = ok0 & ok1
+        pose_diff = float(np.max(np.abs(p1[both] - p0[both]), initial=0.0))
+        joint_diff = float(np.max(np.abs(np.remainder(j1[both] - j0[both] + np.pi, 2 * np.pi) - np.pi), initial=0.0))
+        # independent path: the full MDH+beta closure of the numba answers, by the numpy code
+        closure = float(np.max(numpy_module._closure_norm(j1[ok1], p1[ok1], numpy_module._offsets(e)), initial=0.0))
+        rate = {key: batch / statistics.median(values) for key, values in cpus.items()}
+        label = "errors 1e-4" if e is not None else "nominal"
+        print(f"  numba forward_kinematics 3-RPS B = {batch:>7,d} ({label:11s}): {rate['numba']:10,.0f} per CPU second; "
+              f"numpy in the same run {rate['numpy']:,.0f}: speed-up {rate['numba'] / rate['numpy']:.1f}x; "
+              f"not closed {int((~ok1).sum())} (numpy {int((~ok0).sum())}); max |pose diff| {pose_diff:.1e}, "
+              f"|joint diff| {joint_diff:.1e}; max closure residual {closure:.1e}; load average "
+              f"{os.getloadavg()[0]:.2f}")
+
+
 def _readings(module, instance, count: int, seed: int) -> np.ndarray:
     """Distinct readings near the workspace (as bench_module.py): the readings of 64
     sampled closed configurations, each repeated with ±0.02 uniform noise."""
@@ -232,6 +279,7 @@ def main(argv=None) -> None:
             identification_rows(bandwidth, Path(tmp), args.batch, args.repeat)
         if "numba" in args.only:
             numba_rows(bandwidth, Path(tmp), args.batch, args.repeat)
+            numba_fk_rows(Path(tmp), args.fk_batches, args.repeat)
         if "fk" in args.only:
             fk_rows(Path(tmp), args.fk_batches, max(1, min(args.repeat, 3)))
     if "cli" in args.only:
