@@ -184,3 +184,20 @@ def test_calibrated_forward_kinematics(tmp_path):
     assert ok1.all()
     assert np.max(np.abs(p1 - p0)) <= AGREE
     assert np.max(_wrapped(j1, j0)) <= AGREE
+
+
+def test_without_numba_the_numpy_forward_kinematics_runs(pairs, tmp_path, monkeypatch):
+    """Without numba the numba module keeps the numpy forward kinematics: bitwise the
+    numpy module's answers."""
+    numpy_module, numba_module, readings = pairs("3-RPS")
+    source = Path(numba_module.__file__).read_text(encoding="utf-8")
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba raises ImportError
+    with pytest.warns(RuntimeWarning, match="numba is not importable"):
+        module = _write(source, tmp_path / "without_numba.py")
+    assert module.BACKEND == "numpy"
+    assert module._pose_solve.__name__ == "_pose_solve" and module._nearest.__name__ == "_nearest"
+    p0, j0, ok0 = numpy_module.forward_kinematics(readings[:40], return_ok=True)
+    p1, j1, ok1 = module.forward_kinematics(readings[:40], return_ok=True)
+    np.testing.assert_array_equal(ok1, ok0)
+    np.testing.assert_array_equal(p1, p0)
+    np.testing.assert_array_equal(j1, j0)
