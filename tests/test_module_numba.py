@@ -121,9 +121,9 @@ def test_the_numpy_code_is_the_default_and_kept_in_the_numba_module():
     numba_source = render_module(mech, seed=0, rank=tr, backend="numba")
     assert "# backend: numba" in numba_source and "numba" not in default
     # the numba module is the numpy one plus the backend: a header line, an __all__ entry, the included block
-    header = "# backend: numba (identification_matrix compiled by numba; numpy code without it)\n"
+    header = "# backend: numba (identification_matrix and forward_kinematics compiled by numba; numpy code without it)\n"
     start = numba_source.index("\n\n# -----", numba_source.index("def identification_matrix("))
-    last = "    identification_matrix = _numba_identification_matrix\n"
+    last = "    _pose_solve, _nearest = _numba_pose_solve, _numba_nearest\n"  # the end of module_numba_fk.py.jinja
     end = numba_source.index(last) + len(last)
     assert "# Compiled backend (numba)" in numba_source[start:start + 200]
     stripped = numba_source[:start] + numba_source[end:]
