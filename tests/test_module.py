@@ -440,3 +440,29 @@ def test_large_batches_in_blocks(machine_modules):
     assert fk_ok.all()
     back = mod.inverse_kinematics(fk_poses)[0]
     np.testing.assert_allclose(back, spread, rtol=0, atol=1e-10)
+
+
+def test_forward_kinematics_start_is_cached_per_errors(generated, tmp_path):
+    """forward_kinematics closes home and builds its pose model once per (errors, tol):
+    calls alternating between two error vectors give bitwise the answers of a fresh
+    module for each; a home that does not close raises every time (never cached)."""
+    src, mod = generated("3-RPS", True)
+    joints = np.hstack(sample_configurations(build_instance(catalog_mechanism("3-RPS"), seed=SEED), 6, seed=7))
+    readings = joints[:, mod._ACTUATED_COLUMNS] - mod.HOME_ACTUATED + mod.HOME_READING
+    rng = np.random.default_rng(2)
+    errors = [rng.normal(0.0, 1e-4, len(mod.PARAMETERS)) for _ in range(2)]
+    fresh = []
+    for k, e in enumerate(errors):
+        module = _load(src, tmp_path / f"fresh_{k}.py")
+        fresh.append(module.forward_kinematics(readings, e, return_ok=True))
+    for e, expected in [(errors[0], fresh[0]), (errors[1], fresh[1]), (errors[0], fresh[0]), (errors[0], fresh[0])]:
+        got = mod.forward_kinematics(readings, e, return_ok=True)
+        for a, b in zip(got, expected):
+            np.testing.assert_array_equal(a, b)
+    assert mod._FK_START is not None and mod._FK_START[0][0] == 1e-12
+    huge = np.full(len(mod.PARAMETERS), 1.0)
+    for _ in range(2):
+        with pytest.raises(ValueError, match="does not converge at home"):
+            mod.forward_kinematics(readings, huge)
+    assert mod.forward_kinematics(readings, tol=1e-10, return_ok=True)[2].all()
+    assert mod._FK_START[0][0] == 1e-10
