@@ -199,11 +199,37 @@ def test_round_trip_identified_values_within_their_std(trips, exact_trips, name,
     lo, hi = chi2.ppf(1e-4, n), chi2.ppf(1 - 1e-4, n)
     print(f"  Mahalanobis square {m2:.1f} for {n} values (chi-square 1e-4 quantiles {lo:.1f}, {hi:.1f})")
     if name == "examples/hexapod_rus.toml" and position_only:
-        # measured 656 against the 1e-4 quantile 133, while every single |z| <= 2.1: along a near-null direction of
-        # the covariance the noisy and noise-free fits differ far beyond it.  Not explained yet (open, issue 11 note).
+        # measured 656 against the 1e-4 quantile 133, while every single |z| <= 2.1; one direction of the
+        # covariance (std 2.5e-6) gives 430 of it.  The fit is nonlinear beyond first order at this noise: the
+        # position-only 6-RUS has combinations with std up to 0.13, the noise moves the fit that far along them,
+        # and the model's second-order terms carry that into the well-determined directions.  The excess
+        # vanishes as the noise does (test_round_trip_nonlinear_excess_vanishes_with_the_noise): the first-order
+        # covariance holds for smaller noise, not at 10 um position-only for this machine.
         assert m2 > hi
-        pytest.xfail(f"hexapod_rus position-only: Mahalanobis square {m2:.0f} > {hi:.0f} (known, unexplained)")
+        pytest.xfail(f"hexapod_rus position-only: Mahalanobis square {m2:.0f} > {hi:.0f} at 10 um (second-order: "
+                     f"within chi-square at a tenth of the noise)")
     assert lo < m2 < hi
+
+
+def test_round_trip_nonlinear_excess_vanishes_with_the_noise():
+    """The hexapod_rus position-only excess of the Mahalanobis square (xfail above) is the fit's second-order
+    (nonlinear) effect, not a wrong covariance: with a tenth of the noise (simulated and weighted), the same
+    round trip against its noise-free fit is within the chi-square quantiles.  Measured: 656 at the noise,
+    95 at a tenth, 86 at a hundredth, for 78 values (1e-4 quantiles 39.8 and 133.2)."""
+    name, scale = "examples/hexapod_rus.toml", 0.1
+    mech = _target(name)
+    inst = build_instance(mech, seed=0)
+    data, truth = C.simulate_measurements(mech, TARGETS[name][1], seed=0, noise_position=NOISE_P * scale,
+                                          noise_orientation=NOISE_O * scale, position_only=True, instance=inst)
+    cal = C.calibrate_measurements(mech, data, NOISE_P * scale, NOISE_O * scale, instance=inst)
+    exact = C.calibrate_measurements(mech, noise_free(inst, truth, data), NOISE_P * scale, NOISE_O * scale,
+                                     instance=inst)
+    assert [p["name"] for p in exact.parameters] == [p["name"] for p in cal.parameters]
+    target = {p["name"]: p["value"] for p in exact.parameters}
+    d = np.array([p["value"] - target[p["name"]] for p in cal.parameters])
+    m2 = float(d @ np.linalg.solve(cal.covariance, d))
+    n = len(d)
+    assert chi2.ppf(1e-4, n) < m2 < chi2.ppf(1 - 1e-4, n)
 
 
 @pytest.mark.parametrize("name", list(TARGETS))
