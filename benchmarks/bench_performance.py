@@ -21,7 +21,11 @@ The machine has shared cores: read the medians, and compare runs made side by
 side.  Single-threaded BLAS (set before numpy is imported), as in bench_rank.py.
 
 Run:  PYTHONPATH=. python3 benchmarks/bench_performance.py [--repeat 3] [--cli-repeat 3]
-      [--fk-batches 1000 10000] [--only im fk cli]
+      [--fk-batches 1000 10000] [--only im fk cli] [--blas-default]
+
+``--blas-default``: the CLI rows run without the BLAS thread variables that this
+benchmark sets for itself (the user's own values, if any, are kept): what a user
+with the default, threaded OpenBLAS of the numpy wheel gets.
 """
 
 from __future__ import annotations
@@ -37,7 +41,11 @@ import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+#: The BLAS variables this benchmark sets (to 1, where the user did not), and the user's own values
+#: (None: not set), restored for the CLI rows' children by ``--blas-default``.
+BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+USER_BLAS = {_var: os.environ.get(_var) for _var in BLAS_VARIABLES}
+for _var in BLAS_VARIABLES:
     os.environ.setdefault(_var, "1")
 
 import numpy as np  # noqa: E402
@@ -149,8 +157,19 @@ def fk_rows(directory: Path, batches, repeat: int) -> None:
               f"max |IK(FK(r)) - r| {gap:.1e})")
 
 
-def cli_rows(repeat: int) -> None:
+def cli_rows(repeat: int, blas_default: bool = False) -> None:
+    """The CLI rows: child CPU time (user + system) of ``python -m symcal ... --quiet``.
+    ``blas_default``: the children get the user's own BLAS variables (those this
+    benchmark set to 1 removed), as a user's shell runs ``symcal``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    if blas_default:
+        for var, value in USER_BLAS.items():
+            if value is None:
+                env.pop(var, None)
+            else:
+                env[var] = value
+    shown = {v: env.get(v) for v in BLAS_VARIABLES if env.get(v) is not None}
+    print(f"  CLI rows' BLAS variables: {shown or 'none set (the default of the BLAS and of symcal)'}")
     for label, args in CLI_ROWS:
         walls, cpus = [], []
         with tempfile.TemporaryDirectory() as tmp:
@@ -177,6 +196,8 @@ def main(argv=None) -> None:
     ap.add_argument("--fk-batches", type=int, nargs="*", default=[1_000, 10_000, 100_000])
     ap.add_argument("--copy-mib", type=int, default=512)
     ap.add_argument("--only", nargs="*", choices=["im", "fk", "cli"], default=["im", "fk", "cli"])
+    ap.add_argument("--blas-default", action="store_true",
+                    help="run the CLI rows without the BLAS thread variables this benchmark sets (a user's default)")
     args = ap.parse_args(argv)
     print(f"code under test: {ROOT}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, BLAS threads "
@@ -190,7 +211,7 @@ def main(argv=None) -> None:
         if "fk" in args.only:
             fk_rows(Path(tmp), args.fk_batches, max(1, min(args.repeat, 3)))
     if "cli" in args.only:
-        cli_rows(args.cli_repeat)
+        cli_rows(args.cli_repeat, args.blas_default)
 
 
 if __name__ == "__main__":

@@ -43,6 +43,42 @@ ASCII_FALLBACK = {"⊥": "perp", "§": "sec. ", "–": "-", "—": "-", "×": "x
                   "‖": "||", "·": "*", "δ": "d", "θ": "theta", "α": "alpha", "β": "beta", "σ": "sigma",
                   "ξ": "xi", "η": "eta", "λ": "lambda", "Λ": "Lambda", "Σ": "Sum", "∑": "Sum", "→": "->", "…": "..."}
 
+#: The thread-count variables of the BLAS libraries numpy and scipy load (OpenBLAS, its
+#: OpenMP build, MKL, BLIS).  See :func:`limit_blas_threads`.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                         "BLIS_NUM_THREADS")
+
+
+def limit_blas_threads(environ=None, modules=None) -> bool:
+    """Single-threaded BLAS for the command line, unless the user chose otherwise.
+
+    symcal's numeric work is many small matrices (closure Jacobians of 18–36 rows,
+    identification matrices of a few hundred): a threaded BLAS splits each SVD or
+    solve over the cores and its threads spin between calls.  With the default
+    numpy wheel (threaded OpenBLAS) one ``symcal analyze 6-UPS`` spent about 5 s of
+    CPU in small SVDs instead of 0.24 s on a 2-core machine.  The numbers do not
+    depend on the thread count (the golden reports are byte-identical with 1 and 2
+    threads; README, Performance).
+
+    Sets every variable of :data:`BLAS_THREAD_VARIABLES` to ``"1"`` when none of them
+    is set (a value the user set is never overridden: then none is touched) and numpy
+    is not imported yet (a BLAS reads them when it is loaded; once it is loaded they
+    would only reach child processes, so nothing is set).  Called by :func:`main` run
+    as the program only: ``import symcal`` leaves the BLAS to the caller.  Returns
+    whether it set them.
+
+    ``environ`` (default ``os.environ``) and ``modules`` (default ``sys.modules``)
+    are for tests.
+    """
+    environ = os.environ if environ is None else environ
+    modules = sys.modules if modules is None else modules
+    if "numpy" in modules or any(environ.get(v) for v in BLAS_THREAD_VARIABLES):
+        return False
+    for v in BLAS_THREAD_VARIABLES:
+        environ[v] = "1"
+    return True
+
+
 EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP alias tricept, 6-UPS alias gough-stewart or hexapod, 3-PRS, 3-UPU; quote 3-UPS&UP in a shell), a catalog limb (RPS, UPS, UP, SPR, PRS, PUS, RUS, UPR, UPU) or a path to a TOML spec."
 
 
@@ -775,6 +811,8 @@ COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "ca
 
 
 def main(argv=None) -> int:
+    if argv is None:  # run as the program (not main([...]) from Python): before numpy is imported
+        limit_blas_threads()
     for stream in (sys.stdout, sys.stderr):  # never fail on a character the stream cannot encode
         try:
             if not _can_encode(stream, "⊥§δ"):
