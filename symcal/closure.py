@@ -171,6 +171,9 @@ class _Group:
         ip = lambda x: np.array(x, dtype=np.intp)  # noqa: E731
         self.qdst, self.qsrc, self.rval, self.rdst = ip(qdst), ip(qsrc), ip(rval), ip(rdst)
         self.pval, self.pdst = ip(pval), ip(pdst)
+        # the same destinations as (row of W, column of W), for frames_many's (36, B, n L) work array
+        self.rrow, self.rcol = np.divmod(self.rdst, n * L)
+        self.prow, self.pcol = np.divmod(self.pdst, n * L)
         self.nominal = _Fixed(self, vals, cs0, tool, tcs0, (), ())
 
     def deviations(self, errs: list) -> _Fixed:
@@ -232,6 +235,41 @@ class _Group:
         for k in range(1, n + 2):
             np.matmul(F[k], A[k], out=F[k + 1])
         return F
+
+
+    def frames_many(self, Q: np.ndarray, fixed: _Fixed) -> np.ndarray:
+        """:meth:`frames` of ``B`` configurations at once (rows of ``Q`` (B, N)): shape
+        ``(n+3, B, L, 4, 4)``, ``[:, b]`` bitwise :meth:`frames` ``(Q[b], fixed)`` (the same
+        elementwise operations, ``math`` cosines and sines and stacked 4×4 products)."""
+        cos, sin = math.cos, math.sin
+        L, n = len(self.limbs), self.n
+        B = Q.shape[0]
+        vals = np.empty((B,) + fixed.vals.shape)
+        vals[:] = fixed.vals
+        vflat = vals.reshape(B, -1)
+        vflat[:, self.qdst] = Q[:, self.qsrc]
+        if fixed.jpos.size:
+            vflat[:, fixed.jpos] = vflat[:, fixed.jpos] + fixed.jadd
+        xs = vflat[:, self.rval].ravel().tolist()
+        W = np.empty((36, B, n * L))
+        W[:] = fixed.W[:, None, :]
+        bi = np.arange(B)[:, None]
+        shape = (B, len(self.rval))
+        W[self.rrow, bi, self.rcol] = np.array([cos(x) for x in xs]).reshape(shape)
+        W[self.rrow + 1, bi, self.rcol] = np.array([sin(x) for x in xs]).reshape(shape)  # st follows ct
+        W[self.prow, bi, self.pcol] = vflat[:, self.pval]
+        A = np.empty((n + 2, B, L, 4, 4))
+        A[:] = fixed.A[:, None]
+        links = np.empty((B * n * L, 4, 4))
+        _joint_links(W.reshape(36, B * n * L), links)
+        A[1: n + 1] = links.reshape(B, n, L, 4, 4).transpose(1, 0, 2, 3, 4)
+        F = np.empty((n + 3, B * L, 4, 4))
+        F[0] = np.broadcast_to(self.base[None], (B, L, 4, 4)).reshape(B * L, 4, 4)
+        F[1] = np.broadcast_to(fixed.K1[None], (B, L, 4, 4)).reshape(B * L, 4, 4)
+        Af = A.reshape(n + 2, B * L, 4, 4)
+        for k in range(1, n + 2):
+            np.matmul(F[k], Af[k], out=F[k + 1])
+        return F.reshape(n + 3, B, L, 4, 4)
 
 
 class Evaluation:
@@ -376,6 +414,99 @@ class FloatClosure:
             frames.append(F)
             Es.append(E)
         return Evaluation(r.reshape(-1), frames, Es)
+
+    def evaluate_many(self, Q: np.ndarray, Ps: np.ndarray, dev: list) -> list:
+        """:meth:`evaluate` at ``B`` points ``(Q[b], Ps[b])`` (Q (B, N), Ps (B, 4, 4)) under
+        one deviation set: a list of :class:`Evaluation`, each bitwise :meth:`evaluate`'s."""
+        B = Q.shape[0]
+        r = np.empty((B, self.l, 6))
+        RPt = np.swapaxes(Ps[:, :3, :3], 1, 2)
+        per_group = []
+        for g, d in zip(self.groups, dev):
+            F = g.frames_many(Q, d)
+            T = F[-1]
+            E = np.matmul(T[..., :3, :3], RPt[:, None])
+            r[:, g.limbs, :3] = T[..., :3, 3] - Ps[:, None, :3, 3]
+            v0, v1, v2 = _vee_of(E)
+            r[:, g.limbs, 3], r[:, g.limbs, 4], r[:, g.limbs, 5] = v0, v1, v2
+            per_group.append((F, E))
+        rf = r.reshape(B, -1)
+        return [Evaluation(rf[b], [F[:, b] for F, _ in per_group], [E[b] for _, E in per_group]) for b in range(B)]
+
+    def _stacked(self, evs: list) -> list:
+        """Per group, the frames ``(B, n+3, L, 4, 4)`` and ``E`` ``(B, L, 3, 3)`` of evaluations."""
+        return [(np.stack([ev.frames[k] for ev in evs]), np.stack([ev.E[k] for ev in evs]))
+                for k in range(len(self.groups))]
+
+    def _twists_many(self, F, E, table) -> tuple:
+        """:meth:`_twists` of ``B`` evaluations: ``F`` (B, n+3, L, 4, 4), ``E`` (B, L, 3, 3);
+        top and bottom (B, m, 3), elementwise and stacked products as there."""
+        rows, js, _, _, rev = table
+        B = F.shape[0]
+        G = F[:, js, rows]  # (B, m, 4, 4)
+        W = G[..., :3, 2]
+        A = G[..., :3, 3]
+        Bv = F[:, F.shape[1] - 1][:, rows][..., :3, 3] - A
+        top = np.empty((B, len(rows), 3))
+        top[..., 0] = W[..., 1] * Bv[..., 2] - W[..., 2] * Bv[..., 1]
+        top[..., 1] = W[..., 2] * Bv[..., 0] - W[..., 0] * Bv[..., 2]
+        top[..., 2] = W[..., 0] * Bv[..., 1] - W[..., 1] * Bv[..., 0]
+        bottom = np.zeros((B, len(rows), 3))
+        if rev.any():
+            Wr = W[:, rev]
+            mr = Wr.shape[1]
+            X = np.matmul(_skew_of(Wr.reshape(B * mr, 3)), E[:, rows[rev]].reshape(B * mr, 3, 3))
+            v0, v1, v2 = _vee_of(X.reshape(B, mr, 3, 3))
+            bottom[:, rev, 0], bottom[:, rev, 1], bottom[:, rev, 2] = v0, v1, v2
+        top[:, ~rev] = W[:, ~rev]
+        return top, bottom, rev
+
+    def jacobian_many(self, evs: list) -> list:
+        """:meth:`jacobian` of several evaluations (each cached on it, bitwise :meth:`jacobian`'s)."""
+        todo = [ev for ev in evs if ev.J is None]
+        if len(todo) == 1:
+            self.jacobian(todo[0])
+        elif todo:
+            maps = self._jacobian_maps()
+            B = len(todo)
+            J = np.empty((B,) + self._J0.shape)
+            J[:] = self._J0
+            Jf = J.reshape(B, -1)
+            for (F, E), tab, (rot, top_i, bottom_i) in zip(self._stacked(todo), self._pas, maps):
+                L = E.shape[1]
+                ext = np.empty((B, L, 19))
+                ext[..., :9] = E.reshape(B, L, 9)
+                ext[..., 9:18] = -ext[..., :9]
+                ext[..., 18] = 0.0
+                Jf[:, rot] = -((ext[..., _ROT_X] - ext[..., _ROT_Y]) / 2)
+                if not len(tab[0]):
+                    continue
+                top, bottom, rev = self._twists_many(F, E, tab)
+                Jf[:, top_i] = top
+                Jf[:, bottom_i] = bottom[:, rev]
+            for ev, Jb in zip(todo, J):
+                ev.J = Jb
+        return [ev.J for ev in evs]
+
+    def tangent_rhs_many(self, evs: list, das: np.ndarray) -> np.ndarray:
+        """:meth:`tangent_rhs` of several evaluations, ``das`` (B, n_measured): (B, 6l), row
+        ``b`` bitwise ``tangent_rhs(evs[b], das[b])``."""
+        B = len(evs)
+        rhs = np.zeros((B, 6 * self.l))
+        cols = np.zeros((B, len(self.measured), 6))
+        limb_of = np.zeros(len(self.measured), dtype=np.intp)
+        for (F, E), tab in zip(self._stacked(evs), self._meas):
+            if not len(tab[0]):
+                continue
+            top, bottom, _ = self._twists_many(F, E, tab)
+            _, _, limbs, idx, _ = tab
+            cols[:, idx, :3], cols[:, idx, 3:] = top, bottom
+            limb_of[idx] = limbs
+        cols = cols * das[:, :, None]
+        for k in range(len(self.measured)):
+            i = limb_of[k]
+            rhs[:, 6 * i: 6 * i + 6] += cols[:, k]
+        return rhs
 
     def _twists(self, F, E, table) -> tuple:
         """Joint twist columns about ``P`` (6, m) of the joints in ``table``: an R joint

@@ -219,6 +219,50 @@ def _surely_conditioned(J) -> bool:
     return bool(np.isfinite(b) and b <= SURE_COND)
 
 
+def _solve_many(Js: list, rs: list) -> list:
+    """:func:`_solve` (float) of several systems: per system ``(True, step)`` or
+    ``(False, SingularError)``, bitwise :func:`_solve`'s.  The square ones share one
+    stacked inverse for :func:`_surely_conditioned`'s bound and one stacked solve (the
+    same LAPACK calls per matrix); the others, and any stack LAPACK refuses, one by one."""
+    out = [None] * len(Js)
+    shape = next((J.shape for J in Js if J.shape[0] == J.shape[1]), None)
+    square = [k for k, J in enumerate(Js) if J.shape == shape]
+    for k in sorted(set(range(len(Js))) - set(square)):
+        try:
+            out[k] = (True, _solve(Js[k], rs[k], FLOAT))
+        except SingularError as exc:
+            out[k] = (False, exc)
+    if not square:
+        return out
+    J = np.stack([Js[k] for k in square])
+    try:
+        inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        inv = None
+    good = []
+    for i, k in enumerate(square):
+        if inv is not None:
+            b = float(np.linalg.norm(J[i])) * float(np.linalg.norm(inv[i]))
+            sure = bool(np.isfinite(b) and b <= SURE_COND)
+        else:
+            sure = _surely_conditioned(J[i])
+        if not sure:
+            c = np.linalg.cond(J[i])
+            if not np.isfinite(c) or c > SINGULAR_COND:
+                out[k] = (False, SingularError(f"closure Jacobian is singular (condition number {c:.3g})"))
+                continue
+        good.append(i)
+    if good:
+        rhs = -np.array([rs[square[i]] for i in good])
+        try:
+            x = np.linalg.solve(J[good], rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            x = [np.linalg.solve(J[i], -rs[square[i]]) for i in good]
+        for i, xi in zip(good, x):
+            out[square[i]] = (True, xi)
+    return out
+
+
 def overdetermined_solve(J, r):
     """Least-squares step ``argmin ‖J x + r‖`` of an overconstrained closure
     (more residual rows than unknowns: redundant constraints, :mod:`symcal.overconstrained`).
@@ -473,27 +517,178 @@ def parallel_fk(
         return _least_squares_continuation(inst, qs, P, errs, target, a0, max_step, tol)
     fc = float_closure(inst)
     dev = fc.deviations(errs)
-    q, P, _, ev = _fast_newton(fc, fc.flat(qs), P, dev, tol)
+    return _run_one(fc, dev, _fk_steps(inst, fc, dev, fc.flat(qs), P, target, a0, max_step, tol))
+
+
+def parallel_fk_many(instance: Instance, actuated, starts=None, errors=None, max_step: float = MAX_STEP,
+                     tol: float = 1e-13) -> list:
+    """:func:`parallel_fk` of many targets, solved together.
+
+    Every target's closure runs the steps of :func:`parallel_fk` (the same
+    continuation, Newton iterations and line search, in the same order); their
+    evaluations, Jacobians and solves are served in batches over the targets
+    (:meth:`~symcal.closure.FloatClosure.evaluate_many` and friends), bitwise the
+    same numbers as one :func:`parallel_fk` call per target
+    (``tests/test_fast_frames.py``).  An overconstrained machine with errors (the
+    least-squares closure) is solved target by target.
+
+    Parameters
+    ----------
+    instance : Instance
+    actuated : array_like, shape (B, n_measured)
+        Measured joint values per target, as :func:`parallel_fk`'s ``actuated``.
+    starts : sequence, optional
+        Per target a start configuration (or None: home), as :func:`parallel_fk`'s ``start``.
+    errors : list of dict or dict, optional
+        One set of parameter deviations for every target, as in :func:`parallel_fk`.
+    max_step, tol : float
+        As in :func:`parallel_fk`.
+
+    Returns
+    -------
+    list
+        Per target the :class:`Configuration` of :func:`parallel_fk`, or None where it
+        raises :class:`SingularError`.
+    """
+    inst = instance
+    targets = np.asarray(actuated, dtype=float)
+    if targets.ndim != 2 or targets.shape[1] != inst.n_measured or not np.all(np.isfinite(targets)):
+        raise SpecError(f"{inst.name}: expected (B, {inst.n_measured}) finite measured joint values, "
+                        f"got {np.shape(actuated)}")
+    if starts is None:
+        starts = [None] * targets.shape[0]
+    elif len(starts) != targets.shape[0]:
+        raise SpecError(f"{inst.name}: {len(starts)} starts for {targets.shape[0]} targets")
+    errs = errors_per_limb(inst, errors)
+    if is_overconstrained(inst) and any(errs) or targets.shape[0] < 2:
+        out = []
+        for a, st in zip(targets, starts):
+            try:
+                out.append(parallel_fk(inst, a, start=st, errors=errors, max_step=max_step, tol=tol))
+            except SingularError:
+                out.append(None)
+        return out
+    if not (isinstance(max_step, (int, float)) and max_step > 0):
+        raise SpecError(f"max_step must be a positive number, got {max_step!r}")
+    fc = float_closure(inst)
+    dev = fc.deviations(errs)
+    gens = []
+    for a, st in zip(targets, starts):
+        qs = check_configuration(inst, inst.home if st is None else st)
+        P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
+        gens.append(_fk_steps(inst, fc, dev, fc.flat(qs), P, a, inst.measured_values(qs), max_step, tol))
+    return [None if isinstance(r, SingularError) else r for r in _run_many(fc, dev, gens)]
+
+
+def _fk_steps(inst: Instance, fc: FloatClosure, dev, q, P, target, a0, max_step, tol):
+    """:func:`parallel_fk`'s closure from the flat start ``q`` (platform ``P``) to the
+    measured ``target``, as a generator of requests (:func:`_newton_steps`) that
+    :func:`_run_one` or :func:`_run_many` serve; returns the :class:`Configuration`."""
+    q, P, _, ev = yield from _newton_steps(fc, q, P, tol)
 
     def advance(state, a, da):
         q, P, ev = state
-        dx = _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
+        dx = yield ("tangent", ev, da)  # _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
         moved = q.copy()
         moved[fc.measured] = a
         guess_q, guess_P = _fast_apply(fc, moved, P, dx, 1.0)
-        new_q, new_P, _, new_ev = _fast_newton(fc, guess_q, guess_P, dev, tol, max_iter=12)
+        new_q, new_P, _, new_ev = yield from _newton_steps(fc, guess_q, guess_P, tol, max_iter=12)
         return new_q, new_P, new_ev
 
-    q, P, _ = _continuation(inst, (q, P, ev), target, a0, max_step, advance)
+    q, P, _ = yield from _continuation(inst, (q, P, ev), target, a0, max_step, advance)
     return Configuration(tuple(fc.split(q)), P)
+
+
+def _execute(fc: FloatClosure, dev, request):
+    """Serve one request of :func:`_newton_steps` / :func:`_fk_steps`: ``("eval", q, P)``
+    the evaluation, ``("step", ev)`` the Newton step, ``("tangent", ev, da)`` the tangent
+    predictor (either may raise :class:`SingularError`)."""
+    kind, ev = request[0], request[1]
+    if kind == "eval":
+        return fc.evaluate(request[1], request[2], dev)
+    rhs = ev.r if kind == "step" else fc.tangent_rhs(ev, request[2])
+    return _solve(fc.jacobian(ev), rhs, FLOAT)
+
+
+def _run_one(fc: FloatClosure, dev, gen):
+    """Drive one request generator to its return value (a :class:`SingularError` it does
+    not catch propagates)."""
+    try:
+        request = next(gen)
+        while True:
+            try:
+                result = _execute(fc, dev, request)
+            except SingularError as exc:
+                request = gen.throw(exc)
+            else:
+                request = gen.send(result)
+    except StopIteration as stop:
+        return stop.value
+
+
+def _execute_many(fc: FloatClosure, dev, requests: dict) -> dict:
+    """Serve the pending requests ``{key: request}`` of several generators at once (the
+    same results as :func:`_execute` of each, bitwise: :meth:`FloatClosure.evaluate_many`,
+    :meth:`~FloatClosure.jacobian_many`, :meth:`~FloatClosure.tangent_rhs_many`,
+    :func:`_solve_many`).  Returns ``{key: (True, result) or (False, SingularError)}``."""
+    out = {}
+    evals = [(k, r) for k, r in requests.items() if r[0] == "eval"]
+    if len(evals) == 1:
+        k, r = evals[0]
+        out[k] = (True, fc.evaluate(r[1], r[2], dev))
+    elif evals:
+        evs = fc.evaluate_many(np.array([r[1] for _, r in evals]), np.array([r[2] for _, r in evals]), dev)
+        for (k, _), ev in zip(evals, evs):
+            out[k] = (True, ev)
+    steps = [(k, r) for k, r in requests.items() if r[0] == "step"]
+    tangents = [(k, r) for k, r in requests.items() if r[0] == "tangent"]
+    if not steps and not tangents:
+        return out
+    keys = [k for k, _ in steps] + [k for k, _ in tangents]
+    Js = fc.jacobian_many([r[1] for _, r in steps] + [r[1] for _, r in tangents])
+    rhs = [r[1].r for _, r in steps]
+    if len(tangents) == 1:
+        rhs.append(fc.tangent_rhs(tangents[0][1][1], tangents[0][1][2]))
+    elif tangents:
+        rhs.extend(fc.tangent_rhs_many([r[1] for _, r in tangents], np.array([r[2] for _, r in tangents])))
+    for k, res in zip(keys, _solve_many(Js, rhs)):
+        out[k] = res
+    return out
+
+
+def _run_many(fc: FloatClosure, dev, gens: list) -> list:
+    """Drive request generators together, their requests served in batches
+    (:func:`_execute_many`); per generator its return value, or the
+    :class:`SingularError` it raised."""
+    out = [None] * len(gens)
+    pending = {}
+
+    def resume(k, how, value=None):
+        gen = gens[k]
+        try:
+            pending[k] = next(gen) if how == "start" else gen.send(value) if how == "send" else gen.throw(value)
+        except StopIteration as stop:
+            out[k] = stop.value
+            pending.pop(k, None)
+        except SingularError as exc:
+            out[k] = exc
+            pending.pop(k, None)
+
+    for k in range(len(gens)):
+        resume(k, "start")
+    while pending:
+        for k, (ok, value) in _execute_many(fc, dev, dict(pending)).items():
+            resume(k, "send" if ok else "throw", value)
+    return out
 
 
 def _continuation(inst: Instance, state, target, a0, max_step, advance):
     """The adaptive continuation of :func:`parallel_fk` in the measured joints, from
-    ``a0`` to ``target``: ``advance(state, a, da)`` (tangent predictor, corrector) moves a
-    closed ``state`` to the measured values ``a`` (a step ``da``) or raises
-    :class:`SingularError`; a failed step is halved, down to 1/32 of the first, a
-    successful one doubled (at most ``max_step`` in any measured joint)."""
+    ``a0`` to ``target``: ``advance(state, a, da)`` (tangent predictor, corrector; a
+    generator of requests, see :func:`_fk_steps`) moves a closed ``state`` to the
+    measured values ``a`` (a step ``da``) or raises :class:`SingularError`; a failed
+    step is halved, down to 1/32 of the first, a successful one doubled (at most
+    ``max_step`` in any measured joint).  A generator: ``yield from`` it."""
     done, h, min_h = 0.0, None, None
     span = float(np.max(np.abs(target - a0), initial=0.0))
     if span > 0:
@@ -504,7 +699,7 @@ def _continuation(inst: Instance, state, target, a0, max_step, advance):
         a = a0 + (target - a0) * (done + step)
         da = (target - a0) * step
         try:
-            new_state = advance(state, a, da)
+            new_state = yield from advance(state, a, da)
         except SingularError as exc:
             h = step / 2
             if h < min_h:
@@ -531,8 +726,13 @@ def _least_squares_continuation(inst: Instance, qs, P, errs, target, a0, max_ste
         new_q, new_P, _ = least_squares_closure(inst, guess_q, guess_P, errs, FLOAT, tol, max_iter=12,
                                                 state=new_state)
         return new_q, new_P, new_state
+        yield  # a generator (of no request) for _continuation
 
-    qs, P, _ = _continuation(inst, (qs, P, jac_state), target, a0, max_step, advance)
+    gen = _continuation(inst, (qs, P, jac_state), target, a0, max_step, advance)
+    try:
+        next(gen)
+    except StopIteration as stop:
+        qs, P, _ = stop.value
     return Configuration(tuple(qs), P)
 
 
@@ -551,16 +751,23 @@ def _fast_newton(fc: FloatClosure, q, P, dev, tol, max_iter: int = 30):
     """:func:`_newton` in float on a :class:`~symcal.closure.FloatClosure` (the same
     steps and line search, bitwise the same iterates); returns ``(q, P, residual norm,
     evaluation at the solution)``.  The Jacobian is formed only when a step needs it."""
-    ev = fc.evaluate(q, P, dev)
+    return _run_one(fc, dev, _newton_steps(fc, q, P, tol, max_iter))
+
+
+def _newton_steps(fc: FloatClosure, q, P, tol, max_iter: int = 30):
+    """:func:`_fast_newton` as a generator of requests (served by :func:`_execute`):
+    ``("eval", q, P)`` receives the evaluation at ``(q, P)``, ``("step", ev)`` the Newton
+    step ``_solve(fc.jacobian(ev), ev.r)`` (or a thrown :class:`SingularError`)."""
+    ev = yield ("eval", q, P)
     nr = float(np.linalg.norm(ev.r))
     for _ in range(max_iter):
         if nr <= tol:
             return q, P, nr, ev
-        dx = _solve(fc.jacobian(ev), ev.r, FLOAT)
+        dx = yield ("step", ev)
         t = 1.0
         while t >= 1.0 / 64:
             q2, P2 = _fast_apply(fc, q, P, dx, t)
-            ev2 = fc.evaluate(q2, P2, dev)
+            ev2 = yield ("eval", q2, P2)
             n2 = float(np.linalg.norm(ev2.r))
             if n2 < nr:
                 break
@@ -940,5 +1147,6 @@ __all__ = [
     "CLOSED_FORM_PATTERNS", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "check_poses", "closure_condition",
     "closure_jacobian", "closure_residual", "forward_kinematics", "ik_pattern", "inverse_kinematics",
     "is_overconstrained", "least_squares_closure", "limb_fk", "overdetermined_solve", "parallel_fk",
+    "parallel_fk_many",
     "refine_configuration",
 ]

@@ -1,8 +1,9 @@
 """Configuration sampling over the workspace of a numeric instance.
 
 :func:`sample_configurations` draws measured-joint targets around home and
-reaches them by :func:`~symcal.kinematics.parallel_fk`; ill-conditioned samples
-are rejected (:data:`COND_MAX`).
+reaches them by :func:`~symcal.kinematics.parallel_fk` (several targets at a time,
+by :func:`~symcal.kinematics.parallel_fk_many`: the same configurations, bitwise);
+ill-conditioned samples are rejected (:data:`COND_MAX`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from .errors import SingularError, SpecError
 from .geometry import Instance, check_seed
-from .kinematics import closure_condition, parallel_fk
+from .kinematics import closure_condition, parallel_fk_many
 
 #: A configuration is rejected by :func:`sample_configurations` when the condition
 #: number of the linearized closure system (:func:`~symcal.kinematics.closure_condition`:
@@ -90,6 +91,16 @@ class ConfigurationSampler:
         self._a_home = instance.measured_values(instance.home)
         self._out: list[list] = [[] for _ in instance.limbs]
         self._tries = 0
+        self._ahead: list = []  # drawn targets not yet consumed, with their closures (None: failed)
+
+    def _draw(self, k: int) -> None:
+        """Draw the next ``k`` targets of the sequence and close them from home together
+        (:func:`~symcal.kinematics.parallel_fk_many`: bitwise one
+        :func:`~symcal.kinematics.parallel_fk` each); they are consumed in order."""
+        targets = [self._a_home + self._rng.uniform(-1.0, 1.0, size=self._a_home.shape) * self._ranges
+                   for _ in range(k)]
+        cfgs = [None] * k if self.instance.serial else parallel_fk_many(self.instance, np.array(targets))
+        self._ahead.extend(zip(targets, cfgs))
 
     @property
     def count(self) -> int:
@@ -107,15 +118,16 @@ class ConfigurationSampler:
         instance = self.instance
         tries = self.max_tries if self.max_tries is not None else 20 * count + 20
         while self.count < count and self._tries < tries:
+            if not self._ahead:
+                self._draw(min(tries - self._tries, _batch(count - self.count)))
             self._tries += 1
-            target = self._a_home + self._rng.uniform(-1.0, 1.0, size=self._a_home.shape) * self._ranges
+            target, cfg = self._ahead.pop(0)
             if instance.serial:
                 qs = [target.copy()]
+            elif cfg is None:
+                continue
             else:
-                try:
-                    qs = list(parallel_fk(instance, target).q)
-                except SingularError:
-                    continue
+                qs = list(cfg.q)
             try:
                 if closure_condition(instance, qs) > COND_MAX:
                     continue
@@ -128,6 +140,12 @@ class ConfigurationSampler:
                 f"{instance.name}: only {self.count} of {count} well-conditioned configurations in {self._tries} draws"
             )
         return [np.array(rows[:count]) for rows in self._out]
+
+
+def _batch(needed: int) -> int:
+    """Targets drawn (and closed together) when ``needed`` more configurations are
+    wanted: half as many again (a share of draws fails), at least 4."""
+    return max(needed + needed // 2, 4)
 
 
 def configuration(samples: Sequence, k: int) -> list:

@@ -261,3 +261,80 @@ def test_deviation_memo_is_keyed_by_the_exact_values():
         got = fc.limb_frames(inst.home, other)
         for li, q, e, F in zip(inst.limbs, inst.home, other, got):
             assert all(_same_bits(a, b) for a, b in zip(F, limb_frames(li, q, e, FLOAT)))
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-UPS&UP", "3-UPU"])
+def test_batched_closure_is_bitwise_one_by_one(name):
+    """FloatClosure.evaluate_many / jacobian_many / tangent_rhs_many (the batched closure of
+    parallel_fk_many) give bitwise evaluate / jacobian / tangent_rhs of each point, with and
+    without deviations, at points off the closure (non-zero residuals)."""
+    from symcal.closure import float_closure
+    from symcal.kinematics import limb_fk
+    from symcal.sampling import sample_configurations
+
+    inst = build_instance(catalog_mechanism(name), seed=0)
+    fc = float_closure(inst)
+    rng = np.random.default_rng(5)
+    S = sample_configurations(inst, 6, seed=3)
+    Q = np.array([fc.flat([s[k] for s in S]) for k in range(6)])
+    Q = Q + rng.normal(scale=1e-3, size=Q.shape)
+    Ps = np.array([limb_fk(inst, 0, S[0][k]) for k in range(6)])
+    for errs in ([{} for _ in inst.limbs], [{"d" + k: v for k, v in d.items()} for d in _deviations(inst, rng, 8)]):
+        dev = fc.deviations(errs)
+        evs = fc.evaluate_many(Q, Ps, dev)
+        Js = fc.jacobian_many(evs)
+        das = rng.normal(size=(6, len(fc.measured)))
+        rhs = fc.tangent_rhs_many(evs, das)
+        for b in range(6):
+            one = fc.evaluate(Q[b], Ps[b], dev)
+            assert _same_bits(one.r, evs[b].r)
+            assert all(_same_bits(x, y) for x, y in zip(one.frames, evs[b].frames))
+            assert _same_bits(fc.jacobian(one), Js[b])
+            assert _same_bits(fc.tangent_rhs(one, das[b]), rhs[b])
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-UPU"])
+def test_parallel_fk_many_is_bitwise_parallel_fk(name):
+    """parallel_fk_many: per target parallel_fk's configuration, bitwise, or None where
+    parallel_fk raises SingularError; from home and from given starts, with and without errors.
+    The targets reach ±0.15 around home, so that a share of them fails (the workspace
+    boundary), in the middle of the batch."""
+    from symcal.errors import SingularError
+    from symcal.kinematics import parallel_fk, parallel_fk_many
+    from symcal.sampling import sample_configurations
+
+    inst = build_instance(catalog_mechanism(name), seed=0)
+    rng = np.random.default_rng(1)
+    a_home = inst.measured_values(inst.home)
+    targets = a_home + rng.uniform(-0.15, 0.15, size=(16, len(a_home)))
+    S = sample_configurations(inst, 4, seed=2)
+    starts = [None] * 12 + [[s[k] for s in S] for k in range(4)]
+    failed = solved = 0
+    for errs in (None, [{"d" + k: v for k, v in d.items()} for d in _deviations(inst, rng, 8)]):
+        got = parallel_fk_many(inst, targets, starts=starts, errors=errs)
+        assert len(got) == len(targets)
+        for a, st, g in zip(targets, starts, got):
+            try:
+                want = parallel_fk(inst, a, start=st, errors=errs)
+            except SingularError:
+                assert g is None
+                failed += 1
+                continue
+            solved += 1
+            assert _same_bits(g.platform, want.platform)
+            assert all(_same_bits(x, y) for x, y in zip(g.q, want.q))
+    assert failed >= 2 and solved >= 8
+
+
+def test_sampler_draws_ahead_without_changing_the_sequence():
+    """The sampler closes its targets in batches (drawn ahead): take(k) is still a prefix of
+    take(k'), and equal to a fresh sampler's take(k), whatever the order of the calls."""
+    from symcal.sampling import ConfigurationSampler
+
+    inst = build_instance(catalog_mechanism("3-RPS"), seed=0)
+    whole = ConfigurationSampler(inst, 4).take(25)
+    stepwise = ConfigurationSampler(inst, 4)
+    for k in (1, 2, 7, 25):
+        part = stepwise.take(k)
+        assert all(_same_bits(p, w[:k]) for p, w in zip(part, whole))
+    assert all(_same_bits(p, w) for p, w in zip(ConfigurationSampler(inst, 4).take(25), whole))
