@@ -76,7 +76,7 @@ from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
-from .kinematics import is_overconstrained, parallel_fk
+from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import Mechanism
 from .measurements import Measurements, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
@@ -419,13 +419,8 @@ class _Problem:
         if self.cache_x is not None and np.array_equal(xm, self.cache_xm):
             out = self.cache_cfg  # the machine did not change: the closures stand
         else:
-            names = state.names()
-            out = []
-            for k, a in enumerate(self.measured):
-                try:
-                    out.append(parallel_fk(self.inst, a, start=self.starts[k], errors=names, tol=CLOSURE_TOL))
-                except SingularError:
-                    out.append(None)
+            out = parallel_fk_many(self.inst, self.measured, starts=self.starts, errors=state.names(),
+                                   tol=CLOSURE_TOL)
             self.evaluations += 1
         self.cache_x, self.cache_xm, self.cache_cfg, self.cache_state = np.array(x, copy=True), xm, out, state
         return out
@@ -830,20 +825,24 @@ def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -
     """
     names = state.names()
     T = np.full((len(measured), 4, 4), np.nan)
-    cfgs = []
-    for k, a in enumerate(measured):
-        try:
-            st = None if starts is None else starts[k]
-            if st is None and is_overconstrained(inst):
-                # the least-squares closure of an errored overconstrained machine can be ill-conditioned
-                # near home (e.g. the Exechon example): close nominally, then continue in the errors
-                st = list(parallel_fk(inst, a).q)
-            c = parallel_fk(inst, a, start=st, errors=names) if st is None else close_with_errors(inst, a, st, names)
-        except SingularError:
-            cfgs.append(None)
-            continue
-        cfgs.append(c)
-        T[k] = _predicted(c, state)
+    measured = np.asarray(measured, dtype=float).reshape(len(measured), inst.n_measured)
+    starts = [None] * len(measured) if starts is None else list(starts)
+    if is_overconstrained(inst):
+        # the least-squares closure of an errored overconstrained machine can be ill-conditioned
+        # near home (e.g. the Exechon example): close nominally, then continue in the errors
+        home = [k for k, st in enumerate(starts) if st is None]
+        for k, c in zip(home, parallel_fk_many(inst, measured[home])):
+            starts[k] = False if c is None else list(c.q)  # False: the nominal closure failed, so does the pose
+    cfgs = [None] * len(measured)
+    direct = [k for k, st in enumerate(starts) if st is None]  # from home, under the errors
+    for k, c in zip(direct, parallel_fk_many(inst, measured[direct], errors=names)):
+        cfgs[k] = c
+    given = [k for k, st in enumerate(starts) if st is not None and st is not False]
+    for k, c in zip(given, close_many_with_errors(inst, measured[given], [starts[k] for k in given], names)):
+        cfgs[k] = c
+    for k, c in enumerate(cfgs):
+        if c is not None:
+            T[k] = _predicted(c, state)
     return T, cfgs
 
 
@@ -861,6 +860,27 @@ def close_with_errors(inst: Instance, actuated, start, errors, max_halvings: int
         return parallel_fk(inst, actuated, start=start, errors=errors)
     except SingularError:
         pass
+    return _continue_in_errors(inst, actuated, start, errors, max_halvings)
+
+
+def close_many_with_errors(inst: Instance, actuated, starts, errors, max_halvings: int = 4) -> list:
+    """:func:`close_with_errors` of many poses (``actuated`` (N, f), one start each), the
+    direct closures solved together (:func:`~symcal.kinematics.parallel_fk_many`, bitwise
+    :func:`~symcal.kinematics.parallel_fk`); per pose the configuration, or None where
+    :func:`close_with_errors` raises :class:`SingularError`."""
+    actuated = np.asarray(actuated, dtype=float).reshape(len(starts), inst.n_measured)
+    out = parallel_fk_many(inst, actuated, starts=starts, errors=errors)
+    for k, c in enumerate(out):
+        if c is None:
+            try:
+                out[k] = _continue_in_errors(inst, actuated[k], starts[k], errors, max_halvings)
+            except SingularError:
+                pass
+    return out
+
+
+def _continue_in_errors(inst: Instance, actuated, start, errors, max_halvings: int):
+    """:func:`close_with_errors` after its direct closure failed: continuation in the size of the errors."""
     t, h, q = 0.0, 0.25, start
     cfg = None
     while t < 1.0:
@@ -885,14 +905,12 @@ def nominal_closures(inst: Instance, measured, errors=None, progress=None) -> li
     all are on the assembly branch of home (continuing from a neighbouring pose can
     switch branches).
     """
+    measured = np.asarray(measured, dtype=float).reshape(len(measured), inst.n_measured)
     out = []
-    for k, a in enumerate(measured):
-        try:
-            out.append(parallel_fk(inst, a, errors=errors))
-        except SingularError:
-            out.append(None)
-        if progress and k and k % 100 == 0:
-            progress(f"  {k} of {len(measured)} poses")
+    for first in range(0, len(measured), 100):  # solved together, 100 at a time (progress between)
+        if progress and first:
+            progress(f"  {first} of {len(measured)} poses")
+        out.extend(parallel_fk_many(inst, measured[first:first + 100], errors=errors))
     return out
 
 
@@ -956,11 +974,11 @@ def simulate_measurements(
     say(f"sampling {pool_n} candidate poses")
     S = sample_configurations(inst, pool_n, seed=seed + 1)
     confs, true_T = [], []
-    for k in range(S[0].shape[0]):
-        q = [s[k] for s in S]
-        try:  # the true machine must reach the commanded readings (near-singular ones are dropped)
-            c = close_with_errors(inst, inst.measured_values(q), q, truth_state.names())
-        except SingularError:
+    pool = [[s[k] for s in S] for k in range(S[0].shape[0])]
+    # the true machine must reach the commanded readings (near-singular ones are dropped)
+    closed = close_many_with_errors(inst, [inst.measured_values(q) for q in pool], pool, truth_state.names())
+    for q, c in zip(pool, closed):
+        if c is None:
             continue
         confs.append(q)
         true_T.append(_predicted(c, truth_state))
@@ -1850,7 +1868,7 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "ball_joint_offsets", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "ball_joint_offsets", "close_many_with_errors", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "nominal_is_special", "refine_selection",
     "refinement_line", "check_error_scale",

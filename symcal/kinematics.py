@@ -47,6 +47,7 @@ from .geometry import (
     limb_frames,
     mp_instance,
     rotation_from_vector,
+    rotations_from_vectors,
 )
 from .limbs import Limb
 from .subproblems import limb_inverse_kinematics, poe_axes
@@ -552,6 +553,8 @@ def parallel_fk_many(instance: Instance, actuated, starts=None, errors=None, max
     """
     inst = instance
     targets = np.asarray(actuated, dtype=float)
+    if targets.size == 0 and (starts is None or len(starts) == 0):
+        return []
     if targets.ndim != 2 or targets.shape[1] != inst.n_measured or not np.all(np.isfinite(targets)):
         raise SpecError(f"{inst.name}: expected (B, {inst.n_measured}) finite measured joint values, "
                         f"got {np.shape(actuated)}")
@@ -591,8 +594,8 @@ def _fk_steps(inst: Instance, fc: FloatClosure, dev, q, P, target, a0, max_step,
         dx = yield ("tangent", ev, da)  # _solve(fc.jacobian(ev), fc.tangent_rhs(ev, da), FLOAT)
         moved = q.copy()
         moved[fc.measured] = a
-        guess_q, guess_P = _fast_apply(fc, moved, P, dx, 1.0)
-        new_q, new_P, _, new_ev = yield from _newton_steps(fc, guess_q, guess_P, tol, max_iter=12)
+        # from the predictor _fast_apply(fc, moved, P, dx, 1.0)
+        new_q, new_P, _, new_ev = yield from _newton_steps(fc, moved, P, tol, max_iter=12, predictor=dx)
         return new_q, new_P, new_ev
 
     q, P, _ = yield from _continuation(inst, (q, P, ev), target, a0, max_step, advance)
@@ -601,11 +604,15 @@ def _fk_steps(inst: Instance, fc: FloatClosure, dev, q, P, target, a0, max_step,
 
 def _execute(fc: FloatClosure, dev, request):
     """Serve one request of :func:`_newton_steps` / :func:`_fk_steps`: ``("eval", q, P)``
-    the evaluation, ``("step", ev)`` the Newton step, ``("tangent", ev, da)`` the tangent
-    predictor (either may raise :class:`SingularError`)."""
+    the evaluation, ``("trial", q, P, dx, t)`` the point ``_fast_apply(fc, q, P, dx, t)``
+    and its evaluation, ``("step", ev)`` the Newton step, ``("tangent", ev, da)`` the
+    tangent predictor (either may raise :class:`SingularError`)."""
     kind, ev = request[0], request[1]
     if kind == "eval":
         return fc.evaluate(request[1], request[2], dev)
+    if kind == "trial":
+        q2, P2 = _fast_apply(fc, *request[1:])
+        return q2, P2, fc.evaluate(q2, P2, dev)
     rhs = ev.r if kind == "step" else fc.tangent_rhs(ev, request[2])
     return _solve(fc.jacobian(ev), rhs, FLOAT)
 
@@ -640,6 +647,15 @@ def _execute_many(fc: FloatClosure, dev, requests: dict) -> dict:
         evs = fc.evaluate_many(np.array([r[1] for _, r in evals]), np.array([r[2] for _, r in evals]), dev)
         for (k, _), ev in zip(evals, evs):
             out[k] = (True, ev)
+    trials = [(k, r) for k, r in requests.items() if r[0] == "trial"]
+    if len(trials) == 1:
+        k, r = trials[0]
+        out[k] = (True, _execute(fc, dev, r))
+    elif trials:
+        Q2, P2 = _fast_apply_many(fc, np.array([r[1] for _, r in trials]), np.array([r[2] for _, r in trials]),
+                                  np.array([r[3] for _, r in trials]), np.array([r[4] for _, r in trials]))
+        for (k, _), q2, p2, ev in zip(trials, Q2, P2, fc.evaluate_many(Q2, P2, dev)):
+            out[k] = (True, (q2, p2, ev))
     steps = [(k, r) for k, r in requests.items() if r[0] == "step"]
     tangents = [(k, r) for k, r in requests.items() if r[0] == "tangent"]
     if not steps and not tangents:
@@ -747,6 +763,19 @@ def _fast_apply(fc: FloatClosure, q, P, dx, t):
     return q2, P2
 
 
+def _fast_apply_many(fc: FloatClosure, Q, Ps, DX, ts):
+    """:func:`_fast_apply` of several points (rows of ``Q``, ``Ps``, ``DX``, ``ts``), bitwise
+    each (:func:`~symcal.geometry.rotations_from_vectors`, the same elementwise operations)."""
+    P2 = Ps.copy()
+    t = ts[:, None]
+    dv, dw = DX[:, :3] * t, DX[:, 3:6] * t
+    P2[:, :3, 3] = Ps[:, :3, 3] + dv
+    P2[:, :3, :3] = np.matmul(rotations_from_vectors(dw), Ps[:, :3, :3])
+    Q2 = Q.copy()
+    Q2[:, fc.passive] = Q[:, fc.passive] + t * DX[:, 6:]
+    return Q2, P2
+
+
 def _fast_newton(fc: FloatClosure, q, P, dev, tol, max_iter: int = 30):
     """:func:`_newton` in float on a :class:`~symcal.closure.FloatClosure` (the same
     steps and line search, bitwise the same iterates); returns ``(q, P, residual norm,
@@ -754,11 +783,16 @@ def _fast_newton(fc: FloatClosure, q, P, dev, tol, max_iter: int = 30):
     return _run_one(fc, dev, _newton_steps(fc, q, P, tol, max_iter))
 
 
-def _newton_steps(fc: FloatClosure, q, P, tol, max_iter: int = 30):
+def _newton_steps(fc: FloatClosure, q, P, tol, max_iter: int = 30, predictor=None):
     """:func:`_fast_newton` as a generator of requests (served by :func:`_execute`):
-    ``("eval", q, P)`` receives the evaluation at ``(q, P)``, ``("step", ev)`` the Newton
-    step ``_solve(fc.jacobian(ev), ev.r)`` (or a thrown :class:`SingularError`)."""
-    ev = yield ("eval", q, P)
+    ``("eval", q, P)`` receives the evaluation at ``(q, P)``, ``("trial", q, P, dx, t)``
+    the point ``_fast_apply(fc, q, P, dx, t)`` and its evaluation, ``("step", ev)`` the
+    Newton step ``_solve(fc.jacobian(ev), ev.r)`` (or a thrown :class:`SingularError`).
+    ``predictor``: start from ``_fast_apply(fc, q, P, predictor, 1.0)`` instead of ``(q, P)``."""
+    if predictor is None:
+        ev = yield ("eval", q, P)
+    else:
+        q, P, ev = yield ("trial", q, P, predictor, 1.0)
     nr = float(np.linalg.norm(ev.r))
     for _ in range(max_iter):
         if nr <= tol:
@@ -766,8 +800,7 @@ def _newton_steps(fc: FloatClosure, q, P, tol, max_iter: int = 30):
         dx = yield ("step", ev)
         t = 1.0
         while t >= 1.0 / 64:
-            q2, P2 = _fast_apply(fc, q, P, dx, t)
-            ev2 = yield ("eval", q2, P2)
+            q2, P2, ev2 = yield ("trial", q, P, dx, t)
             n2 = float(np.linalg.norm(ev2.r))
             if n2 < nr:
                 break

@@ -338,3 +338,14 @@ def test_sampler_draws_ahead_without_changing_the_sequence():
         part = stepwise.take(k)
         assert all(_same_bits(p, w[:k]) for p, w in zip(part, whole))
     assert all(_same_bits(p, w) for p, w in zip(ConfigurationSampler(inst, 4).take(25), whole))
+
+
+def test_rotations_from_vectors_is_bitwise_rotation_from_vector():
+    """The batched Rodrigues map of parallel_fk_many's line search: each row bitwise
+    rotation_from_vector's (zero and tiny vectors included)."""
+    from symcal.geometry import rotation_from_vector, rotations_from_vectors
+
+    rng = np.random.default_rng(2)
+    V = np.vstack([rng.normal(scale=s, size=(20, 3)) for s in (1e-12, 1e-6, 1e-2, 1.0, 3.0)] + [np.zeros((2, 3))])
+    R = rotations_from_vectors(V)
+    assert all(_same_bits(R[k], rotation_from_vector(V[k])) for k in range(len(V)))
