@@ -185,6 +185,13 @@ def _norm(r, bk):
     return mpmath.sqrt(mpmath.fsum(x * x for x in r))
 
 
+def _norm2(x) -> float:
+    """``float(np.linalg.norm(x))`` of a float64 array (its 2-norm, or Frobenius norm), by
+    numpy's own computation ``sqrt(x.ravel(order="K").dot(...))`` without the call's overhead."""
+    x = x.ravel(order="K")
+    return math.sqrt(x.dot(x))
+
+
 def _solve(J, r, bk):
     if bk.kind == "float" and J.shape[0] != J.shape[1]:
         return overdetermined_solve(J, r)
@@ -243,7 +250,7 @@ def _solve_many(Js: list, rs: list) -> list:
     good = []
     for i, k in enumerate(square):
         if inv is not None:
-            b = float(np.linalg.norm(J[i])) * float(np.linalg.norm(inv[i]))
+            b = _norm2(J[i]) * _norm2(inv[i])
             sure = bool(np.isfinite(b) and b <= SURE_COND)
         else:
             sure = _surely_conditioned(J[i])
@@ -793,7 +800,7 @@ def _newton_steps(fc: FloatClosure, q, P, tol, max_iter: int = 30, predictor=Non
         ev = yield ("eval", q, P)
     else:
         q, P, ev = yield ("trial", q, P, predictor, 1.0)
-    nr = float(np.linalg.norm(ev.r))
+    nr = _norm2(ev.r)
     for _ in range(max_iter):
         if nr <= tol:
             return q, P, nr, ev
@@ -801,7 +808,7 @@ def _newton_steps(fc: FloatClosure, q, P, tol, max_iter: int = 30, predictor=Non
         t = 1.0
         while t >= 1.0 / 64:
             q2, P2, ev2 = yield ("trial", q, P, dx, t)
-            n2 = float(np.linalg.norm(ev2.r))
+            n2 = _norm2(ev2.r)
             if n2 < nr:
                 break
             t /= 2

@@ -168,6 +168,7 @@ class _Stack:
     def extend(self, count: int):
         if count <= self.count:
             return
+        self.sampler.prepare(count)  # the targets of all count configurations closed in one batch
         for k in range(min(self.sampler.count + _CHUNK, count), count + _CHUNK, _CHUNK):  # progress during a long draw
             k = min(k, count)
             self.say(f"sampling configurations {self.sampler.count + 1}..{k} of {count}")

@@ -102,6 +102,15 @@ class ConfigurationSampler:
         cfgs = [None] * k if self.instance.serial else parallel_fk_many(self.instance, np.array(targets))
         self._ahead.extend(zip(targets, cfgs))
 
+    def prepare(self, count: int) -> None:
+        """Draw (and close together) the targets that the first ``count`` configurations
+        will probably need, when none is drawn ahead yet: a later ``take(k)``, ``k <= count``,
+        in steps (e.g. between progress messages) then closes them in one batch.  The
+        sequence is unchanged."""
+        tries = self.max_tries if self.max_tries is not None else 20 * count + 20
+        if count > self.count and not self._ahead and self._tries < tries:
+            self._draw(min(tries - self._tries, _batch(count - self.count)))
+
     @property
     def count(self) -> int:
         """Configurations drawn so far."""
