@@ -5,6 +5,7 @@ same load on a shared machine; the figure is the child's CPU time (user + system
 median of ``--repeat`` runs, with single-threaded BLAS as in bench_performance.py.
 
 Run:  python3 benchmarks/bench_cli_ab.py --tree main=/work/main --tree new=. [--repeat 3] [--rows 0 2]
+      [--blas-default]   (the children keep the user's BLAS variables: a threaded BLAS by default)
 """
 
 from __future__ import annotations
@@ -27,10 +28,12 @@ ROWS = [
 ]
 
 
-def run(root: Path, args: list) -> tuple:
-    """(CPU s, wall s) of one cold ``python -m symcal ARGS --quiet`` with ``root`` on PYTHONPATH."""
-    env = dict(os.environ, PYTHONPATH=str(root), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
-               MKL_NUM_THREADS="1")
+def run(root: Path, args: list, blas_default: bool = False) -> tuple:
+    """(CPU s, wall s) of one cold ``python -m symcal ARGS --quiet`` with ``root`` on PYTHONPATH;
+    ``blas_default``: with the user's own BLAS variables (not forced to one thread)."""
+    env = dict(os.environ, PYTHONPATH=str(root))
+    if not blas_default:
+        env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     args = [a.replace("{examples}", str(root / "examples")) for a in args]
     with tempfile.TemporaryDirectory() as tmp:
         before, t = os.times(), time.perf_counter()
@@ -47,16 +50,19 @@ def main(argv=None) -> None:
     ap.add_argument("--tree", action="append", required=True, metavar="NAME=PATH", help="a source tree (twice or more)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--rows", type=int, nargs="*", help="indices into ROWS (default all)")
+    ap.add_argument("--blas-default", action="store_true",
+                    help="do not set the BLAS thread variables to 1 (the user's default BLAS threads)")
     args = ap.parse_args(argv)
     trees = [(t.split("=", 1)[0], Path(t.split("=", 1)[1]).resolve()) for t in args.tree]
     rows = [ROWS[i] for i in args.rows] if args.rows else ROWS
-    print(f"python {sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}")
+    blas = "the user's BLAS variables" if args.blas_default else "OPENBLAS/OMP/MKL_NUM_THREADS=1"
+    print(f"python {sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, {blas}")
     for label, cli in rows:
         cpu = {name: [] for name, _ in trees}
         loads = []
         for _ in range(args.repeat):
             for name, root in trees:
-                cpu[name].append(run(root, cli)[0])
+                cpu[name].append(run(root, cli, args.blas_default)[0])
                 loads.append(os.getloadavg()[0])
         figures = ", ".join(f"{name} {statistics.median(v):6.2f} s ({' '.join(f'{x:.2f}' for x in v)})"
                             for name, v in cpu.items())
