@@ -726,14 +726,25 @@ def greedy_selection(blocks, n, eps=1e-6) -> list:
     C = blocks[0].shape[1]
     M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
     chosen, left = [], list(range(len(blocks)))
+    same = len({b.shape for b in blocks}) == 1
+    S = np.stack(blocks) if same and blocks else None
     for _ in range(n):
         Minv = np.linalg.inv(M)
         best, bk = -np.inf, None
-        for k in left:
-            B = blocks[k]
-            val = np.linalg.slogdet(np.eye(B.shape[0]) + B @ Minv @ B.T)[1]
-            if val > best:
-                best, bk = val, k
+        if S is not None and left:
+            # all candidates at once: the same products and LU per block as one by one (stacked
+            # matmul and slogdet run the same BLAS/LAPACK calls per matrix); the first largest wins
+            B = S[left]
+            vals = np.linalg.slogdet(np.eye(B.shape[1]) + np.matmul(np.matmul(B, Minv), np.swapaxes(B, 1, 2)))[1]
+            for k, val in zip(left, vals.tolist()):
+                if val > best:
+                    best, bk = val, k
+        else:
+            for k in left:
+                B = blocks[k]
+                val = np.linalg.slogdet(np.eye(B.shape[0]) + B @ Minv @ B.T)[1]
+                if val > best:
+                    best, bk = val, k
         chosen.append(bk)
         left.remove(bk)
         M = M + blocks[bk].T @ blocks[bk]

@@ -349,3 +349,16 @@ def test_rotations_from_vectors_is_bitwise_rotation_from_vector():
     V = np.vstack([rng.normal(scale=s, size=(20, 3)) for s in (1e-12, 1e-6, 1e-2, 1.0, 3.0)] + [np.zeros((2, 3))])
     R = rotations_from_vectors(V)
     assert all(_same_bits(R[k], rotation_from_vector(V[k])) for k in range(len(V)))
+
+
+def test_greedy_selection_batched_is_the_loop():
+    """greedy_selection scores all candidates at once (stacked products and slogdet): the
+    same scores, bitwise, as block by block, so the same choice."""
+    rng = np.random.default_rng(1)
+    for r, C in ((6, 60), (3, 40), (6, 7)):
+        S = rng.normal(size=(30, r, C))
+        M = rng.normal(size=(C, C))
+        Minv = np.linalg.inv(M @ M.T + np.eye(C))
+        batched = np.linalg.slogdet(np.eye(r) + np.matmul(np.matmul(S, Minv), np.swapaxes(S, 1, 2)))[1]
+        one = np.array([np.linalg.slogdet(np.eye(r) + B @ Minv @ B.T)[1] for B in S])
+        assert _same_bits(batched, one)
