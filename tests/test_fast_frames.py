@@ -362,3 +362,28 @@ def test_greedy_selection_batched_is_the_loop():
         batched = np.linalg.slogdet(np.eye(r) + np.matmul(np.matmul(S, Minv), np.swapaxes(S, 1, 2)))[1]
         one = np.array([np.linalg.slogdet(np.eye(r) + B @ Minv @ B.T)[1] for B in S])
         assert _same_bits(batched, one)
+    # and the choice itself, against the block-by-block loop (main's greedy_selection)
+    from symcal.calibration import greedy_selection
+
+    def loop(blocks, n, eps=1e-6):
+        _, s, Vt = np.linalg.svd(np.vstack(blocks), full_matrices=False)
+        keep = s > s[0] * 1e-12
+        T = Vt[keep].T / s[keep]
+        blocks = [b @ T for b in blocks]
+        C = blocks[0].shape[1]
+        M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
+        chosen, left = [], list(range(len(blocks)))
+        for _ in range(n):
+            Minv = np.linalg.inv(M)
+            best, bk = -np.inf, None
+            for k in left:
+                val = np.linalg.slogdet(np.eye(blocks[k].shape[0]) + blocks[k] @ Minv @ blocks[k].T)[1]
+                if val > best:
+                    best, bk = val, k
+            chosen.append(bk)
+            left.remove(bk)
+            M = M + blocks[bk].T @ blocks[bk]
+        return chosen
+
+    blocks = [rng.normal(size=(6, 20)) * rng.uniform(0.1, 10, size=20) for _ in range(40)]
+    assert greedy_selection(blocks, 12) == loop(blocks, 12)
