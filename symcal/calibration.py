@@ -164,6 +164,15 @@ def rotation_vector(R) -> np.ndarray:
     return Rotation.from_matrix(R).as_rotvec()
 
 
+def rotation_vectors(Rs) -> np.ndarray:
+    """:func:`rotation_vector` of a stack ``(N, 3, 3)``: ``(N, 3)``, one scipy call (bitwise
+    the one-by-one vectors; ``tests/test_fast_frames.py`` checks it for the installed scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    Rs = np.asarray(Rs, dtype=float).reshape(-1, 3, 3)
+    return Rotation.from_matrix(Rs).as_rotvec().reshape(-1, 3) if len(Rs) else np.zeros((0, 3))
+
+
 def _left_jacobian(phi) -> np.ndarray:
     """Left Jacobian of SO(3): ``d exp(φ) = [J_l(φ) dφ]× exp(φ)``."""
     t = float(np.linalg.norm(phi))
@@ -430,16 +439,26 @@ class _Problem:
         state = self.cache_state
         n = self.rows.stop
         r = np.empty(len(cfgs) * n)
+        good, diffs, rel = [], [], []
         for k, cfg in enumerate(cfgs):
             if cfg is None:
                 r[k * n: (k + 1) * n] = FAILED_RESIDUAL
                 continue
-            R = None if self.rotations is None else self.rotations[k]
             T_pred = _predicted(cfg, state)
             if not np.all(np.isfinite(T_pred)):
                 r[k * n: (k + 1) * n] = FAILED_RESIDUAL
                 continue
-            r[k * n: (k + 1) * n] = _pose_difference(T_pred, self.positions[k], R)[self.rows] * self.w
+            d = np.zeros(6)  # _pose_difference, the rotation vectors of all poses in one call
+            d[:3] = T_pred[:3, 3] - self.positions[k]
+            if self.rotations is not None:
+                rel.append(T_pred[:3, :3] @ self.rotations[k].T)
+            good.append(k)
+            diffs.append(d)
+        if rel:
+            for d, v in zip(diffs, rotation_vectors(rel)):
+                d[3:] = v
+        for k, d in zip(good, diffs):
+            r[k * n: (k + 1) * n] = d[self.rows] * self.w
         return r
 
     def jacobian(self, x) -> np.ndarray:
@@ -453,14 +472,17 @@ class _Problem:
                 fi[lab[1]] += v
             elif lab[0] == "probe":
                 pi[lab[1]] += v
+        blocks = []
         for k, cfg in enumerate(cfgs):
             if cfg is None:
                 continue
             self.starts[k] = list(cfg.q)  # warm start from the last point the Jacobian was taken at
-            D = pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)
-            if self.rotations is not None:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
-                e = rotation_vector(_predicted(cfg, state)[:3, :3] @ self.rotations[k].T)
+            blocks.append((k, pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)))
+        if self.rotations is not None and blocks:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
+            es = rotation_vectors([_predicted(cfgs[k], state)[:3, :3] @ self.rotations[k].T for k, _ in blocks])
+            for (k, D), e in zip(blocks, es):
                 D[3:] = np.linalg.solve(_left_jacobian(e), D[3:])
+        for k, D in blocks:
             J[k * n: (k + 1) * n] = D[self.rows] * self.w[:, None]
         return J
 
@@ -1880,7 +1902,7 @@ def write_json(path, obj) -> None:
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
     "ball_joint_offsets", "close_many_with_errors", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
-    "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
+    "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "rotation_vector", "rotation_vectors", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "nominal_is_special", "refine_selection",
     "refinement_line", "check_error_scale",
 ]

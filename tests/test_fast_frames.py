@@ -387,3 +387,16 @@ def test_greedy_selection_batched_is_the_loop():
 
     blocks = [rng.normal(size=(6, 20)) * rng.uniform(0.1, 10, size=20) for _ in range(40)]
     assert greedy_selection(blocks, 12) == loop(blocks, 12)
+
+
+def test_rotation_vectors_is_bitwise_rotation_vector():
+    """The calibration's residuals take all poses' rotation vectors in one scipy call: bitwise
+    the one-by-one vectors (near the identity, where the residuals are, and far from it)."""
+    from symcal.calibration import rotation_vector, rotation_vectors
+    from symcal.geometry import rotations_from_vectors
+
+    rng = np.random.default_rng(4)
+    R = rotations_from_vectors(np.vstack([rng.normal(scale=s, size=(30, 3)) for s in (1e-7, 1e-4, 0.3, 2.0)]))
+    got = rotation_vectors(R)
+    assert all(_same_bits(got[k], rotation_vector(R[k])) for k in range(len(R)))
+    assert rotation_vectors(np.zeros((0, 3, 3))).shape == (0, 3)
