@@ -76,7 +76,7 @@ from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
-from .kinematics import is_overconstrained, parallel_fk
+from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import Mechanism
 from .measurements import Measurements, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
@@ -162,6 +162,15 @@ def rotation_vector(R) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R).as_rotvec()
+
+
+def rotation_vectors(Rs) -> np.ndarray:
+    """:func:`rotation_vector` of a stack ``(N, 3, 3)``: ``(N, 3)``, one scipy call (bitwise
+    the one-by-one vectors; ``tests/test_fast_frames.py`` checks it for the installed scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    Rs = np.asarray(Rs, dtype=float).reshape(-1, 3, 3)
+    return Rotation.from_matrix(Rs).as_rotvec().reshape(-1, 3) if len(Rs) else np.zeros((0, 3))
 
 
 def _left_jacobian(phi) -> np.ndarray:
@@ -419,13 +428,8 @@ class _Problem:
         if self.cache_x is not None and np.array_equal(xm, self.cache_xm):
             out = self.cache_cfg  # the machine did not change: the closures stand
         else:
-            names = state.names()
-            out = []
-            for k, a in enumerate(self.measured):
-                try:
-                    out.append(parallel_fk(self.inst, a, start=self.starts[k], errors=names, tol=CLOSURE_TOL))
-                except SingularError:
-                    out.append(None)
+            out = parallel_fk_many(self.inst, self.measured, starts=self.starts, errors=state.names(),
+                                   tol=CLOSURE_TOL)
             self.evaluations += 1
         self.cache_x, self.cache_xm, self.cache_cfg, self.cache_state = np.array(x, copy=True), xm, out, state
         return out
@@ -435,16 +439,26 @@ class _Problem:
         state = self.cache_state
         n = self.rows.stop
         r = np.empty(len(cfgs) * n)
+        good, diffs, rel = [], [], []
         for k, cfg in enumerate(cfgs):
             if cfg is None:
                 r[k * n: (k + 1) * n] = FAILED_RESIDUAL
                 continue
-            R = None if self.rotations is None else self.rotations[k]
             T_pred = _predicted(cfg, state)
             if not np.all(np.isfinite(T_pred)):
                 r[k * n: (k + 1) * n] = FAILED_RESIDUAL
                 continue
-            r[k * n: (k + 1) * n] = _pose_difference(T_pred, self.positions[k], R)[self.rows] * self.w
+            d = np.zeros(6)  # _pose_difference, the rotation vectors of all poses in one call
+            d[:3] = T_pred[:3, 3] - self.positions[k]
+            if self.rotations is not None:
+                rel.append(T_pred[:3, :3] @ self.rotations[k].T)
+            good.append(k)
+            diffs.append(d)
+        if rel:
+            for d, v in zip(diffs, rotation_vectors(rel)):
+                d[3:] = v
+        for k, d in zip(good, diffs):
+            r[k * n: (k + 1) * n] = d[self.rows] * self.w
         return r
 
     def jacobian(self, x) -> np.ndarray:
@@ -458,14 +472,17 @@ class _Problem:
                 fi[lab[1]] += v
             elif lab[0] == "probe":
                 pi[lab[1]] += v
+        blocks = []
         for k, cfg in enumerate(cfgs):
             if cfg is None:
                 continue
             self.starts[k] = list(cfg.q)  # warm start from the last point the Jacobian was taken at
-            D = pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)
-            if self.rotations is not None:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
-                e = rotation_vector(_predicted(cfg, state)[:3, :3] @ self.rotations[k].T)
+            blocks.append((k, pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)))
+        if self.rotations is not None and blocks:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
+            es = rotation_vectors([_predicted(cfgs[k], state)[:3, :3] @ self.rotations[k].T for k, _ in blocks])
+            for (k, D), e in zip(blocks, es):
                 D[3:] = np.linalg.solve(_left_jacobian(e), D[3:])
+        for k, D in blocks:
             J[k * n: (k + 1) * n] = D[self.rows] * self.w[:, None]
         return J
 
@@ -731,14 +748,25 @@ def greedy_selection(blocks, n, eps=1e-6) -> list:
     C = blocks[0].shape[1]
     M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
     chosen, left = [], list(range(len(blocks)))
+    same = len({b.shape for b in blocks}) == 1
+    S = np.stack(blocks) if same and blocks else None
     for _ in range(n):
         Minv = np.linalg.inv(M)
         best, bk = -np.inf, None
-        for k in left:
-            B = blocks[k]
-            val = np.linalg.slogdet(np.eye(B.shape[0]) + B @ Minv @ B.T)[1]
-            if val > best:
-                best, bk = val, k
+        if S is not None and left:
+            # all candidates at once: the same products and LU per block as one by one (stacked
+            # matmul and slogdet run the same BLAS/LAPACK calls per matrix); the first largest wins
+            B = S[left]
+            vals = np.linalg.slogdet(np.eye(B.shape[1]) + np.matmul(np.matmul(B, Minv), np.swapaxes(B, 1, 2)))[1]
+            for k, val in zip(left, vals.tolist()):
+                if val > best:
+                    best, bk = val, k
+        else:
+            for k in left:
+                B = blocks[k]
+                val = np.linalg.slogdet(np.eye(B.shape[0]) + B @ Minv @ B.T)[1]
+                if val > best:
+                    best, bk = val, k
         chosen.append(bk)
         left.remove(bk)
         M = M + blocks[bk].T @ blocks[bk]
@@ -830,20 +858,24 @@ def measured_poses(inst: Instance, measured, state: MachineState, starts=None) -
     """
     names = state.names()
     T = np.full((len(measured), 4, 4), np.nan)
-    cfgs = []
-    for k, a in enumerate(measured):
-        try:
-            st = None if starts is None else starts[k]
-            if st is None and is_overconstrained(inst):
-                # the least-squares closure of an errored overconstrained machine can be ill-conditioned
-                # near home (e.g. the Exechon example): close nominally, then continue in the errors
-                st = list(parallel_fk(inst, a).q)
-            c = parallel_fk(inst, a, start=st, errors=names) if st is None else close_with_errors(inst, a, st, names)
-        except SingularError:
-            cfgs.append(None)
-            continue
-        cfgs.append(c)
-        T[k] = _predicted(c, state)
+    measured = np.asarray(measured, dtype=float).reshape(len(measured), inst.n_measured)
+    starts = [None] * len(measured) if starts is None else list(starts)
+    if is_overconstrained(inst):
+        # the least-squares closure of an errored overconstrained machine can be ill-conditioned
+        # near home (e.g. the Exechon example): close nominally, then continue in the errors
+        home = [k for k, st in enumerate(starts) if st is None]
+        for k, c in zip(home, parallel_fk_many(inst, measured[home])):
+            starts[k] = False if c is None else list(c.q)  # False: the nominal closure failed, so does the pose
+    cfgs = [None] * len(measured)
+    direct = [k for k, st in enumerate(starts) if st is None]  # from home, under the errors
+    for k, c in zip(direct, parallel_fk_many(inst, measured[direct], errors=names)):
+        cfgs[k] = c
+    given = [k for k, st in enumerate(starts) if st is not None and st is not False]
+    for k, c in zip(given, close_many_with_errors(inst, measured[given], [starts[k] for k in given], names)):
+        cfgs[k] = c
+    for k, c in enumerate(cfgs):
+        if c is not None:
+            T[k] = _predicted(c, state)
     return T, cfgs
 
 
@@ -861,6 +893,27 @@ def close_with_errors(inst: Instance, actuated, start, errors, max_halvings: int
         return parallel_fk(inst, actuated, start=start, errors=errors)
     except SingularError:
         pass
+    return _continue_in_errors(inst, actuated, start, errors, max_halvings)
+
+
+def close_many_with_errors(inst: Instance, actuated, starts, errors, max_halvings: int = 4) -> list:
+    """:func:`close_with_errors` of many poses (``actuated`` (N, f), one start each), the
+    direct closures solved together (:func:`~symcal.kinematics.parallel_fk_many`, bitwise
+    :func:`~symcal.kinematics.parallel_fk`); per pose the configuration, or None where
+    :func:`close_with_errors` raises :class:`SingularError`."""
+    actuated = np.asarray(actuated, dtype=float).reshape(len(starts), inst.n_measured)
+    out = parallel_fk_many(inst, actuated, starts=starts, errors=errors)
+    for k, c in enumerate(out):
+        if c is None:
+            try:
+                out[k] = _continue_in_errors(inst, actuated[k], starts[k], errors, max_halvings)
+            except SingularError:
+                pass
+    return out
+
+
+def _continue_in_errors(inst: Instance, actuated, start, errors, max_halvings: int):
+    """:func:`close_with_errors` after its direct closure failed: continuation in the size of the errors."""
     t, h, q = 0.0, 0.25, start
     cfg = None
     while t < 1.0:
@@ -885,14 +938,12 @@ def nominal_closures(inst: Instance, measured, errors=None, progress=None) -> li
     all are on the assembly branch of home (continuing from a neighbouring pose can
     switch branches).
     """
+    measured = np.asarray(measured, dtype=float).reshape(len(measured), inst.n_measured)
     out = []
-    for k, a in enumerate(measured):
-        try:
-            out.append(parallel_fk(inst, a, errors=errors))
-        except SingularError:
-            out.append(None)
-        if progress and k and k % 100 == 0:
-            progress(f"  {k} of {len(measured)} poses")
+    for first in range(0, len(measured), 100):  # solved together, 100 at a time (progress between)
+        if progress and first:
+            progress(f"  {first} of {len(measured)} poses")
+        out.extend(parallel_fk_many(inst, measured[first:first + 100], errors=errors))
     return out
 
 
@@ -956,11 +1007,11 @@ def simulate_measurements(
     say(f"sampling {pool_n} candidate poses")
     S = sample_configurations(inst, pool_n, seed=seed + 1)
     confs, true_T = [], []
-    for k in range(S[0].shape[0]):
-        q = [s[k] for s in S]
-        try:  # the true machine must reach the commanded readings (near-singular ones are dropped)
-            c = close_with_errors(inst, inst.measured_values(q), q, truth_state.names())
-        except SingularError:
+    pool = [[s[k] for s in S] for k in range(S[0].shape[0])]
+    # the true machine must reach the commanded readings (near-singular ones are dropped)
+    closed = close_many_with_errors(inst, [inst.measured_values(q) for q in pool], pool, truth_state.names())
+    for q, c in zip(pool, closed):
+        if c is None:
             continue
         confs.append(q)
         true_T.append(_predicted(c, truth_state))
@@ -1850,8 +1901,8 @@ def write_json(path, obj) -> None:
 
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
-    "ball_joint_offsets", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
-    "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "simulate_measurements",
+    "ball_joint_offsets", "close_many_with_errors", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "rotation_vector", "rotation_vectors", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "nominal_is_special", "refine_selection",
     "refinement_line", "check_error_scale",
 ]

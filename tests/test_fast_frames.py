@@ -261,3 +261,142 @@ def test_deviation_memo_is_keyed_by_the_exact_values():
         got = fc.limb_frames(inst.home, other)
         for li, q, e, F in zip(inst.limbs, inst.home, other, got):
             assert all(_same_bits(a, b) for a, b in zip(F, limb_frames(li, q, e, FLOAT)))
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-UPS&UP", "3-UPU"])
+def test_batched_closure_is_bitwise_one_by_one(name):
+    """FloatClosure.evaluate_many / jacobian_many / tangent_rhs_many (the batched closure of
+    parallel_fk_many) give bitwise evaluate / jacobian / tangent_rhs of each point, with and
+    without deviations, at points off the closure (non-zero residuals)."""
+    from symcal.closure import float_closure
+    from symcal.kinematics import limb_fk
+    from symcal.sampling import sample_configurations
+
+    inst = build_instance(catalog_mechanism(name), seed=0)
+    fc = float_closure(inst)
+    rng = np.random.default_rng(5)
+    S = sample_configurations(inst, 6, seed=3)
+    Q = np.array([fc.flat([s[k] for s in S]) for k in range(6)])
+    Q = Q + rng.normal(scale=1e-3, size=Q.shape)
+    Ps = np.array([limb_fk(inst, 0, S[0][k]) for k in range(6)])
+    for errs in ([{} for _ in inst.limbs], [{"d" + k: v for k, v in d.items()} for d in _deviations(inst, rng, 8)]):
+        dev = fc.deviations(errs)
+        evs = fc.evaluate_many(Q, Ps, dev)
+        Js = fc.jacobian_many(evs)
+        das = rng.normal(size=(6, len(fc.measured)))
+        rhs = fc.tangent_rhs_many(evs, das)
+        for b in range(6):
+            one = fc.evaluate(Q[b], Ps[b], dev)
+            assert _same_bits(one.r, evs[b].r)
+            assert all(_same_bits(x, y) for x, y in zip(one.frames, evs[b].frames))
+            assert _same_bits(fc.jacobian(one), Js[b])
+            assert _same_bits(fc.tangent_rhs(one, das[b]), rhs[b])
+
+
+@pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-UPU"])
+def test_parallel_fk_many_is_bitwise_parallel_fk(name):
+    """parallel_fk_many: per target parallel_fk's configuration, bitwise, or None where
+    parallel_fk raises SingularError; from home and from given starts, with and without errors.
+    The targets reach ±0.15 around home, so that a share of them fails (the workspace
+    boundary), in the middle of the batch."""
+    from symcal.errors import SingularError
+    from symcal.kinematics import parallel_fk, parallel_fk_many
+    from symcal.sampling import sample_configurations
+
+    inst = build_instance(catalog_mechanism(name), seed=0)
+    rng = np.random.default_rng(1)
+    a_home = inst.measured_values(inst.home)
+    targets = a_home + rng.uniform(-0.15, 0.15, size=(16, len(a_home)))
+    S = sample_configurations(inst, 4, seed=2)
+    starts = [None] * 12 + [[s[k] for s in S] for k in range(4)]
+    failed = solved = 0
+    for errs in (None, [{"d" + k: v for k, v in d.items()} for d in _deviations(inst, rng, 8)]):
+        got = parallel_fk_many(inst, targets, starts=starts, errors=errs)
+        assert len(got) == len(targets)
+        for a, st, g in zip(targets, starts, got):
+            try:
+                want = parallel_fk(inst, a, start=st, errors=errs)
+            except SingularError:
+                assert g is None
+                failed += 1
+                continue
+            solved += 1
+            assert _same_bits(g.platform, want.platform)
+            assert all(_same_bits(x, y) for x, y in zip(g.q, want.q))
+    assert failed >= 2 and solved >= 8
+
+
+def test_sampler_draws_ahead_without_changing_the_sequence():
+    """The sampler closes its targets in batches (drawn ahead): take(k) is still a prefix of
+    take(k'), and equal to a fresh sampler's take(k), whatever the order of the calls."""
+    from symcal.sampling import ConfigurationSampler
+
+    inst = build_instance(catalog_mechanism("3-RPS"), seed=0)
+    whole = ConfigurationSampler(inst, 4).take(25)
+    stepwise = ConfigurationSampler(inst, 4)
+    for k in (1, 2, 7, 25):
+        part = stepwise.take(k)
+        assert all(_same_bits(p, w[:k]) for p, w in zip(part, whole))
+    assert all(_same_bits(p, w) for p, w in zip(ConfigurationSampler(inst, 4).take(25), whole))
+
+
+def test_rotations_from_vectors_is_bitwise_rotation_from_vector():
+    """The batched Rodrigues map of parallel_fk_many's line search: each row bitwise
+    rotation_from_vector's (zero and tiny vectors included)."""
+    from symcal.geometry import rotation_from_vector, rotations_from_vectors
+
+    rng = np.random.default_rng(2)
+    V = np.vstack([rng.normal(scale=s, size=(20, 3)) for s in (1e-12, 1e-6, 1e-2, 1.0, 3.0)] + [np.zeros((2, 3))])
+    R = rotations_from_vectors(V)
+    assert all(_same_bits(R[k], rotation_from_vector(V[k])) for k in range(len(V)))
+
+
+def test_greedy_selection_batched_is_the_loop():
+    """greedy_selection scores all candidates at once (stacked products and slogdet): the
+    same scores, bitwise, as block by block, so the same choice."""
+    rng = np.random.default_rng(1)
+    for r, C in ((6, 60), (3, 40), (6, 7)):
+        S = rng.normal(size=(30, r, C))
+        M = rng.normal(size=(C, C))
+        Minv = np.linalg.inv(M @ M.T + np.eye(C))
+        batched = np.linalg.slogdet(np.eye(r) + np.matmul(np.matmul(S, Minv), np.swapaxes(S, 1, 2)))[1]
+        one = np.array([np.linalg.slogdet(np.eye(r) + B @ Minv @ B.T)[1] for B in S])
+        assert _same_bits(batched, one)
+    # and the choice itself, against the block-by-block loop (main's greedy_selection)
+    from symcal.calibration import greedy_selection
+
+    def loop(blocks, n, eps=1e-6):
+        _, s, Vt = np.linalg.svd(np.vstack(blocks), full_matrices=False)
+        keep = s > s[0] * 1e-12
+        T = Vt[keep].T / s[keep]
+        blocks = [b @ T for b in blocks]
+        C = blocks[0].shape[1]
+        M = eps * np.eye(C) * max(1.0, float(np.mean([np.sum(b * b) for b in blocks])) / C)
+        chosen, left = [], list(range(len(blocks)))
+        for _ in range(n):
+            Minv = np.linalg.inv(M)
+            best, bk = -np.inf, None
+            for k in left:
+                val = np.linalg.slogdet(np.eye(blocks[k].shape[0]) + blocks[k] @ Minv @ blocks[k].T)[1]
+                if val > best:
+                    best, bk = val, k
+            chosen.append(bk)
+            left.remove(bk)
+            M = M + blocks[bk].T @ blocks[bk]
+        return chosen
+
+    blocks = [rng.normal(size=(6, 20)) * rng.uniform(0.1, 10, size=20) for _ in range(40)]
+    assert greedy_selection(blocks, 12) == loop(blocks, 12)
+
+
+def test_rotation_vectors_is_bitwise_rotation_vector():
+    """The calibration's residuals take all poses' rotation vectors in one scipy call: bitwise
+    the one-by-one vectors (near the identity, where the residuals are, and far from it)."""
+    from symcal.calibration import rotation_vector, rotation_vectors
+    from symcal.geometry import rotations_from_vectors
+
+    rng = np.random.default_rng(4)
+    R = rotations_from_vectors(np.vstack([rng.normal(scale=s, size=(30, 3)) for s in (1e-7, 1e-4, 0.3, 2.0)]))
+    got = rotation_vectors(R)
+    assert all(_same_bits(got[k], rotation_vector(R[k])) for k in range(len(R)))
+    assert rotation_vectors(np.zeros((0, 3, 3))).shape == (0, 3)
