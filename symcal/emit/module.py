@@ -81,6 +81,8 @@ IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: Names the kernel functions use themselves (CSE and joint symbols must not clash).
 _KERNEL_LOCALS = frozenset({"np", "cos", "sin", "batch", "joints", "passive", "errors", "values"})
 _VERSION = re.compile(r"[0-9A-Za-z.+!_-]+")
+#: Names the numba kernel functions use themselves (module_numba.py.jinja).
+_NUMBA_KERNEL_LOCALS = frozenset({"q", "b", "start", "values", "constants", "passive", "errors", "np", "cos", "sin"})
 
 
 # ---------------------------------------------------------------------------------------
@@ -748,6 +750,10 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     if backend == "numba" and unsupported:
         raise SpecError(f"{mechanism.name!r}: backend numba: the kernels use {', '.join(unsupported)}, "
                         f"which the numba template does not support (emit with the numpy backend)")
+    for k in kernels if backend == "numba" else ():
+        names = {t.name for t in k.terms} | {x.name for x in k.inputs} | {x.name for x in k.nominal}
+        if names & _NUMBA_KERNEL_LOCALS:
+            raise SpecError(f"kernel {k.limb}: clashing names in generated numba code")
     home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
     if home_reading.shape != (len(actuated_columns),):
         raise SpecError(f"home_reading: expected {len(actuated_columns)} values, got {home_reading.shape}")
