@@ -108,6 +108,7 @@ def test_numba_equals_numpy_on_closed_configurations(pairs, name):
     view = wide[:, :, ::2]
     numba_module.identification_matrix(q, out=view)
     np.testing.assert_array_equal(view, G)
+    assert len(numba_module._nb_identification.signatures) == 1  # the view went through a C array
     assert numba_module.identification_matrix(q[:0]).shape == (0, 6, len(numpy_module.PARAMETERS))
     # loaded without registering it in sys.modules: numba writes no cache (it could not load it)
     assert not list(d.glob("__pycache__/*.nbi"))
