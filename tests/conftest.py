@@ -16,3 +16,24 @@ if os.environ.get("CI"):
 
     settings.register_profile("ci", derandomize=True, print_blob=True)
     settings.load_profile("ci")
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def numba_pairs(tmp_path_factory):
+    """``get(name)`` -> (numpy module, numba module, true_rank result, directory) of a
+    mechanism, generated once for test_module_numba.py and test_module_numba_fk.py
+    (which skip without numba)."""
+    from generated import module_pair
+
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            directory = tmp_path_factory.mktemp("numba")
+            cache[name] = (*module_pair(name, directory), directory)
+        return cache[name]
+
+    return get

@@ -12,10 +12,8 @@ and the CLI / API option.  Each module compiles in some seconds at its first cal
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
-import re
 import subprocess
 import sys
 import textwrap
@@ -32,7 +30,7 @@ from symcal.errors import SpecError  # noqa: E402
 from symcal.mechanisms import catalog_mechanism  # noqa: E402
 from symcal.rank import true_rank  # noqa: E402
 from symcal.sampling import sample_configurations  # noqa: E402
-from symcal.specs import load_spec  # noqa: E402
+from generated import load_module  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 #: S-ending limbs with one (3-RPS, 3-PRS) and two (6-UPS, 6-RUS) free joints before the S,
@@ -40,40 +38,14 @@ ROOT = Path(__file__).resolve().parent.parent
 MECHANISMS = ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-RRR", "examples/hexapod_rus.toml"]
 
 
-def _mechanism(name):
-    return load_spec(ROOT / name) if name.endswith(".toml") else catalog_mechanism(name)
-
-
-def _load(source: str, path: Path, register: bool = False):
-    path.write_text(source, encoding="utf-8")
-    spec = importlib.util.spec_from_file_location(f"numba_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    if register:
-        sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        if register:
-            del sys.modules[spec.name]
-    return module
-
-
-def _stem(name: str) -> str:
-    return re.sub(r"\W", "_", Path(name).stem)
-
-
 @pytest.fixture(scope="module")
-def pairs(tmp_path_factory):
-    """(numpy module, numba module, closed configurations) per mechanism, generated once."""
+def pairs(numba_pairs):
+    """(numpy module, numba module, closed configurations, directory) per mechanism."""
     cache = {}
 
     def get(name):
         if name not in cache:
-            mech = _mechanism(name)
-            tr = true_rank(mech, seed=0)
-            d = tmp_path_factory.mktemp("numba")
-            numpy_module = _load(render_module(mech, seed=0, rank=tr), d / f"{_stem(name)}_numpy.py")
-            numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), d / f"{_stem(name)}_numba.py")
+            numpy_module, numba_module, tr, d = numba_pairs(name)
             joints = np.hstack(sample_configurations(tr.instance, 8, seed=1))
             cache[name] = numpy_module, numba_module, joints, d
         return cache[name]
@@ -176,8 +148,8 @@ def test_dependent_wrenches_are_reported_as_by_numpy(tmp_path, name):
     limb in the same block is reported instead, as by the numpy code."""
     mech = catalog_mechanism(name)
     tr = true_rank(mech, seed=0)
-    numpy_module = _load(render_module(mech, seed=0, rank=tr), tmp_path / "dependent_numpy.py")
-    numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), tmp_path / "dependent_numba.py")
+    numpy_module = load_module(render_module(mech, seed=0, rank=tr), tmp_path / "dependent_numpy.py")
+    numba_module = load_module(render_module(mech, seed=0, rank=tr, backend="numba"), tmp_path / "dependent_numba.py")
     for module in (numpy_module, numba_module):
         module._WRENCH_DET_MIN = np.inf
     joints = np.hstack(sample_configurations(tr.instance, 4, seed=1))
@@ -204,8 +176,8 @@ def test_calibration_module(tmp_path):
     for backend in ("numpy", "numba"):
         assert main(["emit", "3-RPS", "--calibration", str(tmp_path / "calibration.json"), "--backend", backend,
                      "-o", str(tmp_path / f"machine_{backend}.py")]) == 0
-    numpy_module = _load((tmp_path / "machine_numpy.py").read_text(), tmp_path / "calibrated_numpy.py")
-    numba_module = _load((tmp_path / "machine_numba.py").read_text(), tmp_path / "calibrated_numba.py")
+    numpy_module = load_module((tmp_path / "machine_numpy.py").read_text(), tmp_path / "calibrated_numpy.py")
+    numba_module = load_module((tmp_path / "machine_numba.py").read_text(), tmp_path / "calibrated_numba.py")
     assert numba_module.BACKEND == "numba" and numba_module.CALIBRATION == numpy_module.CALIBRATION
     joints = np.hstack(sample_configurations(tr.instance, 24, seed=2))
     reference = numpy_module.identification_matrix(joints)
@@ -217,7 +189,7 @@ def test_without_numba_the_module_warns_once_and_runs_numpy(pairs, tmp_path, mon
     source = (d / "3_RPS_numba.py").read_text()
     monkeypatch.setitem(sys.modules, "numba", None)  # import numba raises ImportError
     with pytest.warns(RuntimeWarning, match="numba is not importable") as record:
-        module = _load(source, tmp_path / "without_numba.py")
+        module = load_module(source, tmp_path / "without_numba.py")
     assert sum("numba is not importable" in str(w.message) for w in record) == 1
     assert module.BACKEND == "numpy"
     assert module.identification_matrix is module._numpy_identification_matrix

@@ -18,7 +18,6 @@ Each module compiles its forward kinematics at the first call (about 20 s here).
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -28,13 +27,11 @@ import pytest
 pytest.importorskip("numba", reason="the numba backend needs numba (pip install 'symcal[numba]')")
 
 from symcal.cli import main  # noqa: E402
-from symcal.emit.module import render_module  # noqa: E402
 from symcal.mechanisms import catalog_mechanism  # noqa: E402
 from symcal.rank import true_rank  # noqa: E402
 from symcal.sampling import sample_configurations  # noqa: E402
-from symcal.specs import load_spec  # noqa: E402
+from generated import load_module  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
 #: The pose formulation's leg structures: RPS (P actuated, one free R), UPS (two free R,
 #: then the actuated P), RUS (R actuated, then two free R); 3-UPS&UP has a leg without
 #: an S, so the numpy forward kinematics runs (with the compiled nearest-start search).
@@ -43,40 +40,15 @@ MECHANISMS = ["3-RPS", "6-UPS", "examples/hexapod_rus.toml", "3-UPS&UP"]
 AGREE = 1e-10
 
 
-def _mechanism(name):
-    return load_spec(ROOT / name) if name.endswith(".toml") else catalog_mechanism(name)
-
-
-def _load(path: Path):
-    name = "numbafk_" + path.stem
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[name]
-    return module
-
-
-def _write(text: str, path: Path):
-    path.write_text(text, encoding="utf-8")
-    return _load(path)
-
-
 @pytest.fixture(scope="module")
-def pairs(tmp_path_factory):
-    """(numpy module, numba module, readings) per mechanism, generated once."""
+def pairs(numba_pairs):
+    """(numpy module, numba module, readings) per mechanism: readings of sampled closed
+    configurations plus uniform noise of 0.02 (some are not reachable)."""
     cache = {}
 
     def get(name):
         if name not in cache:
-            mech = _mechanism(name)
-            tr = true_rank(mech, seed=0)
-            d = tmp_path_factory.mktemp("numbafk")
-            stem = "".join(c if c.isalnum() else "_" for c in Path(name).stem)
-            numpy_module = _write(render_module(mech, seed=0, rank=tr), d / f"{stem}_numpy.py")
-            numba_module = _write(render_module(mech, seed=0, rank=tr, backend="numba"), d / f"{stem}_numba.py")
+            numpy_module, numba_module, tr, _ = numba_pairs(name)
             assert numba_module.BACKEND == "numba"
             joints = np.hstack(sample_configurations(tr.instance, 16, seed=2))
             base = joints[:, numpy_module._ACTUATED_COLUMNS] - numpy_module.HOME_ACTUATED + numpy_module.HOME_READING
@@ -174,7 +146,7 @@ def test_calibrated_forward_kinematics(tmp_path):
     for backend in ("numpy", "numba"):
         out = tmp_path / f"machine_{backend}.py"
         assert main(["emit", "3-RPS", "--calibration", str(cal), "--backend", backend, "-o", str(out)]) == 0
-        modules.append(_load(out))
+        modules.append(load_module(out.read_text(encoding="utf-8"), tmp_path / f"loaded_{backend}.py"))
     numpy_module, numba_module = modules
     joints = np.hstack(sample_configurations(true_rank(catalog_mechanism("3-RPS"), seed=0).instance, 12, seed=4))
     readings = joints[:, numpy_module._ACTUATED_COLUMNS] - numpy_module.HOME_ACTUATED + numpy_module.HOME_READING
@@ -193,7 +165,7 @@ def test_without_numba_the_numpy_forward_kinematics_runs(pairs, tmp_path, monkey
     source = Path(numba_module.__file__).read_text(encoding="utf-8")
     monkeypatch.setitem(sys.modules, "numba", None)  # import numba raises ImportError
     with pytest.warns(RuntimeWarning, match="numba is not importable"):
-        module = _write(source, tmp_path / "without_numba.py")
+        module = load_module(source, tmp_path / "without_numba.py")
     assert module.BACKEND == "numpy"
     assert module._pose_solve.__name__ == "_pose_solve" and module._nearest.__name__ == "_nearest"
     p0, j0, ok0 = numpy_module.forward_kinematics(readings[:40], return_ok=True)
