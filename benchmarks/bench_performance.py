@@ -114,6 +114,15 @@ def _module(name: str, directory: Path):
     return _load(text, directory, "bench_" + name.replace("-", "_").replace("&", "_")), tr.instance
 
 
+def _pair(name: str, directory: Path, tag: str = ""):
+    """The numpy and the numba module of catalog mechanism ``name`` (seed 0), and its instance."""
+    mech = catalog_mechanism(name)
+    tr = true_rank(mech, seed=0)
+    stem = "bench_" + tag + name.replace("-", "_").replace("&", "_")
+    return (_load(render_module(mech, seed=0, rank=tr), directory, stem + "_numpy"),
+            _load(render_module(mech, seed=0, rank=tr, backend="numba"), directory, stem + "_numba"), tr.instance)
+
+
 def identification_rows(bandwidth: float, directory: Path, batch: int, repeat: int) -> None:
     for name in ("3-RPS", "6-UPS"):
         module, inst = _module(name, directory)
@@ -144,12 +153,8 @@ def numba_rows(bandwidth: float, directory: Path, batch: int, repeat: int) -> No
         print("  numba backend: numba is not installed (pip install 'symcal[numba]'): skipped")
         return
     for name in ("3-RPS", "6-UPS"):
-        mech = catalog_mechanism(name)
-        tr = true_rank(mech, seed=0)
-        stem = "bench_" + name.replace("-", "_").replace("&", "_")
-        numpy_module = _load(render_module(mech, seed=0, rank=tr), directory, stem + "_numpy")
-        numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), directory, stem + "_numba")
-        joints = np.hstack(sample_configurations(tr.instance, 64, seed=1))
+        numpy_module, numba_module, instance = _pair(name, directory)
+        joints = np.hstack(sample_configurations(instance, 64, seed=1))
         q = np.ascontiguousarray(np.tile(joints, (batch // joints.shape[0] + 1, 1))[:batch])
         n_par = len(numpy_module.PARAMETERS)
         limit = bandwidth / (6 * n_par * 8)
@@ -184,17 +189,14 @@ def numba_fk_rows(directory: Path, batches, repeat: int) -> None:
     except ImportError:
         print("  numba forward_kinematics: numba is not installed (pip install 'symcal[numba]'): skipped")
         return
-    mech = catalog_mechanism("3-RPS")
-    tr = true_rank(mech, seed=0)
-    numpy_module = _load(render_module(mech, seed=0, rank=tr), directory, "bench_fk_3_RPS_numpy")
-    numba_module = _load(render_module(mech, seed=0, rank=tr, backend="numba"), directory, "bench_fk_3_RPS_numba")
+    numpy_module, numba_module, instance = _pair("3-RPS", directory, tag="fk_")
     errors = np.random.default_rng(0).normal(0.0, 1e-4, len(numpy_module.PARAMETERS))
     c = time.process_time()
     for e in (None, errors):
-        numba_module.forward_kinematics(_readings(numpy_module, tr.instance, 8, seed=3), e)
+        numba_module.forward_kinematics(_readings(numpy_module, instance, 8, seed=3), e)
     print(f"  numba forward_kinematics: compile {time.process_time() - c:.1f} s CPU (numba {numba.__version__})")
     for batch, e in [(b, None) for b in batches] + [(min(batches[-1], 10_000), errors)]:
-        readings = _readings(numpy_module, tr.instance, batch, seed=3)
+        readings = _readings(numpy_module, instance, batch, seed=3)
         cpus, results = {"numpy": [], "numba": []}, {}
         for _ in range(repeat if batch <= 10_000 else 1):
             for key, module in (("numpy", numpy_module), ("numba", numba_module)):
