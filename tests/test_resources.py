@@ -89,9 +89,12 @@ def test_cli_without_budget_gives_the_same_report():
 def test_ctrl_c_interrupts_a_long_run(tmp_path):
     spec = tmp_path / "r6.toml"
     spec.write_text('name = "6-RRRRRR"\n[[limbs]]\njoints = "RRRRRR"\nactuated = 1\ncopies = 6\n')
-    p = subprocess.Popen([sys.executable, "-m", "symcal", "analyze", str(spec), "--budget-seconds", "0"],
+    # interrupted at its first progress line (inside the work, about 3.5 s before its end on a fast
+    # machine), not after a fixed sleep: the run got faster than the sleep on an idle machine
+    p = subprocess.Popen([sys.executable, "-m", "symcal", "analyze", str(spec), "--budget-seconds", "0", "--progress"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
-    time.sleep(3.0)
+    first = p.stderr.readline()
+    assert "deriving" in first, first
     assert p.poll() is None, "the run ended before it could be interrupted"
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
