@@ -1110,10 +1110,31 @@ def readable(expr) -> str:
     """A short expression as people read it: ``sympy.trigsimp`` when it is small
     (at most ``READABLE_MAX_OPS`` operations; cosmetic only — the value was
     decided exactly, and trigsimp of longer expressions costs seconds), else the
-    normal form as it is.  Cached: identical limbs print identical coefficients."""
-    if sp.count_ops(expr) <= READABLE_MAX_OPS:
+    normal form as it is.  A product that trigsimp returns as it is
+    (:func:`trigsimp_keeps`) is not passed to it.  Cached: identical limbs print
+    identical coefficients."""
+    if not trigsimp_keeps(expr) and sp.count_ops(expr) <= READABLE_MAX_OPS:
         expr = sp.trigsimp(expr)
     return str(expr)
+
+
+def trigsimp_keeps(expr) -> bool:
+    """Is ``expr`` a product ``c · Π sᵢ^kᵢ · f(x)``: ``c`` rational, ``sᵢ`` and ``x``
+    symbols, ``kᵢ`` integers, ``f`` a sine or cosine, at most one such factor and to
+    the first power?  ``sympy.trigsimp`` returns such a product unchanged: its
+    ``futrig`` splits off the factor free of trigonometric functions and no rule
+    shortens a lone ``sin(x)`` or ``cos(x)`` of a symbol (``tests/test_exact.py``
+    compares with trigsimp).  Most printed dependency coefficients are of this form;
+    trigsimp costs milliseconds on each."""
+    trig = 0
+    for factor in expr.args if expr.is_Mul else (expr,):
+        if factor.is_Rational or factor.is_Symbol or (factor.is_Pow and factor.base.is_Symbol and factor.exp.is_Integer):
+            continue
+        if isinstance(factor, (sp.sin, sp.cos)) and factor.args[0].is_Symbol:
+            trig += 1
+            continue
+        return False
+    return trig <= 1
 
 
 def ratio(R: TrigRing, num, den) -> sp.Expr:

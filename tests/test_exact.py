@@ -7,9 +7,10 @@ import random
 
 import flint
 import pytest
+import sympy as sp
 
 from symcal.exact import (PRIME, TrigRing, _mod_value, _variety_point, fnullspace, in_span, nullspace,
-                          product_relations, rank, ratio, split_by_monomials)
+                          product_relations, rank, ratio, readable, split_by_monomials, trigsimp_keeps)
 
 
 def _random_poly(R: TrigRing, rng: random.Random, terms: int = 12, deg: int = 3):
@@ -134,3 +135,38 @@ def test_product_relations_fast_path_equals_the_full_split():
     rows = [r for r in split_by_monomials(R, polys, joint) if any(e != 0 for e in r)]
     full, rk2 = fnullspace(R, rows)
     assert rk == rk2 and fast == full and len(fast) == len(cols) - rk
+
+
+# ---- readable: the products trigsimp keeps are not passed to it -----------------------
+
+def _products(seed: int, count: int) -> list:
+    """Seeded products c · Π s^k · (at most one sin or cos of a symbol), as readable meets them."""
+    rng = random.Random(seed)
+    syms = sp.symbols("a0 d1 alpha0 alpha6 theta2 l")
+    out = []
+    for _ in range(count):
+        e = sp.Rational(rng.choice([-3, -2, -1, 1, 2, 5]), rng.choice([1, 2, 3, 7]))
+        for s in rng.sample(syms, rng.randint(0, 3)):
+            e *= s ** rng.choice([-2, -1, 1, 2, 3])
+        if rng.random() < 0.8:
+            e *= rng.choice([sp.sin, sp.cos])(rng.choice(syms))
+        out.append(e)
+    return out
+
+
+@pytest.mark.parametrize("expr", _products(0, 60), ids=str)
+def test_trigsimp_keeps_the_products_readable_does_not_simplify(expr):
+    assert trigsimp_keeps(expr)
+    kept = sp.trigsimp(expr)
+    assert kept == expr and str(kept) == str(expr)  # the claim, checked against sympy itself
+    assert readable(expr) == str(expr)
+
+
+@pytest.mark.parametrize("text", [
+    "sin(x)**2", "sin(x)*cos(x)", "sin(2*x)", "cos(x + y)", "tan(x)", "1 - cos(x)**2", "x + 1",
+    "sin(x)/cos(x)", "d*sin(x)*sin(y)", "cos(x)**(-1)", "sqrt(x)*sin(x)", "sin(x + 1)", "sin(x)**2/x",
+])
+def test_trigsimp_keeps_refuses_what_trigsimp_may_change(text):
+    expr = sp.sympify(text)
+    assert not trigsimp_keeps(expr)
+    assert readable(expr) == str(sp.trigsimp(expr))  # these still go through trigsimp
