@@ -1051,24 +1051,18 @@ def evaluate_mod(p, point: list[int]) -> int:
 
 
 def _echelon_mod(rows: list[list[int]]):
-    M = [[e % PRIME for e in r] for r in rows]
-    pivots, r = [], 0
-    ncols = len(M[0]) if M else 0
-    for c in range(ncols):
-        p = next((i for i in range(r, len(M)) if M[i][c]), None)
-        if p is None:
-            continue
-        M[r], M[p] = M[p], M[r]
-        inv = pow(M[r][c], PRIME - 2, PRIME)
-        M[r] = [e * inv % PRIME for e in M[r]]
-        for i in range(len(M)):
-            if i != r and M[i][c]:
-                f = M[i][c]
-                M[i] = [(a - f * b) % PRIME for a, b in zip(M[i], M[r])]
-        pivots.append(c)
-        r += 1
-        if r == len(M):
-            break
+    """The reduced row echelon form over GF(PRIME) of ``rows`` and its pivot columns
+    (python-flint's ``nmod_mat.rref``; the form is unique: the same as Gauss–Jordan
+    elimination by hand, which ``tests/test_exact.py`` keeps as the oracle).  Returns
+    ``(M, pivots)``: ``M`` the rows of the form (lists of ints in ``[0, PRIME)``, the
+    zero rows last) and ``pivots`` the column of each non-zero row's leading 1."""
+    ncols = len(rows[0]) if rows else 0
+    if not rows or not ncols:
+        return [[e % PRIME for e in r] for r in rows], []
+    form, rank = flint.nmod_mat([[e % PRIME for e in r] for r in rows], PRIME).rref()
+    flat = [int(e) for e in form.entries()]
+    M = [flat[i * ncols:(i + 1) * ncols] for i in range(len(rows))]
+    pivots = [next(c for c, e in enumerate(M[i]) if e) for i in range(rank)]
     return M, pivots
 
 

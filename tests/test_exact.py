@@ -9,7 +9,7 @@ import flint
 import pytest
 import sympy as sp
 
-from symcal.exact import (PRIME, TrigRing, _mod_value, _variety_point, fnullspace, in_span, nullspace,
+from symcal.exact import (PRIME, TrigRing, _echelon_mod, _mod_value, _variety_point, fnullspace, in_span, nullspace,
                           product_relations, rank, ratio, readable, split_by_monomials, trigsimp_keeps)
 
 
@@ -170,3 +170,48 @@ def test_trigsimp_keeps_refuses_what_trigsimp_may_change(text):
     expr = sp.sympify(text)
     assert not trigsimp_keeps(expr)
     assert readable(expr) == str(sp.trigsimp(expr))  # these still go through trigsimp
+
+
+# ---- the echelon form over GF(PRIME): python-flint against Gauss-Jordan by hand --------
+
+def _gauss_jordan_mod(rows):
+    """Gauss-Jordan elimination over GF(PRIME) as symcal did it before python-flint (the oracle)."""
+    M = [[e % PRIME for e in r] for r in rows]
+    pivots, r = [], 0
+    for c in range(len(M[0]) if M else 0):
+        p = next((i for i in range(r, len(M)) if M[i][c]), None)
+        if p is None:
+            continue
+        M[r], M[p] = M[p], M[r]
+        inv = pow(M[r][c], PRIME - 2, PRIME)
+        M[r] = [e * inv % PRIME for e in M[r]]
+        for i in range(len(M)):
+            if i != r and M[i][c]:
+                f = M[i][c]
+                M[i] = [(a - f * b) % PRIME for a, b in zip(M[i], M[r])]
+        pivots.append(c)
+        r += 1
+        if r == len(M):
+            break
+    return M, pivots
+
+
+def _mod_rows(rng, m, n, rank):
+    """m x n rows of the given rank over GF(PRIME) (products of random factors; some entries negative
+    or above PRIME, as the callers pass them before reduction), some columns zero."""
+    A = [[rng.randrange(-PRIME, 2 * PRIME) for _ in range(rank)] for _ in range(m)]
+    B = [[rng.randrange(PRIME) if rng.random() < 0.8 else 0 for _ in range(n)] for _ in range(rank)]
+    return [[sum(a * b for a, b in zip(row, col)) for col in zip(*B)] for row in A]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_echelon_mod_is_gauss_jordan(seed):
+    rng = random.Random(seed)
+    m, n = rng.randint(1, 40), rng.randint(1, 40)
+    rows = _mod_rows(rng, m, n, rng.randint(0, min(m, n)))
+    assert _echelon_mod(rows) == _gauss_jordan_mod(rows)
+
+
+@pytest.mark.parametrize("rows", [[], [[]], [[0, 0], [0, 0]], [[PRIME, 2 * PRIME]], [[3]], [[0, 5, 1], [0, 10, 2]]])
+def test_echelon_mod_edge_cases(rows):
+    assert _echelon_mod(rows) == _gauss_jordan_mod(rows)
