@@ -13,16 +13,28 @@ The pipeline, one module per step::
 (60, 45)
 """
 
-from .errors import (BudgetError, ContradictionError, GeometryError, NotSupportedError, SingularError, SpecError,
-                     SymcalError)
-from .error_model import MinimalModel, minimal_model, serial_check
-from .identifiability import analyze_limb, analyze_mechanism
-from .limbs import Condition, Limb, catalog_limb
-from .mechanisms import Mechanism, catalog_mechanism
-from .parameters import Parameter, all_parameters
-from .screws import Twist, Wrench
-from .specs import load_spec, parse_spec, resolve
-from .wrenches import limb_wrenches
+import gc as _gc
+
+# Importing sympy creates some hundred thousand objects and no garbage worth collecting:
+# the cyclic collector is paused while symcal's modules are imported (15 % of the
+# import's CPU time, benchmarks/bench_cli_ab.py) and restored as it was.
+_gc_was_enabled = _gc.isenabled()
+_gc.disable()
+try:
+    from .errors import (BudgetError, ContradictionError, GeometryError, NotSupportedError, SingularError, SpecError,
+                         SymcalError)
+    from .error_model import MinimalModel, minimal_model, serial_check
+    from .identifiability import analyze_limb, analyze_mechanism
+    from .limbs import Condition, Limb, catalog_limb
+    from .mechanisms import Mechanism, catalog_mechanism
+    from .parameters import Parameter, all_parameters
+    from .screws import Twist, Wrench
+    from .specs import load_spec, parse_spec, resolve
+    from .wrenches import limb_wrenches
+finally:
+    if _gc_was_enabled:
+        _gc.enable()
+    del _gc, _gc_was_enabled
 
 
 def true_rank(*args, **kwargs):

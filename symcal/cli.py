@@ -16,6 +16,7 @@ never with ``--quiet``.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import stat
@@ -818,6 +819,7 @@ COMMANDS = {"analyze": _cmd_analyze, "table": _cmd_table, "emit": _cmd_emit, "ca
 def main(argv=None) -> int:
     if argv is None:  # run as the program (not main([...]) from Python): before numpy is imported
         limit_blas_threads()
+        gc.freeze()  # the imported modules' objects are never garbage: collections skip them
     for stream in (sys.stdout, sys.stderr):  # never fail on a character the stream cannot encode
         try:
             if not _can_encode(stream, "⊥§δ"):
