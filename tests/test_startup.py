@@ -1,6 +1,9 @@
-"""The command line's single-threaded BLAS (issue 14): set when symcal runs as the
-program and the user set no thread count, never over a user's value, never for an
-``import symcal``; and the reports do not depend on the BLAS thread count."""
+"""Start-up of the command line and of ``import symcal`` (issue 14).
+
+The single-threaded BLAS: set when symcal runs as the program and the user set no
+thread count, never over a user's value, never for an ``import symcal``; and the
+reports do not depend on the BLAS thread count.  The cyclic garbage collector: paused
+while symcal is imported and left as it was found."""
 
 from __future__ import annotations
 
@@ -67,3 +70,12 @@ def test_reports_do_not_depend_on_the_blas_thread_count(target):
                           capture_output=True, env=_env(OPENBLAS_NUM_THREADS="2", OMP_NUM_THREADS="2"), timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.decode("utf-8") == (GOLDEN / f"{target}.json").read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("before", ["enable", "disable"])
+def test_import_leaves_the_garbage_collector_as_it_was(before):
+    code = (f"import gc; gc.{before}(); import symcal, symcal.cli; "
+            "print(gc.isenabled(), sorted(k for k in vars(symcal) if 'gc' in k))")
+    out = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True, check=True).stdout
+    assert out.split("[")[0].strip() == str(before == "enable")
+    assert out.strip().endswith("[]")  # no helper name left in the package
