@@ -231,7 +231,7 @@ class SerialCheck:
 def _stacked_values(limb: Limb, params, rng, configs: int):
     """Columns of ``params`` evaluated over GF(p) and stacked over ``configs``
     configurations that share one random draw of the nominal dimensions."""
-    from .exact import evaluate_mod, modular_point
+    from .exact import evaluate_mod, flint_point, modular_point
 
     L = local_frames(limb)
     R = L.ring
@@ -244,7 +244,8 @@ def _stacked_values(limb: Limb, params, rng, configs: int):
     for _ in range(configs):
         checkpoint()
         pt = modular_point(R, rng, fixed=dims)
-        vals = [[evaluate_mod(e, pt) for e in col] for col in cols]
+        fpt = flint_point(pt)
+        vals = [[evaluate_mod(e, pt, fpt) for e in col] for col in cols]
         rows += [[vals[c][r] for c in range(len(cols))] for r in range(6)]
     return rows
 

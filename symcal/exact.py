@@ -1028,13 +1028,20 @@ def modular_point(R: TrigRing, rng, fixed: dict | None = None) -> list[int]:
     return vals
 
 
-def evaluate_mod(p, point: list[int]) -> int:
+def flint_point(point: list[int]) -> list:
+    """A point of :func:`modular_point` as flint rationals, the argument :func:`evaluate_mod`
+    takes as ``fpoint`` (convert once to evaluate many elements at one point)."""
+    return [flint.fmpq(x) for x in point]
+
+
+def evaluate_mod(p, point: list[int], fpoint: list | None = None) -> int:
     """Value of a ring element (sympy or flint) at a point of
-    :func:`modular_point` (mod PRIME)."""
+    :func:`modular_point` (mod PRIME); ``fpoint``: the point's :func:`flint_point`
+    (computed when not given)."""
     if isinstance(p, flint.fmpq_mpoly):
         if p == 0:
             return 0
-        v = _mod_value(p, [flint.fmpq(x) for x in point])
+        v = _mod_value(p, flint_point(point) if fpoint is None else fpoint)
         if v is not None:
             return v
         items = [(m, c) for m, c in p.to_dict().items()]  # a denominator divisible by PRIME: term by term
