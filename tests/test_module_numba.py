@@ -267,3 +267,48 @@ def test_cli_backend(tmp_path, capsys):
                  "-o", str(tmp_path / "ur5.py")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--backend numba is for mechanisms" in err
+
+
+def test_vectorized_sincos_is_libm_to_one_ulp_of_one(pairs):
+    """_nb_sincos (the kernels' cos and sin, by blocks of _NB_LANES) against numpy's
+    (libm): uniform angles, multiples of pi/2 and angles next to them, |x| up to
+    _NB_TRIG_MAX and beyond (there libm itself, bitwise), +-0 and a subnormal."""
+    _, module, _, _ = pairs("3-RPS")
+    lanes = module._NB_LANES
+    rng = np.random.default_rng(7)
+    k = rng.integers(-60_000, 60_000, 4000)
+    x = np.concatenate([
+        rng.uniform(-10.0, 10.0, 20_000), rng.uniform(-module._NB_TRIG_MAX, module._NB_TRIG_MAX, 20_000),
+        k * (np.pi / 2), k * (np.pi / 2) + rng.normal(0.0, 1e-9, k.size),
+        [0.0, -0.0, np.pi / 4, -np.pi / 4, 5e-310, module._NB_TRIG_MAX, -module._NB_TRIG_MAX],
+        np.nextafter(module._NB_TRIG_MAX, np.inf) * np.array([1.0, -1.0]), [1e6, -3e9, 1e12, 2e15],
+    ])
+    x = np.concatenate([x, np.zeros(-x.size % lanes)])
+    c, s = np.empty_like(x), np.empty_like(x)
+    for start in range(0, x.size, lanes):
+        module._nb_sincos(x[start:start + lanes], c[start:start + lanes], s[start:start + lanes], lanes)
+    assert np.max(np.abs(c - np.cos(x))) <= np.spacing(1.0)
+    assert np.max(np.abs(s - np.sin(x))) <= np.spacing(1.0)
+    beyond = np.abs(x) > module._NB_TRIG_MAX
+    assert beyond.sum() == 6
+    np.testing.assert_array_equal(c[beyond], np.cos(x[beyond]))
+    np.testing.assert_array_equal(s[beyond], np.sin(x[beyond]))
+
+
+@pytest.mark.parametrize("count", [1, 15, 17, 531])
+def test_partial_lane_blocks_and_large_angles(pairs, count):
+    """B not a multiple of _NB_LANES (the last block's lanes beyond B are not written),
+    and revolute joints turned by many full turns (|q| beyond _NB_TRIG_MAX in some
+    lanes of a block: libm there, the vectorized sincos in the others): the numpy
+    module's G on the same joints, to 1e-12 of max |G|."""
+    numpy_module, numba_module, joints, _ = pairs("6-UPS")
+    q = np.tile(joints, (count // joints.shape[0] + 1, 1))[:count].copy()
+    revolute = [c for c in range(q.shape[1]) if c not in numpy_module._ACTUATED_COLUMNS]
+    turned = q.copy()
+    turned[::3, revolute[0]] += 2 * np.pi * 40_000  # |q| > _NB_TRIG_MAX = 1e5 in every third configuration
+    for joints_ in (q, turned):
+        reference = numpy_module.identification_matrix(joints_)
+        out = np.full((count + 1, 6, len(numpy_module.PARAMETERS)), -7.0)
+        numba_module.identification_matrix(joints_, out=out[:count])
+        assert np.max(np.abs(out[:count] - reference)) <= 1e-12 * np.max(np.abs(reference))
+        assert np.all(out[count] == -7.0)
