@@ -30,7 +30,10 @@ The machine has shared cores: read the medians, and compare runs made side by
 side.  Single-threaded BLAS (set before numpy is imported), as in bench_rank.py.
 
 Run:  PYTHONPATH=. python3 benchmarks/bench_performance.py [--repeat 3] [--cli-repeat 3]
-      [--fk-batches 1000 10000] [--only im numba fk cli] [--blas-default]
+      [--fk-batches 1000 10000] [--only im numba numba-fk fk cli] [--blas-default]
+
+``--only numba-fk``: the numba ``forward_kinematics`` rows without the numba
+``identification_matrix`` rows (``--only numba`` runs both).
 
 ``--blas-default``: the CLI rows run without the BLAS thread variables that this
 benchmark sets for itself (the user's own values, if any, are kept): what a user
@@ -287,7 +290,9 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=100_000, help="B of the identification_matrix rows")
     ap.add_argument("--fk-batches", type=int, nargs="*", default=[1_000, 10_000, 100_000])
     ap.add_argument("--copy-mib", type=int, default=512)
-    ap.add_argument("--only", nargs="*", choices=["im", "numba", "fk", "cli"], default=["im", "numba", "fk", "cli"])
+    ap.add_argument("--only", nargs="*", choices=["im", "numba", "numba-fk", "fk", "cli"],
+                    default=["im", "numba", "fk", "cli"],
+                    help="rows to run; numba-fk: the numba forward_kinematics rows only (numba: both numba sections)")
     ap.add_argument("--blas-default", action="store_true",
                     help="run the CLI rows without the BLAS thread variables this benchmark sets (a user's default)")
     args = ap.parse_args(argv)
@@ -302,6 +307,7 @@ def main(argv=None) -> None:
             identification_rows(bandwidth, Path(tmp), args.batch, args.repeat)
         if "numba" in args.only:
             numba_rows(bandwidth, Path(tmp), args.batch, args.repeat)
+        if "numba" in args.only or "numba-fk" in args.only:
             numba_fk_rows(Path(tmp), args.fk_batches, args.repeat)
         if "fk" in args.only:
             fk_rows(Path(tmp), args.fk_batches, max(1, min(args.repeat, 3)))
