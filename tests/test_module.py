@@ -120,6 +120,28 @@ def test_forward_kinematics_reaches_sampled_configurations(generated, instances,
     np.testing.assert_allclose(got, joints, rtol=0, atol=1e-9)
 
 
+def test_pose_formulation_ends_at_the_root_to_rounding(generated, instances):
+    """Every closed row of the pose formulation gets one more Newton step after tol
+    (_pose_refine; under errors _closure_refine after the full-closure Newton): the
+    full MDH+beta closure residual (numpy _closure_norm, not the pose formulation's
+    residual) is at rounding level, far below tol = 1e-12, with and without errors;
+    and the answers are those of tol = 1e-12 to the conditioning of the closure."""
+    _, mod = generated("3-RPS", True)
+    _, samples = instances("3-RPS")
+    joints = np.hstack(samples)
+    readings = joints[:, mod._ACTUATED_COLUMNS] - mod.HOME_ACTUATED + mod.HOME_READING
+    readings = readings + np.random.default_rng(7).uniform(-0.01, 0.01, size=readings.shape)
+    errors = np.random.default_rng(8).normal(0.0, 1e-4, len(mod.PARAMETERS))
+    for e in (None, errors):
+        poses, got, ok = mod.forward_kinematics(readings, e, return_ok=True)
+        assert ok.all()
+        closure = mod._closure_norm(got, poses, mod._offsets(e))
+        assert np.max(closure) <= 1e-14
+        looser, _, ok_looser = mod.forward_kinematics(readings, e, tol=1e-9, return_ok=True)
+        assert ok_looser.all()
+        np.testing.assert_allclose(looser, poses, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("name", MECHANISMS)
 def test_inverse_kinematics_returns_sampled_configurations(generated, instances, name):
     _, mod = generated(name, True)

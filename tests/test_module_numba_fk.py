@@ -4,10 +4,11 @@ Oracles:
 
 * the numpy module of the same mechanism (its forward kinematics is checked in
   test_module.py against symcal's parallel_fk): the same closed / failed rows, and poses
-  and joints equal to the solver's tolerance.  Both solvers stop at a closure residual
-  of ``tol`` = 1e-12; their iterates differ by rounding (Gaussian elimination here,
-  LAPACK there), so the answers agree to about ``tol`` times the conditioning, not
-  bitwise: the bound asserted is 1e-10 (measured: at most 4e-12, 6-UPS);
+  and joints equal to 1e-12.  Both solvers converge to a closure residual of ``tol`` =
+  1e-12 and then take one more Newton step (the root to rounding, not some point within
+  tol); their iterates differ by rounding (Gaussian elimination here, LAPACK there), so
+  the answers agree to rounding times the conditioning of the closure, not bitwise
+  (measured on 1e5 readings of 3-RPS: at most 3.5e-13, at readings near a fold);
 * an independent path: the numpy ``_closure_norm`` of the numba answers (the full
   MDH+beta closure, not the pose formulation the numba code solves) is below tol, and
   the module's inverse kinematics of the numba poses gives back the readings;
@@ -36,8 +37,8 @@ from generated import load_module  # noqa: E402
 #: then the actuated P), RUS (R actuated, then two free R); 3-UPS&UP has a leg without
 #: an S, so the numpy forward kinematics runs (with the compiled nearest-start search).
 MECHANISMS = ["3-RPS", "6-UPS", "examples/hexapod_rus.toml", "3-UPS&UP"]
-#: Agreement of two solvers that both stop at tol = 1e-12 (see the module docstring).
-AGREE = 1e-10
+#: Agreement of the two solvers (see the module docstring).
+AGREE = 1e-12
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +104,37 @@ def test_pose_formulation_is_used(pairs):
     assert numba_module._pose_solve is numba_module._numba_pose_solve
     assert numba_module._nearest is numba_module._numba_nearest
     assert numba_module._numpy_pose_solve is not numba_module._numba_pose_solve
+
+
+def test_agreement_to_rounding_on_a_large_batch(numba_pairs):
+    """5000 seeded readings of 3-RPS (several blocks, retries from solved rows, starts
+    shared by many rows): the same closed rows, answers equal to 1e-12, and the full
+    closure residual of both at rounding level (far below tol)."""
+    numpy_module, numba_module, tr, _ = numba_pairs("3-RPS")
+    joints = np.hstack(sample_configurations(tr.instance, 64, seed=3))
+    base = joints[:, numpy_module._ACTUATED_COLUMNS] - numpy_module.HOME_ACTUATED + numpy_module.HOME_READING
+    rng = np.random.default_rng(3)
+    readings = base[rng.integers(0, base.shape[0], size=5000)] + rng.uniform(-0.02, 0.02, size=(5000, 3))
+    p0, j0, ok0 = numpy_module.forward_kinematics(readings, return_ok=True)
+    p1, j1, ok1 = numba_module.forward_kinematics(readings, return_ok=True)
+    np.testing.assert_array_equal(ok1, ok0)
+    assert 0.9 * len(ok0) <= ok0.sum() < len(ok0), "some readings should be unreachable, most reachable"
+    assert np.max(np.abs(p1[ok1] - p0[ok1])) <= AGREE
+    assert np.max(_wrapped(j1[ok1], j0[ok1])) <= AGREE
+    for p, j, ok in ((p0, j0, ok0), (p1, j1, ok1)):
+        assert np.max(numpy_module._closure_norm(j[ok], p[ok], numpy_module._offsets(None))) <= 1e-14
+
+
+def test_nearest_matches_numpy_with_ties(pairs):
+    """The pruned search of the numba backend gives the first of equal distances, as
+    numpy's argmin: integer pools with repeated rows, goals on half-integers (exact
+    ties), goals far outside the pool, a pool of one row."""
+    _, numba_module, _ = pairs("3-RPS")
+    rng = np.random.default_rng(4)
+    pool = rng.integers(-3, 4, size=(300, 3)).astype(float)
+    goal = np.vstack([rng.integers(-6, 7, size=(400, 3)) / 2.0, [[50.0, -50.0, 0.0], [-1e3, 0.0, 0.0]]])
+    for p in (pool, pool[:1], pool[::-1].copy()):
+        np.testing.assert_array_equal(numba_module._numba_nearest(p, goal), numba_module._numpy_nearest(p, goal))
 
 
 def test_nearest_matches_numpy(pairs):
