@@ -210,8 +210,10 @@ _CHILD = textwrap.dedent("""
         G = module.identification_matrix(np.load(sys.argv[4]))
     np.save(sys.argv[5], G)
     stats = module._nb_identification.stats
+    options = {f: sorted((k, str(v)) for k, v in getattr(module, f).targetoptions.items()) for f in module._NB_FUNCTIONS}
     print(json.dumps({"hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
-                      "warnings": [str(w.message) for w in caught], "cached": module._NB_CACHE}))
+                      "warnings": [str(w.message) for w in caught], "cached": module._NB_CACHE,
+                      "options": options}))
 """)
 
 
@@ -242,6 +244,7 @@ def test_cache_is_written_loaded_and_dropped_when_unloadable(pairs, tmp_path):
     assert second["hits"] >= 1 and second["misses"] == 0 and not second["warnings"]
     renamed, G3 = _child(tmp_path, path, "rrr_renamed")
     assert any("could not load its cache" in w for w in renamed["warnings"]) and not renamed["cached"]
+    assert renamed["options"] == first["options"]  # recompiled with each function's own options
     # no writable cache directory: __pycache__ is a file and the in-tree locator the only one
     blocked = tmp_path / "blocked" / "rrr.py"
     blocked.parent.mkdir()

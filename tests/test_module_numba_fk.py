@@ -205,3 +205,19 @@ def test_without_numba_the_numpy_forward_kinematics_runs(pairs, tmp_path, monkey
     np.testing.assert_array_equal(ok1, ok0)
     np.testing.assert_array_equal(p1, p0)
     np.testing.assert_array_equal(j1, j0)
+
+
+def test_recompiling_without_the_cache_keeps_each_functions_options(numba_pairs, tmp_path):
+    """_nb_uncached (a cache numba cannot load) compiles every function again with the
+    options it was declared with: the forward kinematics' helpers stay inlined."""
+    numba_module = numba_pairs("3-RPS")[1]
+    module = load_module(Path(numba_module.__file__).read_text(encoding="utf-8"), tmp_path / "uncached.py")
+
+    def options():
+        return {f: getattr(module, f).targetoptions for f in module._NB_FUNCTIONS}
+
+    before = options()
+    assert any(o.get("inline") == "always" for o in before.values())  # what an njit() without options would lose
+    with pytest.warns(RuntimeWarning, match="could not load its cache"):
+        module._nb_uncached(RuntimeError("a cache written under another module name"))
+    assert not module._NB_CACHE and options() == before
