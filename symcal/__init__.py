@@ -15,9 +15,11 @@ The pipeline, one module per step::
 
 import gc as _gc
 
-# Importing sympy creates some hundred thousand objects and no garbage worth collecting:
-# the cyclic collector is paused while symcal's modules are imported (15 % of the
-# import's CPU time, benchmarks/bench_cli_ab.py) and restored as it was.
+# Importing sympy creates tens of thousands of objects (58,683 tracked after the import)
+# and no garbage (gc.collect() then finds none): the cyclic collector is paused while
+# symcal's modules are imported and restored as it was.  The command line then freezes
+# them (cli.main: gc.freeze), so that no later collection traverses them; for a library
+# import the collections they would have cost are only deferred.
 _gc_was_enabled = _gc.isenabled()
 _gc.disable()
 try:

@@ -1129,7 +1129,9 @@ def trigsimp_keeps(expr) -> bool:
     trigsimp costs milliseconds on each."""
     trig = 0
     for factor in expr.args if expr.is_Mul else (expr,):
-        if factor.is_Rational or factor.is_Symbol or (factor.is_Pow and factor.base.is_Symbol and factor.exp.is_Integer):
+        if factor.is_Rational or factor.is_Symbol:
+            continue
+        if factor.is_Pow and factor.base.is_Symbol and factor.exp.is_Integer:
             continue
         if isinstance(factor, (sp.sin, sp.cos)) and factor.args[0].is_Symbol:
             trig += 1
