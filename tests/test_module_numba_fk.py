@@ -209,7 +209,8 @@ def test_without_numba_the_numpy_forward_kinematics_runs(pairs, tmp_path, monkey
 
 def test_recompiling_without_the_cache_keeps_each_functions_options(numba_pairs, tmp_path):
     """_nb_uncached (a cache numba cannot load) compiles every function again with the
-    options it was declared with: the forward kinematics' helpers stay inlined."""
+    options it was declared with: the forward kinematics' helpers stay inlined, the
+    ones that allocate nothing stay without reference counting (NRT)."""
     numba_module = numba_pairs("3-RPS")[1]
     module = load_module(Path(numba_module.__file__).read_text(encoding="utf-8"), tmp_path / "uncached.py")
 
@@ -217,7 +218,23 @@ def test_recompiling_without_the_cache_keeps_each_functions_options(numba_pairs,
         return {f: getattr(module, f).targetoptions for f in module._NB_FUNCTIONS}
 
     before = options()
-    assert any(o.get("inline") == "always" for o in before.values())  # what an njit() without options would lose
+    # what an njit() without options would lose
+    assert any(o.get("inline") == "always" for o in before.values())
+    assert any(o.get("_nrt") is False for o in before.values())
+    assert any(o.get("_nrt", True) for o in before.values())  # _pose_rows allocates its scratch
     with pytest.warns(RuntimeWarning, match="could not load its cache"):
         module._nb_uncached(RuntimeError("a cache written under another module name"))
     assert not module._NB_CACHE and options() == before
+
+
+def test_every_compiled_function_is_listed_for_recompiling(numba_pairs):
+    """_NB_FUNCTIONS names every numba function of the module (both templates), so that
+    _nb_uncached recompiles them all: a function left out would keep a dispatcher
+    bound to the cache numba could not load."""
+    from numba.core.registry import CPUDispatcher
+
+    for name in ("3-RPS", "3-UPU"):
+        module = numba_pairs(name)[1]
+        compiled = {key for key, value in vars(module).items() if isinstance(value, CPUDispatcher)}
+        assert compiled == set(module._NB_FUNCTIONS)
+        assert len(module._NB_FUNCTIONS) == len(set(module._NB_FUNCTIONS))
