@@ -487,6 +487,58 @@ class _Problem:
         return J
 
 
+def studentized_outliers(J, r, rows_per: int, need: int, threshold: float) -> tuple:
+    """Outlier poses of a fit by the studentized χ² per pose, worst first.
+
+    On the linearized problem (Jacobian ``J`` and weighted residuals ``r`` of the fit,
+    ``rows_per`` consecutive rows per pose) the pose whose studentized χ²,
+    ``e_i^T (I - H_ii)^{-1} e_i`` with ``H`` the hat matrix of the poses still in, is the
+    largest is removed while it exceeds ``threshold``, at most a tenth of the poses and
+    only while ``need`` poses stay after the removal; then the test is repeated on the
+    rest (a removed blunder no longer inflates its neighbours).
+
+    Parameters
+    ----------
+    J : ndarray, shape (P * rows_per, n)
+    r : ndarray, shape (P * rows_per,)
+    rows_per : int
+        Residual rows per pose (3: position only, 6: full pose).
+    need : int
+        The fewest poses the fit needs.
+    threshold : float
+        The χ² quantile (``rows_per`` degrees of freedom) above which a pose is an outlier.
+
+    Returns
+    -------
+    found : list of int
+        The outlier poses (indices into the P poses), in the order they were removed.
+    stats : dict
+        Per pose index its studentized χ² (for a removed pose the value at its removal;
+        for the others at the first pass).
+    """
+    P = len(r) // rows_per
+    live, found, stats = list(range(P)), [], {}
+    for _ in range(max(1, P // 10)):
+        rows_live = np.concatenate([np.arange(i * rows_per, (i + 1) * rows_per) for i in live])
+        Jl, rl = J[rows_live], r[rows_live]
+        dx = np.linalg.lstsq(Jl, rl, rcond=None)[0]
+        e = (rl - Jl @ dx).reshape(-1, rows_per)
+        Q = np.linalg.qr(Jl)[0]
+        best, bj = -1.0, None
+        for t, i in enumerate(live):
+            Qi = Q[t * rows_per: (t + 1) * rows_per]
+            c2 = float(e[t] @ np.linalg.solve(np.eye(rows_per) - Qi @ Qi.T, e[t]))
+            stats.setdefault(i, c2)
+            if c2 > best:
+                best, bj = c2, i
+        if best <= threshold or len(live) - 1 < need:
+            break
+        found.append(bj)
+        stats[bj] = best
+        live.remove(bj)
+    return found, stats
+
+
 def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
          max_nfev=None, tol=None):
     """``least_squares`` of increments on ``labels`` from ``anchor``; returns (state, result, problem)."""
@@ -1348,31 +1400,7 @@ def calibrate_measurements(
     from scipy.special import chdtri
 
     threshold = float(chdtri(rows_per, OUTLIER_TAIL))
-
-    def detect(J, r):
-        P = len(r) // rows_per
-        live, found, stats = list(range(P)), [], {}
-        for _ in range(max(1, P // 10)):
-            rows_live = np.concatenate([np.arange(i * rows_per, (i + 1) * rows_per) for i in live])
-            Jl, rl = J[rows_live], r[rows_live]
-            dx = np.linalg.lstsq(Jl, rl, rcond=None)[0]
-            e = (rl - Jl @ dx).reshape(-1, rows_per)
-            Q = np.linalg.qr(Jl)[0]
-            best, bj = -1.0, None
-            for t, i in enumerate(live):
-                Qi = Q[t * rows_per: (t + 1) * rows_per]
-                c2 = float(e[t] @ np.linalg.solve(np.eye(rows_per) - Qi @ Qi.T, e[t]))
-                stats.setdefault(i, c2)
-                if c2 > best:
-                    best, bj = c2, i
-            if best <= threshold or len(live) - 1 < need:
-                break
-            found.append(bj)
-            stats[bj] = best
-            live.remove(bj)
-        return found, stats
-
-    out_j, stats = detect(res.jac, res.fun)
+    out_j, stats = studentized_outliers(res.jac, res.fun, rows_per, need, threshold)
     outliers = [{"row": row_of[fit[j]], "chi2": stats[j]} for j in sorted(out_j)]
     excluded = []
     if reject_outliers and out_j:
