@@ -604,9 +604,8 @@ def _calibrate_serial(args, robot, say):
     from . import serial_calibration as sc
     from .measurements import read_measurements
 
-    if args.model != "minimal" or args.reject_outliers:
-        raise SymcalError("--model eq18 and --reject-outliers are for mechanisms; a serial robot is calibrated on its "
-                          "certified minimal set")
+    if args.model != "minimal":
+        raise SymcalError("--model eq18 is for mechanisms; a serial robot is calibrated on its certified minimal set")
     spec_hash = sc.robot_fingerprint(args.target, robot)
     if args.simulate:
         sim, truth = sc.simulate_serial(robot, args.poses + args.validation, seed=args.seed,
@@ -622,7 +621,8 @@ def _calibrate_serial(args, robot, say):
         fraction = args.validation_fraction
     result = sc.calibrate_serial(robot, data, noise_position=args.noise_position,
                                  noise_orientation=args.noise_orientation, validation_fraction=fraction,
-                                 loss=args.loss, seed=args.seed, spec_hash=spec_hash, progress=say)
+                                 loss=args.loss, seed=args.seed, spec_hash=spec_hash, progress=say,
+                                 reject_outliers=args.reject_outliers)
     _calibration_outputs(args, result, sc.format_serial_calibration)
 
 

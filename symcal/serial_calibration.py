@@ -455,7 +455,7 @@ def _rms(d):
 
 def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, noise_orientation: float = 2e-6,
                      validation_fraction: float = 0.2, loss: str = "linear", seed: int = 0, spec_hash: str | None = None,
-                     target=None, progress=None) -> SerialCalibration:
+                     target=None, progress=None, reject_outliers: bool = False) -> SerialCalibration:
     """Identify the robot, the measurement frame and the probe from measured poses.
 
     Parameters
@@ -474,6 +474,11 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         Recorded (:func:`robot_fingerprint`).
     target : array_like (3,), optional
         The nominal probe point in tool coordinates (default the tool origin).
+    progress : callable, optional
+        Called with a line of text at each stage.
+    reject_outliers : bool
+        Exclude the flagged outlier poses (the studentized χ² per pose of
+        :func:`symcal.calibration.studentized_outliers`, as for a mechanism) and fit again.
 
     Raises
     ------
@@ -494,6 +499,8 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         raise SpecError(f"data must be Measurements, got {type(data).__name__}")
     if loss not in LOSSES:
         raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
+    if not isinstance(reject_outliers, bool):
+        raise SpecError(f"reject_outliers must be True or False, got {reject_outliers!r}")
     sp_ = _check_positive("noise_position", noise_position)
     so_ = _check_positive("noise_orientation", noise_orientation)
     if isinstance(validation_fraction, bool) or not isinstance(validation_fraction, (int, float)) or not (
@@ -595,6 +602,21 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
                         "add poses that move every joint")
     e_f, Mf, Pf, res, pr = stage("fine", fit, e_c, Mc, Pc, labels)
 
+    # -- outlier poses: studentized weighted χ² per fitted pose (as for a mechanism), excluded on request
+    from scipy.special import chdtri  # scipy.stats.chi2.isf's kernel, the same number
+
+    from .calibration import OUTLIER_TAIL, STRONG_CORRELATION, studentized_outliers
+
+    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
+    out_k, stats = studentized_outliers(res.jac, res.fun, rows_per, need, threshold)
+    outliers = [{"row": row_of[fit[k]], "chi2": stats[k]} for k in sorted(out_k)]
+    excluded = []
+    if reject_outliers and out_k:
+        excluded = sorted(row_of[fit[k]] for k in out_k)
+        say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again")
+        fit = [k for i, k in enumerate(fit) if i not in set(out_k)]
+        e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_f, Mf, Pf, labels)
+
     # -- uncertainty
     J = res.jac
     m, n = J.shape
@@ -629,19 +651,12 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
             out.append(np.r_[d, rot])
         return np.array(out).reshape(-1, 6)
 
-    # strongly correlated pairs and outlier poses (weighted chi-square per fitted pose, not studentized)
-    from scipy.special import chdtri  # scipy.stats.chi2.isf's kernel, the same number
-
-    from .calibration import OUTLIER_TAIL, STRONG_CORRELATION
-
+    # strongly correlated pairs
     covs = (Vt.T / s ** 2) @ Vt
     corr = covs / np.sqrt(np.outer(np.diag(covs), np.diag(covs)))
     pairs = [{"a": _label_name(labels[a]), "b": _label_name(labels[b]), "correlation": float(corr[a, b])}
              for a in range(n) for b in range(a + 1, n) if abs(corr[a, b]) >= STRONG_CORRELATION]
     pairs.sort(key=lambda d: -abs(d["correlation"]))
-    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
-    per_pose = np.sum(res.fun.reshape(-1, rows_per) ** 2, axis=1)
-    outliers = [{"row": row_of[fit[k]], "chi2": float(per_pose[k])} for k in np.flatnonzero(per_pose > threshold)]
     hb, ha = diffs({}, Mr, Pr, held), diffs(e_f, Mf, Pf, held)
     fb, fa = diffs({}, Mr, Pr, fit), diffs(e_f, Mf, Pf, fit)
     metrics = {
@@ -666,6 +681,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "outliers": outliers,
         "outlier_threshold_chi2": threshold,
         "loss": loss,
+        "reject_outliers": reject_outliers,
         "model": "minimal",
         "warnings": ([] if res.status > 0 else [f"the fine fit stopped at its evaluation limit ({MAX_EVALUATIONS}) "
                                                "before converging: do not use this calibration as it is"]),
@@ -678,7 +694,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         noise={"position": sp_, "orientation": so_}, parameters=params,
         errors={k: v for k, v in e_f.items() if v != 0.0}, frame=Mf, frame_std=fstd, probe=Pf, probe_std=pstd,
         metrics=metrics, regrouping=regrouping, dropped=[_label_name(lab) for lab in sel.dropped],
-        poses={"poses": N, "skipped": [], "held_out": [row_of[k] for k in held], "excluded": []},
+        poses={"poses": N, "skipped": [], "held_out": [row_of[k] for k in held], "excluded": excluded},
         singular_values=[float(x) for x in s],
         residuals={"held_out_before": hb.tolist(), "held_out_after": ha.tolist(), "fit_before": fb.tolist(),
                    "fit_after": fa.tolist()}, convergence=conv,
@@ -691,7 +707,8 @@ def format_serial_calibration(cal: SerialCalibration) -> str:
     m = cal.metrics
     r = cal.robot
     lines = [f"serial calibration of {r.name} ({r.base} -> {r.tip}, {r.joints}) from {cal.source}: "
-             f"{cal.poses['poses']} poses ({m['fit_poses']} fit, {m['held_out_poses']} held out)"
+             f"{cal.poses['poses']} poses ({m['fit_poses']} fit, {m['held_out_poses']} held out"
+             + (f", {len(cal.poses['excluded'])} excluded as outliers" if cal.poses["excluded"] else "") + ")"
              + (", position only" if cal.position_only else ""),
              f"  identified {m['parameters']} parameters: {m['machine_parameters']} of the robot (certified set "
              f"{m['certified']}) + measurement frame and probe; condition number {m['condition_number']:.3g}, "
@@ -712,6 +729,8 @@ def format_serial_calibration(cal: SerialCalibration) -> str:
     for p in cal.parameters:
         lines.append(f"    {p['name']:<10} {p['value']: .6e} {p['unit']:<3} ± {p['std']:.1e}")
     lines.append(f"  dropped (combinations of the kept ones): {', '.join(cal.dropped) or '-'}")
+    lines.append(f"  outlier poses (flagged{'' if cal.poses['excluded'] else ', not excluded'}): "
+                 + (", ".join(f"row {o['row']}" for o in m["outliers"]) or "none"))
     for w in m["warnings"]:
         lines.append(f"  WARNING: {w}")
     lines.append(f"  time {cal.seconds:.2f} s")

@@ -543,3 +543,45 @@ def test_a_certified_column_dependent_on_the_geometry_is_left_out(tmp_path):
     A = np.vstack(list(m.identification_matrix(referee_samples(robot, 30, seed=8))))
     s = np.linalg.svd(A, compute_uv=False)
     assert s[-1] > 1e-8 * s[0]
+
+
+def test_outlier_pose_flagged_and_excluded_on_request(robot_data, tmp_path):
+    """A 0.5 mm blunder (50 sigma) on one pose of UR5 data: the studentized chi-square per pose (as for a
+    mechanism) flags that pose alone; ``reject_outliers`` excludes it and fits again, which gives the fit of
+    the data without that pose (an independent path: the pose never read); clean data flag nothing; the CLI
+    takes --reject-outliers for a serial robot."""
+    from symcal.measurements import Measurements
+
+    urdf = robot_data / ROBOTS["UR5"][0]
+    robot = load_urdf(urdf, "tool0")
+    data, _ = simulate_serial(robot, 40, seed=3)
+    pos = data.positions.copy()
+    pos[5] += [5e-4, 0, 0]
+    bad = Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+    flagged = calibrate_serial(robot, bad, NOISE_P, NOISE_O, validation_fraction=0.0)
+    assert [o["row"] for o in flagged.metrics["outliers"]] == [6] and flagged.poses["excluded"] == []
+    assert flagged.metrics["outliers"][0]["chi2"] > 0.5 * (5e-4 / NOISE_P) ** 2  # about (blunder / sigma)^2
+    cal = calibrate_serial(robot, bad, NOISE_P, NOISE_O, validation_fraction=0.0, reject_outliers=True)
+    assert cal.poses["excluded"] == [6] and cal.metrics["fit_poses"] == 39 and cal.metrics["reject_outliers"]
+    assert cal.metrics["fit_position_rms_after"] < flagged.metrics["fit_position_rms_after"] / 3
+    assert 0.5 < cal.metrics["chi2_reduced"] < 2.0 and cal.metrics["outliers"] == flagged.metrics["outliers"]
+    keep = np.arange(40) != 5
+    rows = [k + 1 for k in range(40) if k != 5]
+    dropped = calibrate_serial(robot, Measurements(data.readings[keep], data.positions[keep], data.quaternions[keep],
+                                                   "dropped.csv", rows), NOISE_P, NOISE_O, validation_fraction=0.0)
+    assert [p["name"] for p in cal.parameters] == [p["name"] for p in dropped.parameters]
+    for p, q in zip(cal.parameters, dropped.parameters):
+        assert abs(p["value"] - q["value"]) <= 1e-3 * q["std"] and p["std"] == pytest.approx(q["std"], rel=1e-6)
+    np.testing.assert_allclose(cal.frame, dropped.frame, atol=1e-12)
+    clean = calibrate_serial(robot, data, NOISE_P, NOISE_O, validation_fraction=0.0, reject_outliers=True)
+    assert clean.metrics["outliers"] == [] and clean.poses["excluded"] == []
+    with pytest.raises(SpecError, match="reject_outliers must be True or False"):
+        calibrate_serial(robot, data, reject_outliers="yes")
+    path, out = tmp_path / "blunder.csv", tmp_path / "cal.json"
+    path.write_text(format_measurements(bad, ["a blunder on row 6"]), encoding="utf-8")
+    assert main(["calibrate", str(urdf), "--tip", "tool0", "--data", str(path), "--validation-fraction", "0",
+                 "--reject-outliers", "-o", str(out), "--quiet"]) == 0
+    c = json.loads(out.read_text(encoding="utf-8"))
+    line = read_measurements(path, 6).rows[5]  # rows of a file are its line numbers: 8 (a comment, the header)
+    assert line == 8 and c["data"]["excluded"] == [line] and c["metrics"]["reject_outliers"] is True
+    assert [o["row"] for o in c["metrics"]["outliers"]] == [line]
