@@ -539,6 +539,24 @@ def studentized_outliers(J, r, rows_per: int, need: int, threshold: float) -> tu
     return found, stats
 
 
+def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
+    """The outlier poses of a fit (:func:`studentized_outliers` at the χ² quantile of
+    tail :data:`OUTLIER_TAIL`, ``rows_per`` degrees of freedom).
+
+    ``rows``: the data-file row of every fitted pose (in the order of the fit).  Returns
+    ``(found, outliers, threshold)``: the indices of the outlier poses, per outlier
+    ``{"row", "chi2"}`` in row order (the report's ``metrics.outliers``), and the
+    quantile.  The quantile is scipy.stats.chi2.isf's own kernel (scipy.special's
+    ``chdtri``, the same number), which imports in a fraction of the time of
+    scipy.stats (~0.5 s of a cold CLI run).
+    """
+    from scipy.special import chdtri
+
+    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
+    found, stats = studentized_outliers(J, r, rows_per, need, threshold)
+    return found, [{"row": rows[j], "chi2": stats[j]} for j in sorted(found)], threshold
+
+
 def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
          max_nfev=None, tol=None):
     """``least_squares`` of increments on ``labels`` from ``anchor``; returns (state, result, problem)."""
@@ -1394,17 +1412,10 @@ def calibrate_measurements(
                                               lambda labels, anchor, starts: stage("refine", anchor, labels, fit, starts))
 
     # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
-    # (a removed blunder no longer inflates its neighbours), at most a tenth of the poses
-    # the χ² upper quantile is scipy.stats.chi2.isf's own kernel (chdtri, the same number): scipy.special
-    # imports in a fraction of the time of scipy.stats (~0.5 s of a cold CLI run)
-    from scipy.special import chdtri
-
-    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
-    out_j, stats = studentized_outliers(res.jac, res.fun, rows_per, need, threshold)
-    outliers = [{"row": row_of[fit[j]], "chi2": stats[j]} for j in sorted(out_j)]
+    out_j, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
     if reject_outliers and out_j:
-        excluded = sorted(row_of[fit[j]] for j in out_j)
+        excluded = sorted(o["row"] for o in outliers)
         say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again")
         starts_keep = [pr.starts[i] for i in range(len(fit)) if i not in set(out_j)]
         fit = [k for i, k in enumerate(fit) if i not in set(out_j)]

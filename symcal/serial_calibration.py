@@ -603,16 +603,12 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     e_f, Mf, Pf, res, pr = stage("fine", fit, e_c, Mc, Pc, labels)
 
     # -- outlier poses: studentized weighted χ² per fitted pose (as for a mechanism), excluded on request
-    from scipy.special import chdtri  # scipy.stats.chi2.isf's kernel, the same number
+    from .calibration import STRONG_CORRELATION, flag_outliers
 
-    from .calibration import OUTLIER_TAIL, STRONG_CORRELATION, studentized_outliers
-
-    threshold = float(chdtri(rows_per, OUTLIER_TAIL))
-    out_k, stats = studentized_outliers(res.jac, res.fun, rows_per, need, threshold)
-    outliers = [{"row": row_of[fit[k]], "chi2": stats[k]} for k in sorted(out_k)]
+    out_k, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
     if reject_outliers and out_k:
-        excluded = sorted(row_of[fit[k]] for k in out_k)
+        excluded = sorted(o["row"] for o in outliers)
         say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again")
         fit = [k for i, k in enumerate(fit) if i not in set(out_k)]
         e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_f, Mf, Pf, labels)
