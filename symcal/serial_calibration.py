@@ -49,7 +49,8 @@ import numpy as np
 
 from .calibration import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE, FRAME_NAMES, LOSSES, MAX_VALIDATION_FRACTION,
                           PROBE_NAMES, PROBE_OFFSET, REGROUPING_NOTE, SELECTION_CONFIGS, SELECTION_RTOL,
-                          check_error_scale, draw_true_errors, errors_by_limb, greedy_selection, register)
+                          VALIDATION_SEED, VALIDATION_SPLIT, check_error_scale, draw_true_errors, errors_by_limb,
+                          greedy_selection, register)
 from .errors import DataError, SpecError
 from .geometry import FLOAT, inverse_transform, limb_frames, rotation_from_vector
 from .identification import error_twist, minimal_selection
@@ -413,6 +414,7 @@ class SerialCalibration:
     residuals: dict = field(repr=False, default_factory=dict)
     convergence: list = field(default_factory=list)
     seconds: float = 0.0
+    settings: dict = field(default_factory=dict)
 
     @property
     def spec(self) -> str:
@@ -445,6 +447,7 @@ class SerialCalibration:
             "dropped": self.dropped,
             "singular_values": self.singular_values,
             "convergence": self.convergence,
+            "settings": self.settings,
         }
 
 
@@ -501,6 +504,13 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
     if not isinstance(reject_outliers, bool):
         raise SpecError(f"reject_outliers must be True or False, got {reject_outliers!r}")
+    if target is not None:
+        try:
+            target = np.asarray(target, dtype=float)
+        except (TypeError, ValueError):
+            raise SpecError(f"target must be 3 finite numbers (the probe point in tool coordinates), got {target!r}") from None
+        if target.shape != (3,) or not np.all(np.isfinite(target)):
+            raise SpecError(f"target must be 3 finite numbers (the probe point in tool coordinates), got {target.tolist()!r}")
     sp_ = _check_positive("noise_position", noise_position)
     so_ = _check_positive("noise_orientation", noise_orientation)
     if isinstance(validation_fraction, bool) or not isinstance(validation_fraction, (int, float)) or not (
@@ -518,7 +528,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     rotations = None if position_only else data.rotations()
     N = data.n_poses
     row_of = list(data.rows) if data.rows else list(range(1, N + 1))
-    perm = list(np.random.default_rng(0).permutation(N))
+    perm = list(np.random.default_rng(VALIDATION_SEED).permutation(N))
     n_val = int(round(validation_fraction * N))
     if validation_fraction > 0 and n_val == 0 and N > 1:
         n_val = 1
@@ -677,7 +687,6 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "outliers": outliers,
         "outlier_threshold_chi2": threshold,
         "loss": loss,
-        "reject_outliers": reject_outliers,
         "model": "minimal",
         "warnings": ([] if res.status > 0 else [f"the fine fit stopped at its evaluation limit ({MAX_EVALUATIONS}) "
                                                "before converging: do not use this calibration as it is"]),
@@ -695,6 +704,10 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         residuals={"held_out_before": hb.tolist(), "held_out_after": ha.tolist(), "fit_before": fb.tolist(),
                    "fit_after": fa.tolist()}, convergence=conv,
         seconds=time.perf_counter() - t0,
+        settings={"seed": seed, "validation_fraction": validation_fraction, "validation_split": VALIDATION_SPLIT,
+                  "reject_outliers": reject_outliers, "loss": loss, "model": "minimal",
+                  "target": None if target is None else [float(x) for x in np.asarray(target, float)],
+                  "selection_configs": SELECTION_CONFIGS, "selection_sampling_seed": [seed, 11] if extra else None},
     )
 
 

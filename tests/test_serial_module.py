@@ -562,7 +562,7 @@ def test_outlier_pose_flagged_and_excluded_on_request(robot_data, tmp_path):
     assert [o["row"] for o in flagged.metrics["outliers"]] == [6] and flagged.poses["excluded"] == []
     assert flagged.metrics["outliers"][0]["chi2"] > 0.5 * (5e-4 / NOISE_P) ** 2  # about (blunder / sigma)^2
     cal = calibrate_serial(robot, bad, NOISE_P, NOISE_O, validation_fraction=0.0, reject_outliers=True)
-    assert cal.poses["excluded"] == [6] and cal.metrics["fit_poses"] == 39 and cal.metrics["reject_outliers"]
+    assert cal.poses["excluded"] == [6] and cal.metrics["fit_poses"] == 39 and cal.settings["reject_outliers"]
     assert cal.metrics["fit_position_rms_after"] < flagged.metrics["fit_position_rms_after"] / 3
     assert 0.5 < cal.metrics["chi2_reduced"] < 2.0 and cal.metrics["outliers"] == flagged.metrics["outliers"]
     keep = np.arange(40) != 5
@@ -583,5 +583,22 @@ def test_outlier_pose_flagged_and_excluded_on_request(robot_data, tmp_path):
                  "--reject-outliers", "-o", str(out), "--quiet"]) == 0
     c = json.loads(out.read_text(encoding="utf-8"))
     line = read_measurements(path, 6).rows[5]  # rows of a file are its line numbers: 8 (a comment, the header)
-    assert line == 8 and c["data"]["excluded"] == [line] and c["metrics"]["reject_outliers"] is True
+    assert line == 8 and c["data"]["excluded"] == [line] and c["settings"]["reject_outliers"] is True
     assert [o["row"] for o in c["metrics"]["outliers"]] == [line]
+
+
+def test_serial_calibration_records_its_settings_and_reproduces(ur5_calibration, robot_data):
+    """calibration.json of a serial robot records the settings (as for a mechanism), and the same data with
+    exactly the recorded settings give the same calibration.json."""
+    c = ur5_calibration["cal"]
+    st = c["settings"]
+    assert st["validation_fraction"] == 0.2 and st["loss"] == "linear" and st["model"] == "minimal"
+    assert st["reject_outliers"] is False and st["target"] is None and "permutation" in st["validation_split"]
+    robot = load_urdf(ur5_calibration["urdf"], "tool0")
+    data = read_measurements(ur5_calibration["data"], robot.n, source=c["data"]["source"])
+    again = calibrate_serial(robot, data, c["noise"]["position"], c["noise"]["orientation"], spec_hash=c["spec"]["hash"],
+                             **{k: st[k] for k in ("validation_fraction", "reject_outliers", "loss", "seed", "target")})
+    assert json.dumps(again.to_json()) == json.dumps(c)
+    for bad in ([0.1, 0.2], [0.0, float("nan"), 0.0], "tool"):
+        with pytest.raises(SpecError, match="target must be 3 finite numbers"):
+            calibrate_serial(robot, data, target=bad)
