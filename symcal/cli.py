@@ -113,7 +113,11 @@ class _Progress:
     def _emit(self, msg: str, now: float):
         stream = self.stream or sys.stderr
         try:
-            print(f"[{now - self.t0:6.1f}s] {msg}", file=stream, flush=True)
+            # the line and its newline in one write: sys.stderr is unbuffered (write_through, raw
+            # FileIO), so print() would write them apart, and a run killed between the two (Ctrl-C:
+            # the parent kills the child, then prints "symcal: interrupted") left half a line
+            stream.write(f"[{now - self.t0:6.1f}s] {msg}\n")
+            stream.flush()
         except (BrokenPipeError, ValueError, OSError):
             self.mode = "off"
         self.printed_at = now

@@ -612,6 +612,30 @@ def test_progress_modes_with_a_fake_clock():
             assert buf.getvalue() == ""
 
 
+def test_progress_writes_each_line_whole():
+    """Every progress line goes out in one write, its newline included: stderr is unbuffered, and a
+    child killed between two writes (Ctrl-C: the parent kills it, then prints "symcal: interrupted")
+    left half a line before the parent's message (seen once in CI in test_ctrl_c_interrupts_a_long_run)."""
+    from symcal.cli import _Progress
+
+    class Writes:
+        def __init__(self):
+            self.calls = []
+
+        def write(self, text):
+            self.calls.append(text)
+
+        def flush(self):
+            pass
+
+    stream, now = Writes(), [0.0]
+    say = _Progress("always", after=0.0, every=1.0, clock=lambda: now[0], stream=stream)
+    say("deriving limb RRRRRR")
+    now[0] = 2.0
+    say.tick()
+    assert stream.calls == ["[   0.0s] deriving limb RRRRRR\n", "[   2.0s] deriving limb RRRRRR (still working)\n"]
+
+
 def test_progress_on_a_pipe_and_quiet(tmp_path):
     env = _env("0")
     env["SYMCAL_PROGRESS_AFTER"] = "0"  # every run counts as long
