@@ -201,8 +201,10 @@ def _solve(J, r, bk):
             if not np.isfinite(c) or c > SINGULAR_COND:
                 raise SingularError(f"closure Jacobian is singular (condition number {c:.3g})")
         return np.linalg.solve(J, -r)
+    # mpmath's lu_solve is the least-squares solution of an overdetermined system (normal
+    # equations): the step has one entry per unknown (column), not per residual (row)
     x = mpmath.lu_solve(mpmath.matrix(J.tolist()), mpmath.matrix([-v for v in r]))
-    return np.array([x[k] for k in range(len(r))], dtype=object)
+    return np.array([x[k] for k in range(J.shape[1])], dtype=object)
 
 
 #: :func:`_surely_conditioned` accepts a square Jacobian without its SVD when the bound

@@ -705,3 +705,35 @@ def test_help_states_the_limits(tmp_path):
     assert code == 0 and f"{MIN_CONFIGS}..{MAX_CONFIGS}" in " ".join(out.split()) and "{MIN_CONFIGS}" not in out
     code, out, err = _run(["calibrate", "--help"], tmp_path)
     assert code == 0 and f"at most {MAX_POSES}" in out
+
+
+def test_precise_closure_step_of_an_overdetermined_system_has_one_entry_per_unknown():
+    """The 50-digit Newton step (kinematics._solve with an MPBackend) of a system with more
+    residual rows than unknowns is the least-squares step, one entry per column: a
+    consistent 9x5 system gives its exact solution to 50 digits, an inconsistent one the
+    float least-squares step (three oracles: construction, 50 digits, LAPACK).  It used to
+    index the step by the rows (IndexError), unreachable while --precise refuses
+    overconstrained mechanisms, but wrong as soon as that guard moves."""
+    import mpmath
+
+    from symcal.geometry import MPBackend
+    from symcal.kinematics import _solve
+
+    rng = np.random.default_rng(8)
+    J = rng.normal(size=(9, 5))
+    x_true = rng.normal(size=5)
+    with mpmath.workdps(50):
+        Jm = np.array([[mpmath.mpf(float(v)) for v in row] for row in J], dtype=object)
+        rm = -(Jm @ np.array([mpmath.mpf(float(v)) for v in x_true], dtype=object))  # J x + r = 0
+        x = _solve(Jm, rm, MPBackend())
+        assert x.shape == (5,)
+        assert max(abs(x[k] - mpmath.mpf(float(x_true[k]))) for k in range(5)) < mpmath.mpf(10) ** -40
+        r = rng.normal(size=9)
+        x = _solve(Jm, np.array([mpmath.mpf(float(v)) for v in r], dtype=object), MPBackend())
+    step = np.linalg.lstsq(J, -r, rcond=None)[0]
+    np.testing.assert_allclose(np.array(x, dtype=float), step, rtol=0, atol=1e-12)
+    with mpmath.workdps(50):  # a square system: unchanged, the plain solve
+        Jm = Jm[:5]
+        x = _solve(Jm, rm[:5], MPBackend())
+    np.testing.assert_allclose(np.array(x, dtype=float), np.linalg.solve(J[:5], -np.array(rm[:5], dtype=float)),
+                               rtol=0, atol=1e-12)
