@@ -29,12 +29,17 @@ import csv
 import io
 import math
 import os
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import DataError
 
+#: A number in the data file: decimal digits with an optional sign, decimal point and exponent.
+#: Python's ``float`` also reads ``1_000`` (digit grouping), which no CSV writer produces and
+#: which is more often two numbers run together than one: refused, as a spreadsheet would.
+PLAIN_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 #: Largest accepted deviation of a quaternion's norm from 1.
 QUATERNION_TOL = 1e-6
 #: Length units accepted by :func:`read_measurements` and their factor to metres.
@@ -153,7 +158,7 @@ def read_measurements(path, n_actuated: int, length_unit: str = "m", position_on
     if not os.path.isfile(path):
         raise DataError(f"{name}: not a regular file")
     try:
-        with open(path, encoding="utf-8", newline="") as fh:
+        with open(path, encoding="utf-8-sig", newline="") as fh:  # -sig: a spreadsheet's byte-order mark
             return _parse(fh, n_actuated, length_unit, position_only, name, prismatic)
     except UnicodeDecodeError:
         raise DataError(f"{name}: not a UTF-8 text file") from None
@@ -164,6 +169,8 @@ def read_measurements(path, n_actuated: int, length_unit: str = "m", position_on
 def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: str, prismatic=None) -> Measurements:
     lines = []  # (line number, text) of non-comment, non-blank lines
     for k, line in enumerate(fh, 1):
+        if k == 1:
+            line = line.lstrip("\ufeff")  # a byte-order mark read from a stream
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -181,9 +188,12 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     need = qcols + list(POSITION_COLUMNS)
     missing = [c for c in need if c not in header]
     if missing:
+        separator = next((c for c in (";", "\t", "|") if len(header) == 1 and c in header[0]), None)
         raise _fail(source, header_line, missing[0],
                     f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                    f"(expected q1..q{n_actuated}, x, y, z [, qw, qx, qy, qz])")
+                    f"(expected q1..q{n_actuated}, x, y, z [, qw, qx, qy, qz])"
+                    + (f"; the header has no commas but {separator!r}: the columns must be separated by commas"
+                       if separator else ""))
     have_quat = [c in header for c in QUATERNION_COLUMNS]
     if any(have_quat) and not all(have_quat):
         gone = [c for c, h in zip(QUATERNION_COLUMNS, have_quat) if not h]
@@ -212,6 +222,9 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
                 raise _fail(source, line_no, c, f"not a number: {raw[:30]!r}") from None
             if not math.isfinite(v):
                 raise _fail(source, line_no, c, f"not a finite number: {raw[:30]!r}")
+            if not PLAIN_NUMBER.fullmatch(raw):
+                raise _fail(source, line_no, c, f"not a plain decimal number: {raw[:30]!r} (digits with an optional "
+                                                f"sign, decimal point and exponent)")
             vals.append(v)
         data.append(vals)
         rows.append(line_no)

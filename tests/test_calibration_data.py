@@ -76,6 +76,11 @@ def test_reader_good_file():
         ("q1,q2,q3,x,y,z,qw,qx,qy,qz\n1,2,3,4,5,6,1,nan,0,0\n", "row 2, column qx", "not a finite number"),
         ("q1,q2,q3,x,y,z,qw,qx,qy,qz\n1,2,3,4,5,6,0,0,0,0\n", "row 2, column qw..qz", "not unit"),
         ("q1,q2,q3,x,x,y,z\n1,2,3,4,4,5,6\n", "row 1, column x", "twice"),
+        # float() reads digit grouping; a data file with it is more likely two numbers run together
+        ("q1,q2,q3,x,y,z\n1,2,3,1_000,5,6\n", "row 2, column x", "not a plain decimal number: '1_000'"),
+        ("q1,q2,q3,x,y,z\n1,2,3,1e400,5,6\n", "row 2, column x", "not a finite number"),
+        ("q1;q2;q3;x;y;z\n1;2;3;4;5;6\n", "row 1, column q1", "no commas but ';'"),
+        ("q1\tq2\tq3\tx\ty\tz\n1\t2\t3\t4\t5\t6\n", "row 1, column q1", "no commas but '\\t'"),
     ],
 )
 def test_reader_errors(text, where, what):
@@ -83,6 +88,19 @@ def test_reader_errors(text, where, what):
         read(text)
     msg = str(exc.value)
     assert msg.startswith("d.csv") and where in msg and what in msg and "\n" not in msg
+
+
+def test_reader_number_forms_and_byte_order_mark(tmp_path):
+    """Every decimal form a CSV writer produces reads exactly; a spreadsheet's UTF-8 byte-order
+    mark (Excel's "CSV UTF-8") is not part of the first column's name, from a path or a stream."""
+    text = "q1,q2,q3,x,y,z\n1e-3,.5,-0.,+2,1E+2,7\n"
+    m = read(text)
+    assert m.readings[0].tolist() == [1e-3, 0.5, 0.0] and m.positions[0].tolist() == [2.0, 100.0, 7.0]
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode("utf-8"))
+    a, b = read_measurements(path, n_actuated=3), read(GOOD)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.quaternions, b.quaternions)
+    assert read("\ufeff" + GOOD).rows == b.rows
 
 
 def test_format_reads_back():
