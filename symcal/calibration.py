@@ -557,9 +557,54 @@ def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
     return found, [{"row": rows[j], "chi2": stats[j]} for j in sorted(found)], threshold
 
 
+#: :func:`fit_warnings` warns when the reduced χ² of a fit exceeds this: residuals about
+#: 100 times the stated noise, beyond what unmodelled effects or an optimistic noise figure give.
+CHI2_WARNING = 1e4
+
+
+def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm") -> list:
+    """What a calibration's metrics say against using it (``metrics.warnings`` of calibration.json).
+
+    * The calibrated model predicts the held-out poses worse than the nominal one (rms
+      ``after > before``, position or orientation): it is not a calibration.
+    * The reduced χ² exceeds :data:`CHI2_WARNING`: the residuals are about 100 times the
+      stated noise or more.
+
+    A least-squares fit follows gross errors in the data (a point measured metres off, a
+    swapped row), and then every identified value is wrong; the warning names the flagged
+    outlier rows and, unless they were excluded (``excluded``: the rows left out), how to
+    exclude them.  ``unit``, ``unit_name``: how positions are printed (metres times
+    1/``unit``); orientations in the matching angle unit (µrad for µm, mrad for mm).
+    """
+    angle = {"µm": "µrad", "mm": "mrad"}.get(unit_name, "rad")
+    flagged = [o["row"] for o in metrics.get("outliers", [])]
+    hint = ""
+    if flagged and not excluded:
+        hint = (f"; outlier poses flagged at row{'s' if len(flagged) > 1 else ''} {', '.join(map(str, flagged))}: "
+                "exclude them (--reject-outliers, reject_outliers=True) or correct the data")
+    elif flagged:
+        hint = "; the flagged outliers are excluded and it is still so: check the data and the spec"
+    out = []
+    worse = []
+    for key, un in (("position", unit_name), ("orientation", angle)):
+        before, after = metrics.get(f"{key}_rms_before"), metrics.get(f"{key}_rms_after")
+        if before is not None and after is not None and after > before:
+            worse.append(f"{key} rms {before / unit:.4g} -> {after / unit:.4g} {un}")
+    if worse:
+        out.append(f"the calibrated model predicts the held-out poses worse than the nominal one "
+                   f"({', '.join(worse)}): do not use it; gross errors in the data spoil a least-squares fit{hint}")
+    chi2 = metrics.get("chi2_reduced")
+    if chi2 is not None and chi2 > CHI2_WARNING:
+        out.append(f"the fit's residuals are about {math.sqrt(chi2):.3g} times the stated noise (reduced chi-square "
+                   f"{chi2:.3g}): gross errors in the data, a spec that is not this machine, or a stated noise far "
+                   f"too small; do not use it before you know which{hint}")
+    return out
+
+
 def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
-         max_nfev=None, tol=None):
-    """``least_squares`` of increments on ``labels`` from ``anchor``; returns (state, result, problem)."""
+         max_nfev=None, tol=None, rows=None, name="fit"):
+    """``least_squares`` of increments on ``labels`` from ``anchor``; returns (state, result, problem).
+    ``rows``: the data-file row of every pose, ``name``: the stage, for the messages."""
     from scipy.optimize import least_squares
 
     prob = _Problem(inst, measured, positions, rotations, anchor, labels, w, position_only)
@@ -567,9 +612,25 @@ def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only,
         prob.starts = list(starts)
     x0 = np.zeros(len(labels))
     r0 = prob.residuals(x0)
+    rows = list(rows) if rows is not None else list(range(1, len(measured) + 1))
+
+    def where(poses):
+        shown = ", ".join(str(rows[k]) for k in poses[:8])
+        return f"row{'s' if len(poses) > 1 else ''} {shown}{', …' if len(poses) > 8 else ''}"
+
     bad = [k for k, c in enumerate(prob.cache_cfg) if c is None]
     if bad:
-        raise SingularError(f"{len(bad)} poses do not close under the start model")
+        raise SingularError(
+            f"{len(bad)} poses do not close under the start model of the {name} stage ({where(bad)})"
+            + ("" if name == "registration" else
+               ": the previous stage moved the machine far from its nominal geometry, which gross errors in "
+               "the data do (a measured point metres off); check the data"))
+    if not np.all(np.isfinite(r0)):
+        per = r0.size // len(measured)
+        inf = [k for k in range(len(measured)) if not np.all(np.isfinite(r0[k * per:(k + 1) * per]))]
+        big = int(np.argmax(np.max(np.abs(positions), axis=1)))
+        raise DataError(f"the residuals of {len(inf)} poses overflow ({where(inf)}): a measured value is absurd "
+                        f"(row {rows[big]}: |x, y, z| up to {float(np.max(np.abs(positions[big]))):.3g} m)")
     method = "lm" if loss == "linear" else "trf"
     scale = np.array([PARAMETER_SCALE[lab[0] if lab[0] in ("frame", "probe") else "machine"] for lab in labels])
     res = least_squares(prob.residuals, x0, jac=prob.jacobian, x_scale=scale, loss=loss,
@@ -602,6 +663,11 @@ def register(points_base, positions) -> np.ndarray:
     s = np.linalg.svd(P - pc, compute_uv=False)
     if len(P) < 3 or s[1] <= 1e-6 * max(s[0], 1e-300):
         raise DataError("the measured points are collinear: the measurement frame cannot be registered")
+    t = np.linalg.svd(Q - qc, compute_uv=False)
+    if not np.all(np.isfinite(t)) or t[1] <= 1e-6 * max(t[0], 1e-300):
+        raise DataError("the measured points span no plane (nearly collinear, or one far off all the others: "
+                        f"largest |x, y, z| {float(np.max(np.abs(Q))):.3g} m): the measurement frame cannot be "
+                        "registered")
     R, _ = Rotation.align_vectors(Q - qc, P - pc)
     R = R.as_matrix()
     return _pose(R, qc - R @ pc)
@@ -1355,19 +1421,23 @@ def calibrate_measurements(
         check_count(len(minimal_set(nominal)[0].labels))  # not depend on the frame)
 
     # -- 2. registration
-    say("registration (Kabsch)")
-    pts = np.array([cfgs[k].platform[:3, :3] @ nominal.probe[:3, 3] + cfgs[k].platform[:3, 3] for k in fit])
-    try:
-        frame0 = register(pts, data.positions[fit])
-    except DataError as exc:
-        raise DataError(f"{src}: {exc}") from None
-    probe0 = nominal.probe.copy()
-    if not position_only:
-        from scipy.spatial.transform import Rotation
+    def registered(fit):
+        """The nominal machine with the frame and probe registered on the poses ``fit`` (Kabsch)."""
+        say("registration (Kabsch)")
+        pts = np.array([cfgs[k].platform[:3, :3] @ nominal.probe[:3, 3] + cfgs[k].platform[:3, 3] for k in fit])
+        try:
+            frame0 = register(pts, data.positions[fit])
+        except DataError as exc:
+            raise DataError(f"{src}: {exc}") from None
+        probe0 = nominal.probe.copy()
+        if not position_only:
+            from scipy.spatial.transform import Rotation
 
-        Rp = [(frame0[:3, :3] @ cfgs[k].platform[:3, :3]).T @ rotations[k] for k in fit]
-        probe0[:3, :3] = Rotation.from_matrix(np.array(Rp)).mean().as_matrix()
-    start = MachineState(nominal.errors, frame0, probe0)
+            Rp = [(frame0[:3, :3] @ cfgs[k].platform[:3, :3]).T @ rotations[k] for k in fit]
+            probe0[:3, :3] = Rotation.from_matrix(np.array(Rp)).mean().as_matrix()
+        return MachineState(nominal.errors, frame0, probe0)
+
+    start = registered(fit)
 
     # -- 3. the combined minimal set (from sampled configurations: a property of the model)
     say("truly minimal set of machine + measurement frame + probe")
@@ -1389,7 +1459,7 @@ def calibrate_measurements(
         say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")
         st, res, prob = _fit(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx],
                              anchor, labels, w, position_only, loss=loss, starts=starts, tol=tol,
-                             max_nfev=max_nfev)
+                             max_nfev=max_nfev, rows=[row_of[k] for k in idx], name=name)
         conv.append({"step": name, "iteration": len(conv) + 1, "rms_weighted": float(np.sqrt(2 * res.cost / res.fun.size)),
                      "parameters": len(labels), "evaluations": int(res.nfev),
                      "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
@@ -1401,25 +1471,37 @@ def calibrate_measurements(
     # probe position with the frame translation: fitted, it drifts along the null direction and turns the
     # true machine's small parasitic rotations into position error)
     frame_probe = [lab for lab in sel.labels if lab[0] in ("frame", "probe")]
-    reg, _, pr = stage("registration", start, frame_probe, fit, starts)
     offsets = [(i, li.limb.joint_variable(j)) for i, li in enumerate(inst.limbs) for j in li.measured]
-    coarse, _, pr = stage("coarse", reg, offsets + frame_probe, fit, pr.starts, tol=COARSE_TOL,
-                          max_nfev=COARSE_EVALUATIONS)
-    fine, res, pr = stage("fine", coarse, sel.labels, fit, pr.starts)
-    refined = None
-    if nominal_is_special(inst):
-        fine, res, pr, sel, refined = refine_selection(inst, fine, res, pr, sel, position_only, w,
-                                              lambda labels, anchor, starts: stage("refine", anchor, labels, fit, starts))
+
+    def stages(start, sel, fit, starts, tag=""):
+        """Registration, coarse and fine least squares (and the refinement on a variety) from ``start``
+        on the poses ``fit``: (registered state, fitted state, result, problem, selection, refinement)."""
+        reg, _, pr = stage("registration" + tag, start, frame_probe, fit, starts)
+        coarse, _, pr = stage("coarse" + tag, reg, offsets + frame_probe, fit, pr.starts, tol=COARSE_TOL,
+                              max_nfev=COARSE_EVALUATIONS)
+        fine, res, pr = stage("fine" + tag, coarse, sel.labels, fit, pr.starts)
+        refined = None
+        if nominal_is_special(inst):
+            fine, res, pr, sel, refined = refine_selection(
+                inst, fine, res, pr, sel, position_only, w,
+                lambda labels, anchor, starts: stage("refine" + tag, anchor, labels, fit, starts))
+        return reg, fine, res, pr, sel, refined
+
+    selected = sel
+    reg, fine, res, pr, sel, refined = stages(start, selected, fit, starts)
 
     # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
     out_j, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
     if reject_outliers and out_j:
         excluded = sorted(o["row"] for o in outliers)
-        say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again")
-        starts_keep = [pr.starts[i] for i in range(len(fit)) if i not in set(out_j)]
+        say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again from the registration")
         fit = [k for i, k in enumerate(fit) if i not in set(out_j)]
-        fine, res, pr = stage("fine (outliers excluded)", fine, sel.labels, fit, starts_keep)
+        # again from the start: the fit with the outliers followed them (a gross error moves its frame and
+        # machine far off, and a fit started there can stay in that basin); "before" is then registered
+        # on the kept poses too
+        reg, fine, res, pr, sel, refined = stages(registered(fit), selected, fit, [list(cfgs[k].q) for k in fit],
+                                                   " (outliers excluded)")
 
     # -- uncertainty
     J = res.jac
@@ -1513,6 +1595,7 @@ def calibrate_measurements(
         "model": model,
         "refinement": refined,
     }
+    metrics["warnings"] = fit_warnings(metrics, excluded)
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
     # everything that, with the spec and the data, reproduces this calibration
     settings = {
@@ -1852,6 +1935,7 @@ def format_calibration(cal: Calibration, limit: int | None = None) -> str:
     lines += [
         f"  reduced chi-square: {m['chi2_reduced']:.3g}; condition number (scaled): {m['condition_number']:.3g}",
         *([line] if (line := refinement_line(m.get("refinement"))) else []),
+        *(f"  WARNING: {w}" for w in m.get("warnings", [])),
         f"  outlier poses (flagged{'' if cal.poses['excluded'] else ', not excluded'}): "
         + (", ".join(f"row {o['row']}" for o in m["outliers"]) or "none"),
         f"  strongly correlated pairs (|r| >= {STRONG_CORRELATION}): {len(m['strongly_correlated'])}"

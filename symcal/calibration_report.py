@@ -60,7 +60,14 @@ def render_report(cal) -> str:
         ax.semilogy(x, na, "o", ms=3, color="tab:blue", label="fitted, after")
         if len(hb):
             ax.semilogy(xh, hb, "s", ms=4, color="tab:orange", label="held out, before")
-            ax.semilogy(xh, ha, "s", ms=4, color="tab:green", label="held out, after")
+            # a held-out pose that does not close under the calibrated machine has no "after" residual
+            # (metrics.held_out_failed; "before" uses the nominal closures, which every pose has)
+            failed = set(cal.metrics.get("held_out_failed", []))
+            xa = np.array([x for x, row in zip(xh, cal.poses["held_out"]) if row not in failed])
+            if len(xa) != len(ha):
+                xa = xh[:len(ha)]
+            ax.semilogy(xa, ha, "s", ms=4, color="tab:green",
+                        label="held out, after" + (f" ({len(hb) - len(ha)} not closed)" if len(ha) < len(hb) else ""))
         ax.set_xlabel("pose")
         ax.set_ylabel(f"|{name} residual| ({unit})")
         ax.set_title(f"Per-pose {name} residuals before and after calibration")

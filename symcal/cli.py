@@ -591,6 +591,8 @@ def _calibration_outputs(args, result, format_result, printed=None):
     (default ``result``; a simulated study prints itself, with the truth)."""
     from .calibration import write_json
 
+    for warning in result.metrics.get("warnings", []):
+        print(f"symcal: warning: {warning}", file=sys.stderr)
     if args.output:
         write_json(args.output, result.to_json())
         print(f"wrote {args.output}", file=sys.stderr)

@@ -50,7 +50,7 @@ import numpy as np
 from .calibration import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE, FRAME_NAMES, LOSSES, MAX_VALIDATION_FRACTION,
                           PROBE_NAMES, PROBE_OFFSET, REGROUPING_NOTE, SELECTION_CONFIGS, SELECTION_RTOL,
                           VALIDATION_SEED, VALIDATION_SPLIT, check_error_scale, draw_true_errors, errors_by_limb,
-                          greedy_selection, register)
+                          fit_warnings, greedy_selection, register)
 from .errors import DataError, SpecError
 from .geometry import FLOAT, inverse_transform, limb_frames, rotation_from_vector
 from .identification import error_twist, minimal_selection
@@ -542,19 +542,24 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
                         f"({rows_per} rows per pose): at least {need} poses are needed for the fit")
 
     # -- registration
-    say("registration (Kabsch)")
-    P0 = np.eye(4)
-    if target is not None:
-        P0[:3, 3] = np.asarray(target, float)
-    tool0 = [model.frames(data.readings[k], {})[-1] @ model.Xinv for k in fit]
-    pts = np.array([T[:3, :3] @ P0[:3, 3] + T[:3, 3] for T in tool0])
-    try:
-        M0 = register(pts, data.positions[fit])
-    except DataError as exc:
-        raise DataError(f"{src}: {exc}") from None
-    if not position_only:
-        Rp = [(M0[:3, :3] @ T[:3, :3]).T @ rotations[k] for T, k in zip(tool0, fit)]
-        P0[:3, :3] = Rotation.from_matrix(np.array(Rp)).mean().as_matrix()
+    def registered(fit):
+        """The measurement frame and probe of the nominal robot registered on the poses ``fit`` (Kabsch)."""
+        say("registration (Kabsch)")
+        P0 = np.eye(4)
+        if target is not None:
+            P0[:3, 3] = np.asarray(target, float)
+        tool0 = [model.frames(data.readings[k], {})[-1] @ model.Xinv for k in fit]
+        pts = np.array([T[:3, :3] @ P0[:3, 3] + T[:3, 3] for T in tool0])
+        try:
+            M0 = register(pts, data.positions[fit])
+        except DataError as exc:
+            raise DataError(f"{src}: {exc}") from None
+        if not position_only:
+            Rp = [(M0[:3, :3] @ T[:3, :3]).T @ rotations[k] for T, k in zip(tool0, fit)]
+            P0[:3, :3] = Rotation.from_matrix(np.array(Rp)).mean().as_matrix()
+        return M0, P0
+
+    M0, P0 = registered(fit)
 
     conv = []
 
@@ -619,9 +624,13 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     excluded = []
     if reject_outliers and out_k:
         excluded = sorted(o["row"] for o in outliers)
-        say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again")
+        say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again from the registration")
         fit = [k for i, k in enumerate(fit) if i not in set(out_k)]
-        e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_f, Mf, Pf, labels)
+        # again from the start, as for a mechanism: the fit with the outliers followed them
+        M0, P0 = registered(fit)
+        _, Mr, Pr, _, _ = stage("registration (outliers excluded)", fit, {}, M0, P0, fp)
+        e_c, Mc, Pc, _, _ = stage("coarse (outliers excluded)", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20)
+        e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_c, Mc, Pc, labels)
 
     # -- uncertainty
     J = res.jac
@@ -691,6 +700,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "warnings": ([] if res.status > 0 else [f"the fine fit stopped at its evaluation limit ({MAX_EVALUATIONS}) "
                                                "before converging: do not use this calibration as it is"]),
     }
+    metrics["warnings"] += fit_warnings(metrics, excluded, unit=1e-3, unit_name="mm")
     col = {lab: k for k, lab in enumerate(labels_all)}
     regrouping = {_label_name(d): {_label_name(k): float(c * cs[col[d]] / cs[col[k]]) for k, c in combo.items()}
                   for d, combo in sel.coefficients.items()}

@@ -325,6 +325,66 @@ def test_outlier_flagged_and_excluded_on_request():
     assert robust.metrics["loss"] == "soft_l1"
 
 
+def test_gross_blunder_warns_that_the_calibration_is_not_usable():
+    """One point measured 1 m off (10^5 sigma) spoils the least-squares fit: the calibrated model
+    predicts the held-out poses worse than the nominal one.  metrics.warnings says so, naming the
+    flagged rows (the blunder's among them) and the way out; excluding the outliers gives a
+    calibration at the noise with no warning; clean data give none."""
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=0)
+    data, _ = C.simulate_measurements(mech, 60, seed=0, instance=inst)
+    clean = C.calibrate_measurements(mech, data, instance=inst)
+    assert clean.metrics["warnings"] == [] and clean.metrics["position_rms_after"] < 3 * NOISE_P
+    k = next(k for k, r in enumerate(data.rows) if r not in clean.poses["held_out"])  # a fitted pose (same split)
+    pos = data.positions.copy()
+    pos[k] += [1.0, 0.0, 0.0]
+    bad = Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+    cal = C.calibrate_measurements(mech, bad, instance=inst)
+    row = data.rows[k]
+    assert row not in cal.poses["held_out"]
+    assert cal.metrics["chi2_reduced"] > C.CHI2_WARNING  # the premise: the residuals, not the data, are measured
+    assert cal.metrics["warnings"]
+    for w in cal.metrics["warnings"]:
+        assert "do not use it" in w and "--reject-outliers" in w and "WARNING: " + w in C.format_calibration(cal)
+        assert row in [o["row"] for o in cal.metrics["outliers"]] and f" {row}," in w.split("flagged at row")[1] + ","
+    worse = cal.metrics["position_rms_after"] > cal.metrics["position_rms_before"]
+    assert worse == any("worse than the nominal one" in w for w in cal.metrics["warnings"])
+    fixed = C.calibrate_measurements(mech, bad, instance=inst, reject_outliers=True)
+    assert row in fixed.poses["excluded"] and fixed.metrics["warnings"] == []
+    assert fixed.metrics["position_rms_after"] < 3 * NOISE_P
+    from symcal.calibration_report import render_report
+
+    page = render_report(cal)
+    assert page.count('<p class="warning"><strong>Warning:</strong> ') == len(cal.metrics["warnings"])
+    assert "(--reject-outliers" in page
+
+
+def test_absurd_measured_value_is_a_data_error_not_a_traceback():
+    """A finite but absurd coordinate (1e100 m, 1e308 m) stops at the registration with one line
+    (no Python warning from scipy's align_vectors); a point 1 km off makes the coarse stage move
+    the machine so far that poses no longer close: the message names the stage and the rows."""
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=0)
+    data, _ = C.simulate_measurements(mech, 40, seed=0, instance=inst)
+    import warnings
+
+    for value in (1e100, 1e308):
+        pos = data.positions.copy()
+        pos[1, 0] = value
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(DataError, match=r"span no plane .* largest \|x, y, z\| 1e\+(100|308) m"):
+                C.calibrate_measurements(mech, Measurements(data.readings, pos, data.quaternions, "a.csv", data.rows),
+                                         instance=inst)
+    pos = data.positions.copy()
+    pos[1, 0] += 1000.0
+    with pytest.raises(C.SingularError if hasattr(C, "SingularError") else Exception) as exc:
+        C.calibrate_measurements(mech, Measurements(data.readings, pos, data.quaternions, "a.csv", data.rows),
+                                 instance=inst)
+    msg = str(exc.value)
+    assert "do not close under the start model of the" in msg and "stage (row" in msg and "gross errors" in msg
+
+
 def test_pose_whose_closure_fails_is_skipped():
     mech = catalog_mechanism("3-RPS")
     inst = build_instance(mech, seed=0)
@@ -481,3 +541,34 @@ def test_spec_target_is_the_nominal_probe_point():
         with pytest.raises(SpecError) as exc:
             parse_spec(text.replace("[0.01, 0.0, 0.05]", bad))
         assert "target" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_cli_absurd_point_and_warning_lines(tmp_path, capsys):
+    """From the command line: an absurd measured value is one error line (exit 2, no scipy warning);
+    a 1 m blunder on a fitted pose is a calibration with `symcal: warning:` lines on stderr and the
+    same warnings in calibration.json (exit 0: it is a result, and it says not to use it)."""
+    csv, truth = tmp_path / "d.csv", tmp_path / "t.json"
+    assert main(["simulate", "3-RPS", "--poses", "40", "-o", str(csv), "--truth", str(truth), "--quiet"]) == 0
+    capsys.readouterr()
+    lines = csv.read_text().splitlines()
+    first = next(k for k, line in enumerate(lines) if line[:1].isdigit() or line[:1] == "-")
+    fields = lines[first].split(",")
+    absurd = tmp_path / "absurd.csv"
+    absurd.write_text("\n".join(lines[:first] + [",".join(fields[:3] + ["1e100"] + fields[4:])] + lines[first + 1:]) + "\n")
+    assert main(["calibrate", "3-RPS", "--data", str(absurd), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "span no plane" in err and "1e+100 m" in err
+    blunder = tmp_path / "blunder.csv"
+    cal = C.calibrate_measurements(catalog_mechanism("3-RPS"), read_measurements(csv, 3), instance=build_instance(
+        catalog_mechanism("3-RPS"), seed=0))
+    k = next(k for k in range(first, len(lines)) if k + 1 not in cal.poses["held_out"])  # row k + 1: a fitted pose
+    fields = lines[k].split(",")
+    fields[3] = repr(float(fields[3]) + 1.0)
+    blunder.write_text("\n".join(lines[:k] + [",".join(fields)] + lines[k + 1:]) + "\n")
+    out = tmp_path / "c.json"
+    assert main(["calibrate", "3-RPS", "--data", str(blunder), "--quiet", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    warned = [line for line in err.splitlines() if line.startswith("symcal: warning: ")]
+    saved = json.loads(out.read_text())["metrics"]["warnings"]
+    assert warned and [w[len("symcal: warning: "):] for w in warned] == saved and "row" in saved[0]
+    assert str(k + 1) in saved[0].split("flagged at row")[1]

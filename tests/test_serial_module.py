@@ -587,6 +587,28 @@ def test_outlier_pose_flagged_and_excluded_on_request(robot_data, tmp_path):
     assert [o["row"] for o in c["metrics"]["outliers"]] == [line]
 
 
+def test_gross_blunder_warns_and_rejection_starts_again(robot_data):
+    """A 1 m blunder on one UR5 pose: the fit follows it (held-out rms worse than the nominal robot's,
+    residuals thousands of sigma), metrics.warnings says not to use it, in mm; excluding the flagged
+    poses fits again from the registration and lands at the noise, with no warning."""
+    from symcal.measurements import Measurements
+
+    robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    data, _ = simulate_serial(robot, 40, seed=3)
+    pos = data.positions.copy()
+    pos[5] += [1.0, 0, 0]
+    bad = Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+    cal = calibrate_serial(robot, bad, NOISE_P, NOISE_O)
+    assert cal.metrics["position_rms_after"] > cal.metrics["position_rms_before"]
+    assert len(cal.metrics["warnings"]) == 2 and all("do not use it" in w for w in cal.metrics["warnings"])
+    assert " mm" in cal.metrics["warnings"][0] and "flagged at rows 6," in cal.metrics["warnings"][0]
+    fixed = calibrate_serial(robot, bad, NOISE_P, NOISE_O, reject_outliers=True)
+    assert 6 in fixed.poses["excluded"] and fixed.metrics["warnings"] == []
+    assert fixed.metrics["position_rms_after"] < 3 * NOISE_P
+    assert [c["step"] for c in fixed.convergence][-3:] == [
+        "registration (outliers excluded)", "coarse (outliers excluded)", "fine (outliers excluded)"]
+
+
 def test_serial_calibration_records_its_settings_and_reproduces(ur5_calibration, robot_data):
     """calibration.json of a serial robot records the settings (as for a mechanism), and the same data with
     exactly the recorded settings give the same calibration.json."""
