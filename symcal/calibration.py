@@ -539,6 +539,26 @@ def studentized_outliers(J, r, rows_per: int, need: int, threshold: float) -> tu
     return found, stats
 
 
+def prediction_chi2(J, Jo, ro, rows_per: int) -> list:
+    """Per pose left out of a fit, the χ² of its prediction residual.
+
+    ``J``: the weighted Jacobian of the fit (its poses); ``Jo``, ``ro``: the weighted
+    Jacobian and residuals of the left-out poses at the fitted state, ``rows_per`` rows
+    each.  The residual of a pose the fit did not see has covariance
+    ``I + J_o (JᵀJ)⁻¹ J_oᵀ`` (noise plus the fit's uncertainty, in units of the stated
+    noise), and ``e_oᵀ (I + J_o (JᵀJ)⁻¹ J_oᵀ)⁻¹ e_o`` is the pose's studentized χ² had it
+    been fitted (``rows_per`` degrees of freedom): below the outlier threshold the pose is
+    consistent with the fit.
+    """
+    G = np.linalg.pinv(J)  # (JᵀJ)⁻¹ Jᵀ: J_o (JᵀJ)⁻¹ J_oᵀ = (J_o G)(J_o G)ᵀ
+    out = []
+    for t in range(len(ro) // rows_per):
+        Ji, ei = Jo[t * rows_per:(t + 1) * rows_per], ro[t * rows_per:(t + 1) * rows_per]
+        A = Ji @ G
+        out.append(float(ei @ np.linalg.solve(np.eye(rows_per) + A @ A.T, ei)))
+    return out
+
+
 def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
     """The outlier poses of a fit (:func:`studentized_outliers` at the χ² quantile of
     tail :data:`OUTLIER_TAIL`, ``rows_per`` degrees of freedom).
@@ -1496,12 +1516,32 @@ def calibrate_measurements(
     if reject_outliers and out_j:
         excluded = sorted(o["row"] for o in outliers)
         say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again from the registration")
+        flagged_fit = list(fit)
         fit = [k for i, k in enumerate(fit) if i not in set(out_j)]
         # again from the start: the fit with the outliers followed them (a gross error moves its frame and
         # machine far off, and a fit started there can stay in that basin); "before" is then registered
         # on the kept poses too
         reg, fine, res, pr, sel, refined = stages(registered(fit), selected, fit, [list(cfgs[k].q) for k in fit],
                                                    " (outliers excluded)")
+        # a gross error inflates its neighbours in the fit that followed it, so the flagged set can hold good
+        # poses: each excluded pose whose prediction by the new fit is within the threshold comes back
+        out_idx = [k for k in flagged_fit if row_of[k] in set(excluded)]
+        po = _Problem(inst, measured[out_idx], data.positions[out_idx], None if rotations is None else rotations[out_idx],
+                      fine, sel.labels, w, position_only)
+        po.starts = [list(cfgs[k].q) for k in out_idx]
+        x0 = np.zeros(len(sel.labels))
+        ro, Jo = po.residuals(x0), po.jacobian(x0)
+        c2 = prediction_chi2(res.jac, Jo, ro, rows_per)
+        back = {out_idx[t] for t in range(len(out_idx)) if po.cache_cfg[t] is not None and c2[t] <= threshold}
+        if back:
+            rows_back = sorted(row_of[k] for k in back)
+            say(f"{len(back)} of them agree with the fit without the outliers (rows {rows_back}): restored; fitting again")
+            start_of = {k: pr.starts[i] for i, k in enumerate(fit)}
+            start_of.update({k: po.starts[t] for t, k in enumerate(out_idx)})
+            fit = [k for k in flagged_fit if k in set(fit) | back]
+            excluded = [r for r in excluded if r not in set(rows_back)]
+            outliers = [o for o in outliers if o["row"] in set(excluded)]
+            fine, res, pr = stage("fine (consistent poses restored)", fine, sel.labels, fit, [start_of[k] for k in fit])
 
     # -- uncertainty
     J = res.jac

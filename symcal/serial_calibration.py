@@ -618,19 +618,33 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     e_f, Mf, Pf, res, pr = stage("fine", fit, e_c, Mc, Pc, labels)
 
     # -- outlier poses: studentized weighted χ² per fitted pose (as for a mechanism), excluded on request
-    from .calibration import STRONG_CORRELATION, flag_outliers
+    from .calibration import STRONG_CORRELATION, flag_outliers, prediction_chi2
 
     out_k, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
     if reject_outliers and out_k:
         excluded = sorted(o["row"] for o in outliers)
         say(f"{len(excluded)} outlier poses excluded (rows {excluded}); fitting again from the registration")
+        flagged_fit = list(fit)
         fit = [k for i, k in enumerate(fit) if i not in set(out_k)]
         # again from the start, as for a mechanism: the fit with the outliers followed them
         M0, P0 = registered(fit)
         _, Mr, Pr, _, _ = stage("registration (outliers excluded)", fit, {}, M0, P0, fp)
         e_c, Mc, Pc, _, _ = stage("coarse (outliers excluded)", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20)
         e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_c, Mc, Pc, labels)
+        # the excluded poses that the new fit predicts within the threshold come back (as for a mechanism)
+        out_idx = [k for k in flagged_fit if row_of[k] in set(excluded)]
+        po = problem(out_idx, e_f, Mf, Pf, labels)
+        x0 = np.zeros(len(labels))
+        c2 = prediction_chi2(res.jac, po.jacobian(x0), po.residual(x0), rows_per)
+        back = {out_idx[t] for t in range(len(out_idx)) if c2[t] <= threshold}
+        if back:
+            rows_back = sorted(row_of[k] for k in back)
+            say(f"{len(back)} of them agree with the fit without the outliers (rows {rows_back}): restored; fitting again")
+            fit = [k for k in flagged_fit if k in set(fit) | back]
+            excluded = [r for r in excluded if r not in set(rows_back)]
+            outliers = [o for o in outliers if o["row"] in set(excluded)]
+            e_f, Mf, Pf, res, pr = stage("fine (consistent poses restored)", fit, e_f, Mf, Pf, labels)
 
     # -- uncertainty
     J = res.jac

@@ -350,8 +350,23 @@ def test_gross_blunder_warns_that_the_calibration_is_not_usable():
     worse = cal.metrics["position_rms_after"] > cal.metrics["position_rms_before"]
     assert worse == any("worse than the nominal one" in w for w in cal.metrics["warnings"])
     fixed = C.calibrate_measurements(mech, bad, instance=inst, reject_outliers=True)
-    assert row in fixed.poses["excluded"] and fixed.metrics["warnings"] == []
+    assert len(cal.metrics["outliers"]) > 1  # the fit that followed the blunder flags good poses too ...
+    assert fixed.poses["excluded"] == [row] and fixed.metrics["warnings"] == []  # ... which come back
+    assert [o["row"] for o in fixed.metrics["outliers"]] == [row]
     assert fixed.metrics["position_rms_after"] < 3 * NOISE_P
+    assert [c["step"] for c in fixed.convergence][-4:] == [
+        "registration (outliers excluded)", "coarse (outliers excluded)", "fine (outliers excluded)",
+        "fine (consistent poses restored)"]
+    # independent path, without held-out poses: the fit of the data whose blunder row was never read
+    fixed0 = C.calibrate_measurements(mech, bad, instance=inst, reject_outliers=True, validation_fraction=0.0)
+    keep = np.arange(len(data.rows)) != k
+    sans = C.calibrate_measurements(mech, Measurements(data.readings[keep], data.positions[keep], data.quaternions[keep],
+                                                       "sans.csv", tuple(np.array(data.rows)[keep].tolist())),
+                                    instance=inst, validation_fraction=0.0)
+    assert fixed0.poses["excluded"] == [row]
+    assert [p["name"] for p in sans.parameters] == [p["name"] for p in fixed0.parameters]
+    for p, q in zip(fixed0.parameters, sans.parameters):
+        assert abs(p["value"] - q["value"]) <= 1e-3 * q["std"]
     from symcal.calibration_report import render_report
 
     page = render_report(cal)
@@ -572,3 +587,34 @@ def test_cli_absurd_point_and_warning_lines(tmp_path, capsys):
     saved = json.loads(out.read_text())["metrics"]["warnings"]
     assert warned and [w[len("symcal: warning: "):] for w in warned] == saved and "row" in saved[0]
     assert str(k + 1) in saved[0].split("flagged at row")[1]
+
+
+def test_prediction_chi2_is_the_studentized_chi2_of_the_pose_fitted():
+    """prediction_chi2 of a pose left out of a linear fit equals its studentized χ² with the pose in the
+    fit (e_i^T (I - H_ii)^{-1} e_i, the hat matrix of all poses: the deleted-residual identity), on random
+    systems of 3 and 6 rows per pose; and a pose consistent with the rest scores near its dof."""
+    rng = np.random.default_rng(14)
+    for rows_per in (3, 6):
+        P, n = 30, 17
+        J = rng.normal(size=(P * rows_per, n))
+        r = rng.normal(size=P * rows_per)
+        Q = np.linalg.qr(J)[0]
+        e = r - J @ np.linalg.lstsq(J, r, rcond=None)[0]
+        for i in (0, 7, P - 1):
+            s = slice(i * rows_per, (i + 1) * rows_per)
+            Qi = Q[s]
+            studentized = float(e[s] @ np.linalg.solve(np.eye(rows_per) - Qi @ Qi.T, e[s]))
+            keep = np.ones(P * rows_per, dtype=bool)
+            keep[s] = False
+            dx = np.linalg.lstsq(J[keep], r[keep], rcond=None)[0]  # the fit without pose i
+            (c2,) = C.prediction_chi2(J[keep], J[s], r[s] - J[s] @ dx, rows_per)
+            assert c2 == pytest.approx(studentized, rel=1e-10)
+    # a pose whose residual is noise plus the fit's own error: chi-square with rows_per dof
+    J = rng.normal(size=(180, n))
+    G = np.linalg.pinv(J)
+    scores = []
+    for _ in range(400):
+        Jo = rng.normal(size=(6, n))
+        ro = rng.normal(size=6) + Jo @ (G @ rng.normal(size=180))  # noise + J_o times the fit's error
+        scores.append(C.prediction_chi2(J, Jo, ro, 6)[0])
+    assert 5.4 < np.mean(scores) < 6.6

@@ -590,7 +590,8 @@ def test_outlier_pose_flagged_and_excluded_on_request(robot_data, tmp_path):
 def test_gross_blunder_warns_and_rejection_starts_again(robot_data):
     """A 1 m blunder on one UR5 pose: the fit follows it (held-out rms worse than the nominal robot's,
     residuals thousands of sigma), metrics.warnings says not to use it, in mm; excluding the flagged
-    poses fits again from the registration and lands at the noise, with no warning."""
+    poses fits again from the registration, the good poses among them come back (prediction_chi2), and
+    the fit lands at the noise without the blunder alone, with no warning."""
     from symcal.measurements import Measurements
 
     robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
@@ -602,11 +603,13 @@ def test_gross_blunder_warns_and_rejection_starts_again(robot_data):
     assert cal.metrics["position_rms_after"] > cal.metrics["position_rms_before"]
     assert len(cal.metrics["warnings"]) == 2 and all("do not use it" in w for w in cal.metrics["warnings"])
     assert " mm" in cal.metrics["warnings"][0] and "flagged at rows 6," in cal.metrics["warnings"][0]
+    assert len(cal.metrics["outliers"]) > 1  # the fit that followed the blunder flags good poses too ...
     fixed = calibrate_serial(robot, bad, NOISE_P, NOISE_O, reject_outliers=True)
-    assert 6 in fixed.poses["excluded"] and fixed.metrics["warnings"] == []
+    assert fixed.poses["excluded"] == [6] and fixed.metrics["warnings"] == []  # ... which come back
     assert fixed.metrics["position_rms_after"] < 3 * NOISE_P
-    assert [c["step"] for c in fixed.convergence][-3:] == [
-        "registration (outliers excluded)", "coarse (outliers excluded)", "fine (outliers excluded)"]
+    assert [c["step"] for c in fixed.convergence][-4:] == [
+        "registration (outliers excluded)", "coarse (outliers excluded)", "fine (outliers excluded)",
+        "fine (consistent poses restored)"]
 
 
 def test_serial_calibration_records_its_settings_and_reproduces(ur5_calibration, robot_data):
