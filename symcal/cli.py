@@ -511,11 +511,15 @@ def _read_calibration(path):
         raise SpecError(f"{escape_text(path)}: not a regular file")
     try:
         with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
+            calibration = json.load(fh)
     except UnicodeDecodeError:
         raise SpecError(f"{escape_text(path)}: not UTF-8 text (expected a calibration.json)") from None
     except json.JSONDecodeError as exc:
         raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    if not isinstance(calibration, dict):  # `null` would read as no calibration: an uncalibrated module
+        raise SpecError(f"{escape_text(path)}: expected a JSON object (a calibration.json written by symcal calibrate), "
+                        f"got {type(calibration).__name__ if calibration is not None else 'null'}")
+    return calibration
 
 
 def _mechanism(target_text, target=None):

@@ -162,6 +162,9 @@ BAD = [
      "measurement_frame.matrix: not a rigid transform"),
     (_set("probe", "matrix", value=[[1, 0, 0], [0, 1, 0], [0, 0, 1]]), "probe.matrix: expected a finite 4x4 matrix"),
     (_set("noise", "position", value=-1), "noise.position: expected a finite number >= 0"),
+    (lambda d: d["probe"]["matrix"][0].__setitem__(3, float("nan")), "probe.matrix: expected a finite 4x4 matrix, "
+                                                                      "got 1 entries that are not finite"),
+    (lambda d: d.update(kind="serial"), "kind: a calibration of a serial robot, not of a parallel machine"),
 ]
 
 
@@ -178,7 +181,11 @@ def test_bad_calibration_file_exit_2_one_line(calibrated, tmp_path, capsys, edit
 
 
 @pytest.mark.parametrize("content, text", [(None, "calibration file does not exist"), ("{", "not JSON (line 1"),
-                                           (b"\xff\xfe", "not UTF-8")])
+                                           (b"\xff\xfe", "not UTF-8"),
+                                           # null read as "no calibration" and gave an uncalibrated module
+                                           ("null", "expected a JSON object (a calibration.json written by symcal "
+                                                    "calibrate), got null"),
+                                           ("[1, 2]", "got list")])
 def test_unreadable_calibration_file(tmp_path, capsys, content, text):
     path = tmp_path / "c.json"
     if isinstance(content, str):

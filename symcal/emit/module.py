@@ -538,8 +538,11 @@ def rigid_transform(M, where: str) -> np.ndarray:
         A = np.array(M, dtype=float)
     except (TypeError, ValueError):
         raise SpecError(f"{where}: expected a 4x4 matrix of numbers") from None
-    if A.shape != (4, 4) or not np.all(np.isfinite(A)):
+    if A.shape != (4, 4):
         raise SpecError(f"{where}: expected a finite 4x4 matrix, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise SpecError(f"{where}: expected a finite 4x4 matrix, got {int(np.sum(~np.isfinite(A)))} entries that are "
+                        "not finite")
     R = A[:3, :3]
     off = float(np.max(np.abs(R @ R.T - np.eye(3))))
     bottom = float(np.max(np.abs(A[3] - [0.0, 0.0, 0.0, 1.0])))
@@ -636,6 +639,9 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     """
     where = (source or "calibration") + ": "
     spec, position_only, noise = calibration_header(calibration, where)
+    if calibration.get("kind", "mechanism") != "mechanism" and "kind" in calibration:
+        raise SpecError(f"{where}kind: a calibration of a {calibration['kind']!s:.20} robot, not of a parallel "
+                        "machine; refusing to emit another machine's calibration")
     if spec["name"] != mechanism.name:
         raise SpecError(f"{where}spec.name: the calibration is of {spec['name']!r}, not of {mechanism.name!r}; "
                         f"refusing to emit another machine's calibration")
