@@ -63,6 +63,10 @@ __all__ = ["ANGLE_TOL", "LENGTH_TOL", "MAX_TOL", "check_tolerances", "TOOL_OFFSE
 
 #: Angle tolerance (radians) of the detected conditions (= the given-geometry fit's).
 ANGLE_TOL = GEOMETRY_ATOL
+#: Largest distance of a joint axis point or the tip from the base origin (m) of a URDF or an axes
+#: spec: beyond it the file is not a robot's geometry (a length in mm read as metres stays far below
+#: it; 1e300 m overflowed the numbers with a message about a 4x4 matrix).
+MAX_SIZE = 1e6
 #: Length tolerance of the detected coincidences, as a fraction of the robot's size.
 LENGTH_TOL = GEOMETRY_RTOL
 #: The measured frame is the tool frame times this fixed transform (rotation vector in
@@ -306,12 +310,17 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
     links = [el.get("name") for el in root.findall("link")]
     if any(not name for name in links):
         raise UrdfError(f"{source}: a <link> has no name")
+    twice = next((name for name in links if links.count(name) > 1), None)
+    if twice is not None:
+        raise UrdfError(f"{source}: link {twice!r} is defined twice; a URDF's link names are unique")
     joints = {}
     parent_of = {}
     for el in root.findall("joint"):
         name, jtype = el.get("name"), el.get("type")
         if not name:
             raise UrdfError(f"{source}: a <joint> has no name")
+        if name in joints:
+            raise UrdfError(f"{source}: joint {name!r} is defined twice; a URDF's joint names are unique")
         if jtype not in _KNOWN:
             raise UrdfError(f"{source}: joint {name!r}: unknown type {jtype!r} (revolute, continuous, prismatic, fixed, floating, planar)")
         pe, ce = el.find("parent"), el.find("child")
@@ -381,6 +390,11 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
                 lo_hi = (float(lim.get("lower")), float(lim.get("upper")))
             except ValueError:
                 raise UrdfError(f"{source}: joint {jn!r}: limit lower/upper must be numbers") from None
+            if not all(math.isfinite(v) for v in lo_hi):
+                raise UrdfError(f"{source}: joint {jn!r}: limit lower/upper must be finite, got "
+                                f"{lim.get('lower')!r:.20} / {lim.get('upper')!r:.20}")
+            if lo_hi[0] > lo_hi[1]:
+                raise UrdfError(f"{source}: joint {jn!r}: limit lower {lo_hi[0]:g} is above upper {lo_hi[1]:g}")
         names.append(jn)
         kinds.append(_MOVING[jtype])
         placements.append(T_acc)
@@ -419,9 +433,14 @@ def check_tolerances(angle_tol, length_tol) -> tuple:
 
 def _robot(name, source, base, tip, names, joints, axes, tool, placements, local_axes, limits, mimic=(), merged=(),
            tols=(ANGLE_TOL, LENGTH_TOL)):
-    size = max([float(np.linalg.norm(tool[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in axes])
+    with np.errstate(over="ignore", invalid="ignore"):
+        size = max([float(np.linalg.norm(tool[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in axes])
     if not size > 0:
         raise UrdfError(f"{source}: every joint and the tip are at the base origin; the robot has no size")
+    if not size <= MAX_SIZE:
+        far = "more than 1e308" if math.isinf(size) else f"{size:.3g}"
+        raise UrdfError(f"{source}: a joint or the tip is {far} m from the base origin (at most {MAX_SIZE:g} m): "
+                        "not a robot's geometry (URDF lengths are metres)")
     detected, conditions, nominal, notes = detect_conditions(joints, axes, size, *tols)
     limb = _limb(joints, conditions, nominal, name, axes, tool @ _tool_offset(size), source, detected, notes, size, tols)
     return SerialRobot(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -159,6 +160,16 @@ BAD = {
     "zero axis": (urdf([("j1", "revolute", "base", "tip", "0 0 1", "0 0 0", "0 0 0")]), "tip", "zero axis"),
     "bad origin": (GOOD.replace('xyz="0.3 0 0"', 'xyz="0.3 0"'), "tip", "origin xyz must be 3"),
     "xacro": ('<robot name="x" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:macro name="m"/></robot>', "tip", "xacro"),
+    # limits are sampled: reversed ones were an internal error (numpy's uniform: high - low < 0)
+    "limits reversed": (GOOD.replace('lower="-2" upper="2"', 'lower="2" upper="-2"', 1), "tip",
+                        "joint 'j1': limit lower 2 is above upper -2"),
+    "limit NaN": (GOOD.replace('lower="-2"', 'lower="nan"', 1), "tip", "limit lower/upper must be finite"),
+    "link twice": (GOOD.replace('<link name="l1"/>', '<link name="l1"/><link name="l1"/>'), "tip",
+                   "link 'l1' is defined twice"),
+    "joint twice": (GOOD.replace('<joint name="j2"', '<joint name="j1"'), "tip", "joint 'j1' is defined twice"),
+    # 1e300 m overflowed to a message about the platform's 4x4 home frame, without the file
+    "absurd size": (GOOD.replace('xyz="0.3 0 0"', 'xyz="1e300 0 0"'), "tip", "more than 1e308 m from the base origin"),
+    "size in mm": (GOOD.replace('xyz="0.3 0 0"', 'xyz="3e6 0 0"'), "tip", "is 3e.06 m from the base origin"),
 }
 
 
@@ -171,7 +182,7 @@ def test_bad_urdf_is_one_line_exit_2(case, tmp_path, capsys):
         load_urdf(path, tip)
     assert main(["analyze", str(path), "--tip", tip]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("symcal: error: ") and message.split("'")[0] in err
+    assert err.count("\n") == 1 and err.startswith("symcal: error: ") and re.search(message.split("'")[0], err)
 
 
 def test_no_path_from_base_to_tip(tmp_path, capsys):
