@@ -509,11 +509,22 @@ COMPACT_KEYS = ("base_joints", "platform_joints", "base_axes", "rod_length", "cr
 AXIS_KEYS = ("point", "direction")
 
 
+#: Largest magnitude of a coordinate of a given geometry (positions and points in metres, directions,
+#: angles in degrees): beyond it the spec is not a machine's (1e300 m overflowed into "the platform
+#: joint coincides with the base joint (distance inf m)").
+MAX_COORDINATE = 1e6
+
+
 def _vector(source: str, where: str, value, length: int = 3) -> list:
     if not isinstance(value, list) or len(value) != length:
         raise _error(source, where, f"expected an array of {length} numbers, got {_describe(value)}"
                      + (f" of length {len(value)}" if isinstance(value, list) else ""))
-    return [float(_check_number(source, f"{where}[{i}]", v)) for i, v in enumerate(value, 1)]
+    out = [float(_check_number(source, f"{where}[{i}]", v)) for i, v in enumerate(value, 1)]
+    for i, v in enumerate(out, 1):
+        if not abs(v) <= MAX_COORDINATE:
+            raise _error(source, f"{where}[{i}]", f"{v:.3g} is not a machine's coordinate (at most {MAX_COORDINATE:g} "
+                                                  "in magnitude; lengths are metres)")
+    return out
 
 
 def _vectors(source: str, where: str, value, count: int, what: str) -> list:

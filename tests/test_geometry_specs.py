@@ -259,11 +259,21 @@ def _bad_variants(head, limbs):
     out["platform_side"] = (platform_side, "platform.home (copy 1 of limbs[1])",
                             "'w5 = w6': axis 5 and the platform z axis must be parallel in the same sense")
     out["rus_no_closure"] = (rus, "limbs[1].rod_length[3] (copy 3)", "the platform does not close at home")
+    # a finite but absurd coordinate overflowed into "coincides with the base joint (distance inf m)"
+    ups = (EXAMPLES / "hexapod_ups.toml").read_text()
+    out["absurd_point"] = (ups.replace("[0.495134, 0.065186, 0.0]", "[1e300, 0.065186, 0.0]", 1),
+                           "limbs[1].base_joints[1][1]", "1e+300 is not a machine's coordinate (at most 1e+06")
+    out["absurd_angle"] = (ups.replace("rpy_deg = [0.5, -0.3, 1.2]", "rpy_deg = [0.5, -0.3, 1.2e7]", 1),
+                           "platform.rpy_deg[3]", "1.2e+07 is not a machine's coordinate")
+    L = json.loads(json.dumps(limbs))
+    L[0]["joints"][0]["point"][0] = 2e6
+    out["absurd_axis_point"] = (head + _axes_toml(L), "limbs[1].axes[1][1].point[1]",
+                                "2e+06 is not a machine's coordinate")
     return out
 
 
 BAD = ["u_miss", "s_miss", "leg_miss_u", "count", "zero", "perp", "parallel", "no_closure", "rps_axis_not_perp",
-       "rus_no_closure", "platform_side"]
+       "rus_no_closure", "platform_side", "absurd_point", "absurd_angle", "absurd_axis_point"]
 
 
 @pytest.mark.parametrize("case", BAD)
