@@ -35,6 +35,9 @@ PROGRESS_EVERY = 10.0
 #: forward-kinematics solve; the pool holds 3 candidates per measurement pose).
 MAX_POSES = 500  # = symcal.calibration.MAX_POSES (not imported: the parser stays light)
 MAX_VALIDATION = 500  # = symcal.calibration.MAX_VALIDATION
+#: Defaults of the calibrate options that belong to one mode (``--data`` or ``--simulate``): None on
+#: the command line means "not given", so that an option of the other mode is refused, not ignored.
+CALIBRATE_DEFAULTS = {"validation_fraction": 0.2, "length_unit": "m", "poses": 40, "validation": 20, "error_scale": 1.0}
 #: Bounds of ``analyze --configs`` (the same as :data:`symcal.rank.MIN_CONFIGS` / ``MAX_CONFIGS``;
 #: repeated here so that the parser does not import the numeric stack).
 MIN_CONFIGS = 3
@@ -278,15 +281,16 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--model", choices=["minimal", "eq18"], default="minimal", help="truly minimal set or the paper's Eq. 18 set")
     c.add_argument("--position-only", action="store_true", help="use the measured points only (no orientation)")
-    c.add_argument("--validation-fraction", type=float, default=0.2, help="share of the poses held out, 0..0.5 (default 0.2)")
+    c.add_argument("--validation-fraction", type=float, default=None,
+                   help="--data: share of the poses held out, 0..0.5 (default 0.2)")
     c.add_argument("--reject-outliers", action="store_true", help="exclude the flagged outlier poses and fit again")
     c.add_argument("--loss", choices=["linear", "soft_l1", "huber", "cauchy"], default="linear", help="least-squares loss (default linear)")
-    c.add_argument("--length-unit", choices=["m", "mm"], default="m", help="unit of the lengths in the data file (default m)")
+    c.add_argument("--length-unit", choices=["m", "mm"], default=None, help="--data: unit of the lengths in the data file (default m)")
     c.add_argument("--noise-position", type=float, default=1e-5, help="stated per-axis position noise, m (default 1e-5)")
     c.add_argument("--noise-orientation", type=float, default=2e-6, help="stated per-axis orientation noise, rad (default 2e-6)")
-    c.add_argument("--poses", type=int, default=40, help=f"--simulate: measurement poses (default 40, at most {MAX_POSES})")
-    c.add_argument("--validation", type=int, default=20, help=f"--simulate: held-out poses (default 20, at most {MAX_VALIDATION})")
-    c.add_argument("--error-scale", type=float, default=1.0, metavar="F",
+    c.add_argument("--poses", type=int, default=None, help=f"--simulate: measurement poses (default 40, at most {MAX_POSES})")
+    c.add_argument("--validation", type=int, default=None, help=f"--simulate: held-out poses (default 20, at most {MAX_VALIDATION})")
+    c.add_argument("--error-scale", type=float, default=None, metavar="F",
                    help="--simulate: multiply the simulated machine's deviations by F, 0 < F <= 10 (default 1)")
     _add_chain_options(c)
     _add_common(c)
@@ -422,6 +426,10 @@ def _cmd_table(args, say):
     from .urdf import SerialRobot
 
     out = _check_output(args.output, args.targets)
+    suffix = os.path.splitext(str(args.output))[1].lower()
+    if suffix in (".pdf", ".dvi", ".ps", ".png", ".svg"):  # the text would land in a file that names a format it is not
+        raise SymcalError(f"table writes LaTeX source, not {suffix[1:].upper()}: name the output .tex "
+                          "(then pdflatex it; --body-only gives a fragment for \\input)")
     targets = [_resolve_target(args, t) for t in args.targets]
     if any(isinstance(t, SerialRobot) for t in targets):
         if len(targets) != 1:
@@ -546,6 +554,17 @@ def _cmd_calibrate(args, say):
         raise SymcalError("give either --data FILE or --simulate, not both")
     if not args.simulate and not args.data:
         raise SymcalError("give --data FILE (measured poses, see the README) or --simulate")
+    # an option of the other mode would be ignored without a word: refused
+    given = [f"--{k.replace('_', '-')}" for k in (("poses", "validation", "error_scale") if args.data else
+                                                  ("validation_fraction", "length_unit")) if getattr(args, k) is not None]
+    if given:
+        mode, other = ("--data", "--simulate") if args.data else ("--simulate", "--data")
+        raise SymcalError(f"{', '.join(given)} {'is' if len(given) == 1 else 'are'} for {other}, not {mode}"
+                          + ("; with --simulate the held-out poses are --validation N" if "--validation-fraction" in given
+                             else ""))
+    for k, default in CALIBRATE_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, default)
     if args.poses < 1 or args.poses > MAX_POSES:
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES}, got {args.poses}")
     if args.validation < 1 or args.validation > MAX_VALIDATION:

@@ -59,7 +59,9 @@ def peak_rss_bytes() -> int:
 
 
 def _size(n: int) -> str:
-    return f"{n / 2**30:.3g} GB" if n >= 2**30 else f"{n / 2**20:.0f} MB"
+    if n >= 2**30:
+        return f"{n / 2**30:.3g} GB"
+    return f"{n / 2**20:.0f} MB" if n >= 2**20 else f"{n / 2**10:.3g} kB"  # not "0 MB" for --budget-memory 1K
 
 
 def _budget_message() -> str | None:

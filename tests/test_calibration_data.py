@@ -618,3 +618,20 @@ def test_prediction_chi2_is_the_studentized_chi2_of_the_pose_fitted():
         ro = rng.normal(size=6) + Jo @ (G @ rng.normal(size=180))  # noise + J_o times the fit's error
         scores.append(C.prediction_chi2(J, Jo, ro, 6)[0])
     assert 5.4 < np.mean(scores) < 6.6
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--simulate", "--validation-fraction", "0.3"], "--validation-fraction is for --data, not --simulate; with "
+                                                     "--simulate the held-out poses are --validation N"),
+    (["--simulate", "--length-unit", "mm"], "--length-unit is for --data, not --simulate"),
+    (["--data", "{csv}", "--poses", "10"], "--poses is for --simulate, not --data"),
+    (["--data", "{csv}", "--validation", "3", "--error-scale", "2"], "--validation, --error-scale are for --simulate, not --data"),
+])
+def test_cli_option_of_the_other_mode_is_refused(tmp_path, capsys, args, text):
+    """calibrate's --simulate options given with --data, or --data options with --simulate, were ignored
+    without a word (--validation-fraction 0.9 with --simulate ran with 20 held-out poses)."""
+    csv = tmp_path / "d.csv"
+    csv.write_text("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n")
+    assert main(["calibrate", "3-RPS", *[a.format(csv=csv) for a in args]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"symcal: error: {text}"

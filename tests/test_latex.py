@@ -394,3 +394,16 @@ def test_variety_tables_fit_their_page(name, tmp_path):
     assert _overfull(log) == [], f"{name}: overfull boxes {_overfull(log)} pt"
     if name == "3-UPU-T":
         assert r"\bigl[" in tex  # the long regroupings were set breakable
+
+
+@pytest.mark.parametrize("name", ["table.pdf", "table.PNG", "t.dvi"])
+def test_table_output_named_as_another_format_is_refused(tmp_path, capsys, name):
+    """`table -o table.pdf` wrote LaTeX source into a file named .pdf (exit 0): one line, exit 2, nothing
+    written; .tex and other names are the user's choice."""
+    from symcal.cli import main
+
+    out = tmp_path / name
+    assert main(["table", "3-RPS", "--no-rank", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("symcal: error: table writes LaTeX source, not ") and "\n" not in err and not out.exists()
+    assert main(["table", "RPS", "-o", str(tmp_path / "t.tex"), "--quiet"]) == 0

@@ -74,6 +74,8 @@ def test_cli_budget_is_one_line_and_exit_2():
     assert r.stderr.strip().count("\n") == 0 and "time budget of 0.01 s exceeded" in r.stderr
     r = _symcal("analyze", "UPS", "--budget-memory", "1M")
     assert r.returncode == 2 and "memory budget of 1 MB exceeded" in r.stderr
+    r = _symcal("analyze", "UPS", "--budget-memory", "64K")  # was "memory budget of 0 MB"
+    assert r.returncode == 2 and "memory budget of 64 kB exceeded" in r.stderr
     for bad in (["--budget-seconds", "-1"], ["--budget-memory", "lots"]):
         r = _symcal("analyze", "UPS", *bad)
         assert r.returncode == 2 and r.stderr.startswith("symcal: error: argument --budget")
