@@ -559,6 +559,28 @@ def prediction_chi2(J, Jo, ro, rows_per: int) -> list:
     return out
 
 
+def held_out_outliers(evaluate, held, J, rows_per: int, threshold: float, rows) -> list:
+    """The held-out poses that a fit does not predict: ``[{"row", "chi2"}]`` where the
+    :func:`prediction_chi2` of the pose exceeds ``threshold`` (the outlier quantile).
+
+    A blunder among the held-out poses inflates the held-out rms before and after alike,
+    and the outlier test of the fit never sees it.  ``evaluate(held)``: the weighted
+    residuals and Jacobian of the poses ``held`` at the fitted state and per pose whether
+    it closed, ``(r, J_o, closed)``; ``J``: the weighted Jacobian of the fit; ``rows``: the
+    data-file row of every held-out pose.  A pose that does not close under the fitted
+    machine is not tested (it is in ``held_out_failed``).
+    """
+    if not held:
+        return []
+    r, Jo, closed = evaluate(held)
+    keep = [t for t, c in enumerate(closed) if c]
+    if not keep:
+        return []
+    sel = np.concatenate([np.arange(t * rows_per, (t + 1) * rows_per) for t in keep])
+    c2 = prediction_chi2(J, Jo[sel], r[sel], rows_per)
+    return [{"row": rows[t], "chi2": c} for t, c in zip(keep, c2) if c > threshold]
+
+
 def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
     """The outlier poses of a fit (:func:`studentized_outliers` at the χ² quantile of
     tail :data:`OUTLIER_TAIL`, ``rows_per`` degrees of freedom).
@@ -611,8 +633,13 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
         if before is not None and after is not None and after > before:
             worse.append(f"{key} rms {before / unit:.4g} -> {after / unit:.4g} {un}")
     if worse:
+        inflated = [o["row"] for o in metrics.get("held_out_outliers", [])]
+        held_hint = (f"; held-out row{'s' if len(inflated) > 1 else ''} {', '.join(map(str, inflated))} "
+                     f"{'are' if len(inflated) > 1 else 'is'} not predicted by the fit either: a blunder among the "
+                     "held-out poses inflates their rms before and after alike" if inflated else "")
         out.append(f"the calibrated model predicts the held-out poses worse than the nominal one "
-                   f"({', '.join(worse)}): do not use it; gross errors in the data spoil a least-squares fit{hint}")
+                   f"({', '.join(worse)}): do not use it; gross errors in the data spoil a least-squares "
+                   f"fit{hint}{held_hint}")
     chi2 = metrics.get("chi2_reduced")
     if chi2 is not None and chi2 > CHI2_WARNING:
         out.append(f"the fit's residuals are about {math.sqrt(chi2):.3g} times the stated noise (reduced chi-square "
@@ -1610,6 +1637,15 @@ def calibrate_measurements(
     fb_, _ = diffs(reg, fit, [cfgs[k] for k in fit])
     final_cfgs = pr.configs(res.x)
     fa_, _ = diffs(fine, fit, final_cfgs) if all(c is not None for c in final_cfgs) else diffs(fine, fit)
+    def at_fit(idx):
+        ph = _Problem(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx], fine,
+                      sel.labels, w, position_only)
+        ph.starts = [list(cfgs[k].q) for k in idx]
+        x0 = np.zeros(len(sel.labels))
+        r = ph.residuals(x0)
+        return r, ph.jacobian(x0), [c is not None for c in ph.cache_cfg]
+
+    held_outliers = held_out_outliers(at_fit, held, res.jac, rows_per, threshold, [row_of[k] for k in held])
     P, O = slice(0, 3), slice(3, 6)
     metrics = {
         "held_out_poses": len(held),
@@ -1631,6 +1667,7 @@ def calibrate_measurements(
         "outliers": outliers,
         "outlier_threshold_chi2": threshold,
         "held_out_failed": sorted(set(fb) | set(fa)),
+        "held_out_outliers": held_outliers,
         "loss": loss,
         "model": model,
         "refinement": refined,
@@ -1978,6 +2015,8 @@ def format_calibration(cal: Calibration, limit: int | None = None) -> str:
         *(f"  WARNING: {w}" for w in m.get("warnings", [])),
         f"  outlier poses (flagged{'' if cal.poses['excluded'] else ', not excluded'}): "
         + (", ".join(f"row {o['row']}" for o in m["outliers"]) or "none"),
+        *([f"  held-out poses the fit does not predict (blunders in the validation data?): "
+           + ", ".join(f"row {o['row']}" for o in m["held_out_outliers"])] if m.get("held_out_outliers") else []),
         f"  strongly correlated pairs (|r| >= {STRONG_CORRELATION}): {len(m['strongly_correlated'])}"
         + "".join(f"\n    {p['a']} ~ {p['b']}: {p['correlation']:+.3f}" for p in m["strongly_correlated"][:5]),
         "  measurement frame (base in tracker): translation " + " ".join(f"{v:+.6f}" for v in cal.frame[:3, 3])

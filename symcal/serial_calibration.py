@@ -618,7 +618,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     e_f, Mf, Pf, res, pr = stage("fine", fit, e_c, Mc, Pc, labels)
 
     # -- outlier poses: studentized weighted χ² per fitted pose (as for a mechanism), excluded on request
-    from .calibration import STRONG_CORRELATION, flag_outliers, prediction_chi2
+    from .calibration import STRONG_CORRELATION, flag_outliers, held_out_outliers, prediction_chi2
 
     out_k, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
@@ -686,6 +686,12 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     pairs = [{"a": _label_name(labels[a]), "b": _label_name(labels[b]), "correlation": float(corr[a, b])}
              for a in range(n) for b in range(a + 1, n) if abs(corr[a, b]) >= STRONG_CORRELATION]
     pairs.sort(key=lambda d: -abs(d["correlation"]))
+    def at_fit(idx):
+        ph = problem(idx, e_f, Mf, Pf, labels)
+        x0 = np.zeros(len(labels))
+        return ph.residual(x0), ph.jacobian(x0), [True] * len(idx)  # a serial chain always closes
+
+    held_outliers = held_out_outliers(at_fit, held, res.jac, rows_per, threshold, [row_of[k] for k in held])
     hb, ha = diffs({}, Mr, Pr, held), diffs(e_f, Mf, Pf, held)
     fb, fa = diffs({}, Mr, Pr, fit), diffs(e_f, Mf, Pf, fit)
     metrics = {
@@ -709,6 +715,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "strong_correlation_threshold": STRONG_CORRELATION,
         "outliers": outliers,
         "outlier_threshold_chi2": threshold,
+        "held_out_outliers": held_outliers,
         "loss": loss,
         "model": "minimal",
         "warnings": ([] if res.status > 0 else [f"the fine fit stopped at its evaluation limit ({MAX_EVALUATIONS}) "
@@ -764,6 +771,9 @@ def format_serial_calibration(cal: SerialCalibration) -> str:
     lines.append(f"  dropped (combinations of the kept ones): {', '.join(cal.dropped) or '-'}")
     lines.append(f"  outlier poses (flagged{'' if cal.poses['excluded'] else ', not excluded'}): "
                  + (", ".join(f"row {o['row']}" for o in m["outliers"]) or "none"))
+    if m.get("held_out_outliers"):
+        lines.append("  held-out poses the fit does not predict (blunders in the validation data?): "
+                     + ", ".join(f"row {o['row']}" for o in m["held_out_outliers"]))
     for w in m["warnings"]:
         lines.append(f"  WARNING: {w}")
     lines.append(f"  time {cal.seconds:.2f} s")

@@ -635,3 +635,26 @@ def test_cli_option_of_the_other_mode_is_refused(tmp_path, capsys, args, text):
     assert main(["calibrate", "3-RPS", *[a.format(csv=csv) for a in args]]) == 2
     err = capsys.readouterr().err.strip()
     assert err == f"symcal: error: {text}"
+
+
+def test_blunder_among_the_held_out_poses_is_named():
+    """A 1 mm blunder (100 sigma) on a held-out pose inflates the held-out rms (0.29 mm after, against
+    the noise's 17 um) although the calibration is good, and the fit's outlier test never sees it:
+    metrics.held_out_outliers names it (prediction_chi2 against the fit), the summary says so; clean data
+    name nothing; the identified values are the clean ones (the pose was never fitted)."""
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=0)
+    data, _ = C.simulate_measurements(mech, 60, seed=0, instance=inst)
+    clean = C.calibrate_measurements(mech, data, instance=inst)
+    assert clean.metrics["held_out_outliers"] == []
+    k = next(k for k, r in enumerate(data.rows) if r in clean.poses["held_out"])
+    pos = data.positions.copy()
+    pos[k] += [1e-3, 0.0, 0.0]
+    cal = C.calibrate_measurements(mech, Measurements(data.readings, pos, data.quaternions, "b.csv", data.rows),
+                                   instance=inst)
+    (o,) = cal.metrics["held_out_outliers"]
+    assert o["row"] == data.rows[k] and o["chi2"] > 0.5 * (1e-3 / NOISE_P) ** 2 and cal.metrics["outliers"] == []
+    assert cal.metrics["position_rms_after"] > 5 * clean.metrics["position_rms_after"]
+    assert f"held-out poses the fit does not predict (blunders in the validation data?): row {o['row']}" in \
+        C.format_calibration(cal)
+    assert [p["value"] for p in cal.parameters] == [p["value"] for p in clean.parameters]

@@ -23,7 +23,8 @@ from symcal.cli import main  # noqa: E402
 from symcal.emit.serial_module import render_serial_module  # noqa: E402
 from symcal.errors import DataError, SpecError  # noqa: E402
 from symcal.measurements import format_measurements, read_measurements  # noqa: E402
-from symcal.serial_calibration import calibrate_serial, robot_fingerprint, simulate_serial  # noqa: E402
+from symcal.serial_calibration import (calibrate_serial, format_serial_calibration, robot_fingerprint,  # noqa: E402
+                                       simulate_serial)
 from symcal.serial_referee import referee_samples  # noqa: E402
 from symcal.urdf import load_urdf, parse_urdf  # noqa: E402
 
@@ -627,3 +628,20 @@ def test_serial_calibration_records_its_settings_and_reproduces(ur5_calibration,
     for bad in ([0.1, 0.2], [0.0, float("nan"), 0.0], "tool"):
         with pytest.raises(SpecError, match="target must be 3 finite numbers"):
             calibrate_serial(robot, data, target=bad)
+
+
+def test_serial_blunder_among_the_held_out_poses_is_named(robot_data):
+    """As for a mechanism: a 1 mm blunder on a held-out UR5 pose is named by metrics.held_out_outliers;
+    clean data name nothing."""
+    from symcal.measurements import Measurements
+
+    robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    data, _ = simulate_serial(robot, 40, seed=3)
+    clean = calibrate_serial(robot, data, NOISE_P, NOISE_O)
+    assert clean.metrics["held_out_outliers"] == []
+    k = next(k for k, r in enumerate(data.rows) if r in clean.poses["held_out"])
+    pos = data.positions.copy()
+    pos[k] += [1e-3, 0, 0]
+    cal = calibrate_serial(robot, Measurements(data.readings, pos, data.quaternions, "b.csv", data.rows), NOISE_P, NOISE_O)
+    assert [o["row"] for o in cal.metrics["held_out_outliers"]] == [data.rows[k]]
+    assert "held-out poses the fit does not predict" in format_serial_calibration(cal)
