@@ -559,26 +559,57 @@ def prediction_chi2(J, Jo, ro, rows_per: int) -> list:
     return out
 
 
+def prediction_scores(evaluate, idx, J, rows_per: int) -> dict:
+    """:func:`prediction_chi2` of the poses ``idx`` against a fit: ``{position in idx: χ²}``
+    for those that close under the fitted machine.
+
+    ``evaluate(idx)``: the weighted residuals and Jacobian of the poses ``idx`` at the
+    fitted state and per pose whether it closed, ``(r, J_o, closed)``; ``J``: the weighted
+    Jacobian of the fit.
+    """
+    if not idx:
+        return {}
+    r, Jo, closed = evaluate(idx)
+    keep = [t for t, c in enumerate(closed) if c]
+    if not keep:
+        return {}
+    sel = np.concatenate([np.arange(t * rows_per, (t + 1) * rows_per) for t in keep])
+    return dict(zip(keep, prediction_chi2(J, Jo[sel], r[sel], rows_per)))
+
+
 def held_out_outliers(evaluate, held, J, rows_per: int, threshold: float, rows) -> list:
     """The held-out poses that a fit does not predict: ``[{"row", "chi2"}]`` where the
     :func:`prediction_chi2` of the pose exceeds ``threshold`` (the outlier quantile).
 
     A blunder among the held-out poses inflates the held-out rms before and after alike,
-    and the outlier test of the fit never sees it.  ``evaluate(held)``: the weighted
-    residuals and Jacobian of the poses ``held`` at the fitted state and per pose whether
-    it closed, ``(r, J_o, closed)``; ``J``: the weighted Jacobian of the fit; ``rows``: the
-    data-file row of every held-out pose.  A pose that does not close under the fitted
-    machine is not tested (it is in ``held_out_failed``).
+    and the outlier test of the fit never sees it.  ``evaluate``, ``J``: as for
+    :func:`prediction_scores`; ``rows``: the data-file row of every held-out pose.  A pose
+    that does not close under the fitted machine is not tested (it is in ``held_out_failed``).
     """
-    if not held:
-        return []
-    r, Jo, closed = evaluate(held)
-    keep = [t for t, c in enumerate(closed) if c]
-    if not keep:
-        return []
-    sel = np.concatenate([np.arange(t * rows_per, (t + 1) * rows_per) for t in keep])
-    c2 = prediction_chi2(J, Jo[sel], r[sel], rows_per)
-    return [{"row": rows[t], "chi2": c} for t, c in zip(keep, c2) if c > threshold]
+    return [{"row": rows[t], "chi2": c} for t, c in prediction_scores(evaluate, held, J, rows_per).items()
+            if c > threshold]
+
+
+def restore_consistent(evaluate, flagged_fit, fit, outliers, J, rows_per: int, threshold: float, row_of) -> tuple:
+    """After the refit without the flagged outliers: the excluded poses that it predicts within
+    ``threshold`` come back.
+
+    A gross error inflates its neighbours in the fit that followed it, so the flagged set can
+    hold good poses.  ``flagged_fit``: the poses of that fit, ``fit``: those of the refit,
+    ``outliers``: the flagged ``{"row", "chi2"}``; ``evaluate``, ``J``: as for
+    :func:`prediction_scores` at the refit.  Returns ``(fit, excluded, outliers, back)``: the
+    poses to fit (in the order of ``flagged_fit``), the rows still excluded, their outlier
+    records and the restored poses (none: the first three unchanged).
+    """
+    excluded = sorted(o["row"] for o in outliers)
+    out_idx = [k for k in flagged_fit if row_of[k] in set(excluded)]
+    back = {out_idx[t] for t, c in prediction_scores(evaluate, out_idx, J, rows_per).items() if c <= threshold}
+    if not back:
+        return fit, excluded, outliers, back
+    rows_back = {row_of[k] for k in back}
+    kept = set(fit) | back
+    return ([k for k in flagged_fit if k in kept], [r for r in excluded if r not in rows_back],
+            [o for o in outliers if o["row"] not in rows_back], back)
 
 
 def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
@@ -1537,6 +1568,18 @@ def calibrate_measurements(
     selected = sel
     reg, fine, res, pr, sel, refined = stages(start, selected, fit, starts)
 
+    warm = {}  # the closures of at_fit, per pose: warm starts
+
+    def at_fit(idx):
+        """Weighted residuals, Jacobian and closure of the poses ``idx`` at the fitted state."""
+        ph = _Problem(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx], fine,
+                      sel.labels, w, position_only)
+        ph.starts = [list(cfgs[k].q) for k in idx]
+        x0 = np.zeros(len(sel.labels))
+        r, J = ph.residuals(x0), ph.jacobian(x0)
+        warm.update(zip(idx, ph.starts))
+        return r, J, [c is not None for c in ph.cache_cfg]
+
     # -- outliers: studentized per-pose χ² against the stated noise, worst first on the linearized problem
     out_j, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
@@ -1550,24 +1593,13 @@ def calibrate_measurements(
         # on the kept poses too
         reg, fine, res, pr, sel, refined = stages(registered(fit), selected, fit, [list(cfgs[k].q) for k in fit],
                                                    " (outliers excluded)")
-        # a gross error inflates its neighbours in the fit that followed it, so the flagged set can hold good
-        # poses: each excluded pose whose prediction by the new fit is within the threshold comes back
-        out_idx = [k for k in flagged_fit if row_of[k] in set(excluded)]
-        po = _Problem(inst, measured[out_idx], data.positions[out_idx], None if rotations is None else rotations[out_idx],
-                      fine, sel.labels, w, position_only)
-        po.starts = [list(cfgs[k].q) for k in out_idx]
-        x0 = np.zeros(len(sel.labels))
-        ro, Jo = po.residuals(x0), po.jacobian(x0)
-        c2 = prediction_chi2(res.jac, Jo, ro, rows_per)
-        back = {out_idx[t] for t in range(len(out_idx)) if po.cache_cfg[t] is not None and c2[t] <= threshold}
+        start_of = {k: pr.starts[i] for i, k in enumerate(fit)}
+        fit, excluded, outliers, back = restore_consistent(at_fit, flagged_fit, fit, outliers, res.jac, rows_per,
+                                                           threshold, row_of)
         if back:
-            rows_back = sorted(row_of[k] for k in back)
-            say(f"{len(back)} of them agree with the fit without the outliers (rows {rows_back}): restored; fitting again")
-            start_of = {k: pr.starts[i] for i, k in enumerate(fit)}
-            start_of.update({k: po.starts[t] for t, k in enumerate(out_idx)})
-            fit = [k for k in flagged_fit if k in set(fit) | back]
-            excluded = [r for r in excluded if r not in set(rows_back)]
-            outliers = [o for o in outliers if o["row"] in set(excluded)]
+            say(f"{len(back)} of them agree with the fit without the outliers (rows "
+                f"{sorted(row_of[k] for k in back)}): restored; fitting again")
+            start_of.update({k: warm[k] for k in back})
             fine, res, pr = stage("fine (consistent poses restored)", fine, sel.labels, fit, [start_of[k] for k in fit])
 
     # -- uncertainty
@@ -1637,14 +1669,6 @@ def calibrate_measurements(
     fb_, _ = diffs(reg, fit, [cfgs[k] for k in fit])
     final_cfgs = pr.configs(res.x)
     fa_, _ = diffs(fine, fit, final_cfgs) if all(c is not None for c in final_cfgs) else diffs(fine, fit)
-    def at_fit(idx):
-        ph = _Problem(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx], fine,
-                      sel.labels, w, position_only)
-        ph.starts = [list(cfgs[k].q) for k in idx]
-        x0 = np.zeros(len(sel.labels))
-        r = ph.residuals(x0)
-        return r, ph.jacobian(x0), [c is not None for c in ph.cache_cfg]
-
     held_outliers = held_out_outliers(at_fit, held, res.jac, rows_per, threshold, [row_of[k] for k in held])
     P, O = slice(0, 3), slice(3, 6)
     metrics = {

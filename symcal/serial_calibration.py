@@ -618,7 +618,13 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     e_f, Mf, Pf, res, pr = stage("fine", fit, e_c, Mc, Pc, labels)
 
     # -- outlier poses: studentized weighted χ² per fitted pose (as for a mechanism), excluded on request
-    from .calibration import STRONG_CORRELATION, flag_outliers, held_out_outliers, prediction_chi2
+    from .calibration import STRONG_CORRELATION, flag_outliers, held_out_outliers, restore_consistent
+
+    def at_fit(idx):
+        """Weighted residuals and Jacobian of the poses ``idx`` at the fitted state (a serial chain always closes)."""
+        ph = problem(idx, e_f, Mf, Pf, labels)
+        x0 = np.zeros(len(labels))
+        return ph.residual(x0), ph.jacobian(x0), [True] * len(idx)
 
     out_k, outliers, threshold = flag_outliers(res.jac, res.fun, rows_per, need, [row_of[k] for k in fit])
     excluded = []
@@ -632,18 +638,11 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         _, Mr, Pr, _, _ = stage("registration (outliers excluded)", fit, {}, M0, P0, fp)
         e_c, Mc, Pc, _, _ = stage("coarse (outliers excluded)", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20)
         e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_c, Mc, Pc, labels)
-        # the excluded poses that the new fit predicts within the threshold come back (as for a mechanism)
-        out_idx = [k for k in flagged_fit if row_of[k] in set(excluded)]
-        po = problem(out_idx, e_f, Mf, Pf, labels)
-        x0 = np.zeros(len(labels))
-        c2 = prediction_chi2(res.jac, po.jacobian(x0), po.residual(x0), rows_per)
-        back = {out_idx[t] for t in range(len(out_idx)) if c2[t] <= threshold}
+        fit, excluded, outliers, back = restore_consistent(at_fit, flagged_fit, fit, outliers, res.jac, rows_per,
+                                                           threshold, row_of)
         if back:
-            rows_back = sorted(row_of[k] for k in back)
-            say(f"{len(back)} of them agree with the fit without the outliers (rows {rows_back}): restored; fitting again")
-            fit = [k for k in flagged_fit if k in set(fit) | back]
-            excluded = [r for r in excluded if r not in set(rows_back)]
-            outliers = [o for o in outliers if o["row"] in set(excluded)]
+            say(f"{len(back)} of them agree with the fit without the outliers (rows "
+                f"{sorted(row_of[k] for k in back)}): restored; fitting again")
             e_f, Mf, Pf, res, pr = stage("fine (consistent poses restored)", fit, e_f, Mf, Pf, labels)
 
     # -- uncertainty
@@ -686,11 +685,6 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
     pairs = [{"a": _label_name(labels[a]), "b": _label_name(labels[b]), "correlation": float(corr[a, b])}
              for a in range(n) for b in range(a + 1, n) if abs(corr[a, b]) >= STRONG_CORRELATION]
     pairs.sort(key=lambda d: -abs(d["correlation"]))
-    def at_fit(idx):
-        ph = problem(idx, e_f, Mf, Pf, labels)
-        x0 = np.zeros(len(labels))
-        return ph.residual(x0), ph.jacobian(x0), [True] * len(idx)  # a serial chain always closes
-
     held_outliers = held_out_outliers(at_fit, held, res.jac, rows_per, threshold, [row_of[k] for k in held])
     hb, ha = diffs({}, Mr, Pr, held), diffs(e_f, Mf, Pf, held)
     fb, fa = diffs({}, Mr, Pr, fit), diffs(e_f, Mf, Pf, fit)
