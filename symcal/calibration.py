@@ -724,6 +724,13 @@ def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only,
 # registration and the combined minimal set
 # --------------------------------------------------------------------------------------
 
+def _spans_plane(X) -> bool:
+    """Do the centred points ``X`` (rows) span a plane: finite singular values, the second above
+    1e-6 of the first?"""
+    s = np.linalg.svd(X, compute_uv=False)
+    return bool(np.all(np.isfinite(s)) and s[1] > 1e-6 * max(s[0], 1e-300))
+
+
 def register(points_base, positions) -> np.ndarray:
     """Closed-form rigid registration (Kabsch/Horn): ``T_MB`` (4×4) minimizing
     ``Σ ||T_MB p_base − p_meas||²`` (``Rotation.align_vectors``).
@@ -738,11 +745,9 @@ def register(points_base, positions) -> np.ndarray:
     P = np.asarray(points_base, dtype=float)
     Q = np.asarray(positions, dtype=float)
     pc, qc = P.mean(axis=0), Q.mean(axis=0)
-    s = np.linalg.svd(P - pc, compute_uv=False)
-    if len(P) < 3 or s[1] <= 1e-6 * max(s[0], 1e-300):
+    if len(P) < 3 or not _spans_plane(P - pc):
         raise DataError("the measured points are collinear: the measurement frame cannot be registered")
-    t = np.linalg.svd(Q - qc, compute_uv=False)
-    if not np.all(np.isfinite(t)) or t[1] <= 1e-6 * max(t[0], 1e-300):
+    if not _spans_plane(Q - qc):
         raise DataError("the measured points span no plane (nearly collinear, or one far off all the others: "
                         f"largest |x, y, z| {float(np.max(np.abs(Q))):.3g} m): the measurement frame cannot be "
                         "registered")

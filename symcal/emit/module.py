@@ -639,7 +639,7 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     """
     where = (source or "calibration") + ": "
     spec, position_only, noise = calibration_header(calibration, where)
-    if calibration.get("kind", "mechanism") != "mechanism" and "kind" in calibration:
+    if calibration.get("kind", "mechanism") != "mechanism":  # a mechanism's calibration.json has no kind
         raise SpecError(f"{where}kind: a calibration of a {calibration['kind']!s:.20} robot, not of a parallel "
                         "machine; refusing to emit another machine's calibration")
     if spec["name"] != mechanism.name:
