@@ -52,6 +52,7 @@ import mpmath
 import numpy as np
 
 from .errors import GeometryError, SingularError, SpecError
+from .figures import EPS_DOUBLE, resolved_gap
 from .geometry import (
     FLOAT,
     Instance,
@@ -515,7 +516,9 @@ class RankReport:
     singular_values : ndarray, shape (min(m, C),)
         Descending (float; in mp mode converted from the mpmath values).
     gap : float
-        ``σ_r / σ_{r+1}`` (``inf`` when ``r`` equals the number of singular values).
+        ``σ_r / σ_{r+1}``, with ``σ_{r+1}`` no smaller than the rounding level
+        ``ε · max(m, C) · σ_1`` (:func:`~symcal.figures.resolved_gap`; ``inf`` when ``r``
+        equals the number of singular values).
     threshold : float
         Relative threshold used: ``σ_k`` counts when ``σ_k > threshold · σ_1``.
     per_limb : tuple of int
@@ -547,13 +550,13 @@ class RankReport:
     singular_values_mp: list = field(default_factory=list, repr=False)
 
 
-def _rank_of(s, rtol) -> tuple:
-    """(rank, gap) from descending singular values with relative threshold ``rtol``."""
+def _rank_of(s, rtol, shape, eps=EPS_DOUBLE) -> tuple:
+    """(rank, gap) from descending singular values of a matrix of ``shape`` with relative
+    threshold ``rtol``; the gap as the precision ``eps`` resolves it (:func:`~symcal.figures.resolved_gap`)."""
     if len(s) == 0 or s[0] == 0:
         return 0, math.inf
     r = int(sum(1 for x in s if x > rtol * s[0]))
-    gap = math.inf if r == len(s) else (float(s[r - 1] / s[r]) if s[r] > 0 else math.inf)
-    return r, gap
+    return r, float(resolved_gap(s, r, shape, eps))
 
 
 def _samples(instance: Instance, samples) -> list:
@@ -709,12 +712,13 @@ def stacked_rank(
         rt = RTOL_DOUBLE if rtol is None else float(rtol)
         A, labels, slices, projections = stacked or stacked_matrix(instance, samples, params, model)
         s = np.linalg.svd(A, compute_uv=False)
-        r, gap = _rank_of(s, rt)
+        r, gap = _rank_of(s, rt, A.shape)
         if projections is None:
-            parts = [np.linalg.svd(A[:, sl], compute_uv=False) for sl in slices]
+            blocks = [A[:, sl] for sl in slices]
         else:
-            parts = [np.linalg.svd(L, compute_uv=False) if L.size else np.zeros(0) for L in projections]
-        pl = [_rank_of(p, rt) if p.size else (0, math.inf) for p in parts]
+            blocks = list(projections)
+        parts = [(np.linalg.svd(L, compute_uv=False) if L.size else np.zeros(0), L.shape) for L in blocks]
+        pl = [_rank_of(p, rt, shape) if p.size else (0, math.inf) for p, shape in parts]
         return RankReport(
             r, s, gap, rt, tuple(x[0] for x in pl), tuple(x[1] for x in pl), r == sum(x[0] for x in pl),
             A.shape, model, precision, None, time.perf_counter() - t0,
@@ -731,11 +735,12 @@ def stacked_rank(
     A, projections = _mp_stack(instance, configs, ps, dps)
     sv = _mp_singular_values(A, dps)
     s = np.array([float(x) for x in sv])
-    r, gap = _rank_of(sv, rt)
+    eps = mpmath.mpf(10) ** -dps  # the singular values are resolved down to about 10^-dps
+    r, gap = _rank_of(sv, rt, A.shape, eps)
     pl = []
     for L in projections:
         sl = _mp_singular_values(L, dps) if L.size else []
-        pl.append(_rank_of(sl, rt) if sl else (0, math.inf))
+        pl.append(_rank_of(sl, rt, L.shape, eps) if sl else (0, math.inf))
     return RankReport(
         r, s, float(gap), rt, tuple(x[0] for x in pl), tuple(float(x[1]) for x in pl), r == sum(x[0] for x in pl),
         A.shape, model, precision, dps, time.perf_counter() - t0, list(sv),

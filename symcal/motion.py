@@ -55,6 +55,7 @@ import numpy as np
 
 from .errors import ContradictionError, GeometryError, SpecError
 from .exact import TrigRing
+from .figures import resolved_gap
 from .frames import LocalFrames, frame_variables
 from .limbs import Condition, Limb
 
@@ -440,8 +441,9 @@ def in_plane_rank(A, B, normal, compare: int, rtol: float) -> dict:
     Returns
     -------
     dict
-        ``rank``, ``referee_rank``, ``gap`` (σ_r/σ_{r+1} of the model, None at full
-        column rank), ``configurations``, ``configurations_compared``, ``saturated``.
+        ``rank``, ``referee_rank``, ``gap`` (σ_r/σ_{r+1} of the model as double precision
+        resolves it, :func:`~symcal.figures.resolved_gap`; None at full column rank),
+        ``configurations``, ``configurations_compared``, ``saturated``.
     """
     out = {}
     for key, M in (("rank", A), ("referee_rank", B)):
@@ -455,7 +457,7 @@ def in_plane_rank(A, B, normal, compare: int, rtol: float) -> dict:
         out[key + "_compared"] = ranks[1][0]
         if key == "rank":
             r, s = ranks[0]
-            out["gap"] = float(s[r - 1] / s[r]) if 0 < r < len(s) and s[r] > 0 else None
+            out["gap"] = float(resolved_gap(s, r, X.shape)) if 0 < r < len(s) else None
     K = A.shape[0] // 6
     sat = out["rank"] == out["rank_compared"] and out["referee_rank"] == out["referee_rank_compared"] \
         and 3 * compare >= out["rank"] + 3

@@ -50,6 +50,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import GeometryError
+from .figures import resolved_gap
 from .geometry import FLOAT, limb_frames
 from .identification import joint_twist
 
@@ -84,8 +85,9 @@ def redundant_constraints(instance, samples) -> dict:
     dict
         ``constraint_wrenches`` (their number, Σ (6 − n_i)), ``rank`` (of the
         stacked constraint wrenches), ``redundant`` (ν = number − rank),
-        ``mobility`` (6 − rank), ``gk`` (the G–K count), ``gap`` (σ_r/σ_{r+1},
-        None when r = 6 or r = number) and ``configurations``.
+        ``mobility`` (6 − rank), ``gk`` (the G–K count), ``gap`` (the smallest σ_r/σ_{r+1}
+        over the configurations, as double precision resolves it; None when r = 6 or
+        r = number) and ``configurations``.
 
     Raises
     ------
@@ -104,7 +106,7 @@ def redundant_constraints(instance, samples) -> dict:
         r = int(np.sum(s > RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
         ranks.add(r)
         if 0 < r < len(s):
-            gaps.append(float(s[r - 1] / s[r]) if s[r] > 0 else float("inf"))
+            gaps.append(float(resolved_gap(s, r, Wc.shape)))
     if len(ranks) != 1:
         raise GeometryError(f"{instance.name}: the rank of the constraint wrenches varies over the motion ({sorted(ranks)})")
     r = ranks.pop()

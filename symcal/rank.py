@@ -84,7 +84,8 @@ class LimbRank:
 class TrueRank:
     """The true number of identifiable parameters of an instance.
 
-    ``gap`` is ``σ_r / σ_{r+1}`` of the reported stacked matrix, or None when it
+    ``gap`` is ``σ_r / σ_{r+1}`` of the reported stacked matrix as double precision
+    resolves it (:func:`~symcal.figures.resolved_gap`), or None when it
     does not exist: then the matrix has full column rank (``full_column_rank``)
     and ``sigma_min_ratio = σ_min / σ_max`` is the evidence instead.
     ``configs`` configurations were used; the rank is the same on

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .errors import located
+from .figures import significant
 from .identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from .limbs import Limb, show_value
 from .mechanisms import Mechanism
@@ -189,6 +190,17 @@ def analyze_located(target: Mechanism | Limb, algorithm: str = "forward"):
     return analyze_mechanism(target, algorithm)
 
 
+def _with_figures(check: dict) -> dict:
+    """A copy of a check's dict (motion, overconstrained) with its gaps to
+    :data:`~symcal.figures.FIGURE_DIGITS` significant digits."""
+    out = dict(check)
+    if "gap" in out:
+        out["gap"] = significant(out["gap"])
+    if isinstance(out.get("in_plane"), dict):
+        out["in_plane"] = _with_figures(out["in_plane"])
+    return out
+
+
 def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, configs: int | None = None,
                  precision: str = "double", algorithm: str = "forward", progress=None, timing: bool = False,
                  grow: bool = True) -> dict:
@@ -254,9 +266,9 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
         rep["rank_check"] = {
             "referee_rank": tr.referee_rank,
             "agree": tr.agree,
-            "gap": tr.gap,
-            "referee_gap": tr.referee_gap,
-            "gap_mp": tr.gap_mp,
+            "gap": significant(tr.gap),
+            "referee_gap": significant(tr.referee_gap),
+            "gap_mp": significant(tr.gap_mp),
             "threshold": tr.threshold,
             "configurations": tr.configs,
             "precision": tr.precision,
@@ -268,16 +280,16 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
             "rows": tr.rows,
             "columns": tr.columns,
             "full_column_rank": tr.full_column_rank,
-            "sigma_min_ratio": tr.sigma_min_ratio,
+            "sigma_min_ratio": significant(tr.sigma_min_ratio),
             "evidence": gap_text(tr.gap) if not tr.full_column_rank else
             f"full column rank: all {tr.columns} columns independent, sigma_min/sigma_max = {tr.sigma_min_ratio:.1e}",
         }
         if tr.motion_check is not None:
-            rep["motion"].update(checked=tr.motion_check)
+            rep["motion"].update(checked=_with_figures(tr.motion_check))
         if tr.held_check is not None:
             rep["held_check"] = tr.held_check
         if tr.constraints is not None:
-            rep["overconstrained"].update(tr.constraints)
+            rep["overconstrained"].update(_with_figures(tr.constraints))
         if timing:
             rep["rank_check"]["seconds"] = round(tr.seconds, 3)
         rep["instance"] = tr.instance.to_json()["instance"]

@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from .error_model import minimal_model, serial_check
+from .figures import resolved_gap, significant
 from .parameters import all_parameters
 from .geometry import limb_frames
 from .identification import error_twist, minimal_selection
@@ -51,8 +52,9 @@ _ROTATIONS = ("theta", "alpha", "beta")
 
 
 def _finite(x):
-    """JSON has no infinity: an infinite gap (no singular value below the rank) is None."""
-    return float(x) if math.isfinite(x) else None
+    """A gap as the report states it: to :data:`~symcal.figures.FIGURE_DIGITS` significant
+    digits; JSON has no infinity, so an infinite gap (no singular value below the rank) is None."""
+    return significant(float(x)) if math.isfinite(x) else None
 
 
 def _svd_rank(A):
@@ -60,8 +62,7 @@ def _svd_rank(A):
     if len(s) == 0 or s[0] == 0:
         return 0, math.inf, s
     r = int(np.sum(s > RTOL * s[0]))
-    gap = float(s[r - 1] / s[r]) if r < len(s) and s[r] > 0 else math.inf
-    return r, gap, s
+    return r, float(resolved_gap(s, r, A.shape)), s
 
 
 def symcal_rank(robot, params, instance, samples, position_only: bool = False, target=None) -> dict:

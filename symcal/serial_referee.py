@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .figures import resolved_gap  # a reporting convention, not the referee's count
+
 __all__ = ["RTOL", "RefereeRank", "referee_rank", "referee_samples"]
 
 #: Relative singular-value threshold of the referee's rank.
@@ -43,7 +45,8 @@ RTOL = 1e-9
 @dataclass(frozen=True)
 class RefereeRank:
     """The referee's count: ``rank`` of ``columns`` error parameters over ``configs``
-    configurations (``rows`` per configuration); ``gap`` = σ_r / σ_{r+1}; ``smallest``
+    configurations (``rows`` per configuration); ``gap`` = σ_r / σ_{r+1} as double precision
+    resolves it (:func:`~symcal.figures.resolved_gap`); ``smallest``
     the last kept singular value relative to the first."""
 
     rank: int
@@ -147,6 +150,6 @@ def referee_rank(robot, configs: int = 40, seed: int = 0, position_only: bool = 
         A[np.arange(A.shape[0]) % 6 >= 3] *= L
     s = np.linalg.svd(A, compute_uv=False)
     r = int(np.sum(s > RTOL * s[0]))
-    gap = float(s[r - 1] / s[r]) if r < len(s) and s[r] > 0 else math.inf
+    gap = float(resolved_gap(s, r, A.shape))
     return RefereeRank(r, A.shape[1], configs, 3 if position_only else 6, gap, float(s[r - 1] / s[0]),
                        time.perf_counter() - t0)
