@@ -7,12 +7,14 @@ while symcal is imported and left as it was found."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from golden_compare import assert_matches
 
 from symcal.cli import BLAS_THREAD_VARIABLES, limit_blas_threads
 
@@ -63,13 +65,24 @@ def test_the_program_limits_and_import_symcal_does_not():
     assert _run("import os, symcal, symcal.cli, numpy; print(os.environ.get('OPENBLAS_NUM_THREADS'))") == "None"
 
 
+def _analyze_json(target: str, threads: str) -> str:
+    proc = subprocess.run([sys.executable, "-m", "symcal", "analyze", target, "--json", "--quiet"],
+                          capture_output=True, env=_env(OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads),
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.decode("utf-8")
+
+
 @pytest.mark.parametrize("target", ["3-RPS", "6-UPS"])
 def test_reports_do_not_depend_on_the_blas_thread_count(target):
-    """The golden report, byte for byte, with a threaded BLAS (2 threads) set by the user."""
-    proc = subprocess.run([sys.executable, "-m", "symcal", "analyze", target, "--json", "--quiet"],
-                          capture_output=True, env=_env(OPENBLAS_NUM_THREADS="2", OMP_NUM_THREADS="2"), timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.decode("utf-8") == (GOLDEN / f"{target}.json").read_text(encoding="utf-8")
+    """The report with a threaded BLAS (2 threads, set by the user) is byte for byte the
+    single-threaded one on the same machine (the gaps were rounding noise that changed with
+    the thread count: 6-UPS referee gap 8.1259e11 against 8.1265e11), and it matches the
+    golden file by the golden comparator (on another CPU the coordinates' last bits differ)."""
+    one, two = _analyze_json(target, "1"), _analyze_json(target, "2")
+    assert two == one
+    assert_matches(json.loads(two), json.loads((GOLDEN / f"{target.replace('&', '_and_')}.json").read_text(encoding="utf-8")),
+                   target)
 
 
 @pytest.mark.parametrize("before", ["enable", "disable"])
