@@ -192,11 +192,17 @@ def minimal_model(limb: Limb, algorithm: str = "forward") -> MinimalModel:
 class SerialCheck:
     """Exact check of a minimal model's completeness and minimality.
 
-    ``rank`` is the exact rank of the model's columns stacked over rational
-    configurations (a certified lower bound of the generic rank); ``full`` is
-    ``4 n_r + 2 n_p + 6``, an upper bound for *any* error model of the chain (each
-    revolute joint makes two, each prismatic joint four of the ``6(n+1)`` link
-    errors redundant).  ``rank == full`` therefore certifies the rank exactly.
+    ``rank`` is the rank of the §2.2 set's columns stacked over configurations at one
+    random point of the nominal dimensions on the detected conditions, computed over
+    GF(p): a minor nonzero there is not identically zero, so it is a proven *lower*
+    bound of the generic rank.  ``full`` is ``4 n_r + 2 n_p + 6``, an upper
+    bound for *any* error model of the chain (each revolute joint makes two, each
+    prismatic joint four of the ``6(n+1)`` link errors redundant).  Only where the
+    lower bound meets the upper bound is the count proven: :attr:`certified_rank`.
+    Below it nothing bounds the count from above: MDH+β is not complete at every
+    geometry (at coaxial revolute joints it has no error for one of the four
+    displacements of the second axis), so the chain may have more (a RRRPRRR chain
+    with coaxial joints 2, 3: 31 columns, the chain's count 32).
 
     Where the rules of §2.2 leave dependent columns (coaxial P and R axes, or
     parallel axes across a prismatic joint — geometries the paper does not treat),
@@ -217,6 +223,16 @@ class SerialCheck:
     @property
     def complete(self) -> bool:
         return self.rank == self.full
+
+    @property
+    def certified_rank(self) -> int | None:
+        """The proven count ``full`` when the certified set reaches it (a nonzero minor of
+        ``full`` columns, and the upper bound), else None: a lower bound only is not a count.
+
+        It is the count of a chain with these joint types at a generic point of the
+        detected conditions.  A robot's own numbers are one point of those conditions and
+        can only lose rank there (a coincidence the conditions do not express)."""
+        return self.full if len(self.certified) == self.full else None
 
     @property
     def minimal(self) -> bool:

@@ -7,7 +7,11 @@ rank certificate on the chain's joint types and its detected conditions).  On th
 robot's own geometry (a URDF: :mod:`symcal.urdf`) three numbers are set side by side:
 
 * ``exact``: the certified rank, an identity in all joint variables and nominal
-  dimensions (full pose);
+  dimensions (full pose), proven both ways: at least ``r`` by a nonzero ``r × r``
+  minor of the certified columns (over GF(p), at a random point of the detected
+  conditions), at most ``r = 4 n_r + 2 n_p + 6`` for any error model.  Where the
+  columns fall short of that bound only a lower bound is proven
+  (``exact_lower_bound``) and ``exact`` is None: not certified;
 * ``symcal``: the numeric rank of the certified model's error twists (Eq. 2) on the
   fitted MDH+β instance, stacked over sampled configurations;
 * ``referee``: :func:`symcal.serial_referee.referee_rank`, a complete redundant model
@@ -143,15 +147,21 @@ def analyze_robot(robot, configs: int | None = None, seed: int = 0, position_onl
     complete = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples)  # 5n + 7 columns: a gap to judge
     ref = referee_rank(robot, configs, seed)
     n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
+    exact, lower = check.certified_rank, len(check.certified)
     warnings = []
-    if full["rank"] < check.rank:
+    if exact is None:
         warnings.append(
-            f"the certified set has rank {full['rank']} (not {check.rank}) on this robot's geometry: "
+            f"the exact count is not certified: the MDH+beta columns are proven to reach {lower} only, below the upper "
+            f"bound 4R+2P+6 = {check.full}, and MDH+beta is not complete at every geometry (coaxial revolute joints), "
+            "so the chain may have more")
+    if full["rank"] < lower:
+        warnings.append(
+            f"the certified set has rank {full['rank']} (not {lower}) on this robot's geometry: "
             f"{', '.join(full['lost'])} depend on the other parameters here. The numbers have a coincidence "
             "that the detected conditions do not express, so do not calibrate with this set as it is")
-    if not check.rank == complete["rank"] == ref.rank:
-        warnings.append(f"the counts disagree: exact {check.rank}, symcal (all parameters) {complete['rank']}, "
-                        f"referee {ref.rank}")
+    if not lower == complete["rank"] == ref.rank:
+        warnings.append(f"the counts disagree: exact {exact if exact is not None else f'at least {lower}'}, "
+                        f"symcal (all parameters) {complete['rank']}, referee {ref.rank}")
     rep = {
         "name": robot.name,
         "kind": "serial",
@@ -178,11 +188,12 @@ def analyze_robot(robot, configs: int | None = None, seed: int = 0, position_onl
                          "dependencies": list(check.dependencies)},
         "counts": {
             "expected": 4 * n_r + 2 * n_p + 6,
-            "exact": check.rank,
+            "exact": exact,
+            "exact_lower_bound": lower,
             "symcal": full["rank"],
             "referee": ref.rank,
         },
-        "rank_check": {"agree": check.rank == full["rank"] == complete["rank"] == ref.rank,
+        "rank_check": {"agree": exact is not None and exact == full["rank"] == complete["rank"] == ref.rank,
                        "symcal_complete_rank": complete["rank"], "symcal_complete_columns": complete["columns"],
                        "symcal_complete_gap": _finite(complete["gap"]),
                        "symcal_gap": _finite(full["gap"]), "referee_gap": _finite(ref.gap), "referee_columns": ref.columns,
@@ -274,7 +285,9 @@ def format_robot_report(rep: dict) -> str:
         lines.append(f"  certification repaired the §2.2 set: removed {', '.join(sc['removed']) or '-'}, "
                      f"added {', '.join(sc['added']) or '-'}; " + "; ".join(sc["dependencies"]))
     rc = rep["rank_check"]
-    lines.append(f"  full pose: expected 4R+2P+6 = {c['expected']}; exact (certified) {c['exact']}; on the robot's geometry: "
+    exact = (f"exact (certified) {c['exact']}" if c["exact"] is not None else
+             f"exact: not certified (at least {c['exact_lower_bound']}, at most {c['expected']})")
+    lines.append(f"  full pose: expected 4R+2P+6 = {c['expected']}; {exact}; on the robot's geometry: "
                  f"symcal {c['symcal']} (all {rc['symcal_complete_columns']} MDH+beta parameters: {rc['symcal_complete_rank']}, "
                  f"gap {_gap(rc['symcal_complete_gap'])}), referee {c['referee']} (gap {_gap(rc['referee_gap'])}, "
                  f"{rc['referee_columns']} columns) -- {'agree' if rc['agree'] else 'DISAGREE'}; "

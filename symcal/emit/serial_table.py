@@ -84,10 +84,12 @@ def serial_table_record(rep: dict) -> dict:
         rows.append(SerialRow(label, jn, kind, tuple(conds.get(j, ())) if 1 <= j <= n else (), offset, tuple(structural)))
     c = rep["counts"]
     po = rep.get("position_only")
+    # a lower bound only is not a certified count (symcal.error_model.SerialCheck.certified_rank)
+    exact = c["exact"] if c["exact"] is not None else Latex(rf"\geq {c['exact_lower_bound']}\text{{ (not certified)}}")
     return {
         "version": symcal_version(), "template": SERIAL_TABLE_TEMPLATE, "name": rep["name"], "base": rep["base"],
         "tip": rep["tip"], "joints": rep["joints"], "rows": rows, "n_r": rep["n_r"], "n_p": rep["n_p"],
-        "expected": c["expected"], "exact": c["exact"], "symcal": c["symcal"], "referee": c["referee"],
+        "expected": c["expected"], "exact": exact, "symcal": c["symcal"], "referee": c["referee"],
         "agree": rep["rank_check"]["agree"], "has_removed": bool(removed), "has_added": bool(added),
         "angle_tol": Latex(_sci(rep["tolerances"]["angle_rad"])), "length_tol": Latex(_sci(rep["tolerances"]["length_m"])),
         "position_only": None if po is None else {
