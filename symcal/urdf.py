@@ -24,7 +24,10 @@ that the fit accepts exactly what was detected:
   sense (``wj = wj+1``) or antiparallel (``alpha_j = 180`` degrees);
 * adjacent axes that meet, or are coaxial (``a_j = 0``);
 * axes ``j-1`` and ``j+1`` across a prismatic joint ``j``: perpendicular or parallel
-  (the directions are then related by constants only).
+  (the directions are then related by constants only);
+* after the fit, the chain's constant MDH values at a special number: an angle at a
+  multiple of 90 degrees (``theta_j`` of a prismatic joint), a length 0 (``d_j`` of a
+  revolute joint), so that the certificate is proved where the robot is.
 
 Base and tool frames never cost parameters: the MDH+β frame ``K_0`` of the fit is a
 generic frame (:data:`symcal.geometry.FIT_BASE`), and the measured frame is the tool
@@ -95,9 +98,11 @@ class Detected:
     """One exact condition detected in the URDF's numbers.
 
     ``kind`` is ``"perpendicular"``, ``"parallel"``, ``"antiparallel"``,
-    ``"intersecting"`` or ``"coaxial"``; ``deviation`` the measured deviation from
-    exactness (radians for directions, metres for lengths); ``tolerance`` the
-    tolerance it passed; ``spec`` what the exact analysis is given (a condition or
+    ``"intersecting"``, ``"coaxial"``, ``"quarter angle"`` or ``"zero offset"`` (the
+    last two: a fitted constant MDH value at a special number, ``theta_j``/``d_j`` with
+    axes ``j-1, j+1``, ``alpha_j``/``a_j`` with ``j, j+1``); ``deviation`` the measured
+    deviation from exactness (radians for directions, metres for lengths); ``tolerance``
+    the tolerance it passed; ``spec`` what the exact analysis is given (a condition or
     a fixed nominal value)."""
 
     i: int
@@ -516,7 +521,8 @@ def _limb(joints, conditions, nominal, name, axes, measured, source, detected, n
     A condition across a prismatic joint (non-adjacent axes) is solved for the constant
     angles in between over multiples of 90 degrees (:meth:`Limb.define`); where that
     fails or does not match the numbers, those conditions are dropped (generic) and a
-    note says so."""
+    note says so.  The fitted constant values at a special number are then fixed too
+    (:func:`_coincident_values`)."""
     from .geometry import GivenGeometryError
 
     far = [c for c in conditions if abs(int(c.split()[0][1:]) - int(c.split()[-1][1:])) > 1]
@@ -524,7 +530,7 @@ def _limb(joints, conditions, nominal, name, axes, measured, source, detected, n
     for conds in ([near + far, near] if far else [near]):
         try:
             limb = Limb.define(joints, actuated=None, conditions=conds, nominal=nominal, name=name, serial=True)
-            serial_instance_from_axes(limb, axes, measured, size=size, tolerances=tols)  # the instance analyze builds
+            inst = serial_instance_from_axes(limb, axes, measured, size=size, tolerances=tols)  # as analyze builds it
         except (ContradictionError, GivenGeometryError) as e:
             if conds is near:
                 raise UrdfError(f"{source}: the detected conditions cannot be fitted exactly: {_one_line(e)}") from None
@@ -533,8 +539,55 @@ def _limb(joints, conditions, nominal, name, axes, measured, source, detected, n
             notes.append("conditions across prismatic joints (" + ", ".join(far) + ") are not multiples of 90 degrees "
                          "in MDH terms; treated as generic")
             detected[:] = [d for d in detected if d.spec not in far]
+        special = _coincident_values(limb, inst, size, tols)
+        if special:
+            values = {key: value for key, value, _ in special}
+            try:
+                exact = Limb.define(joints, actuated=None, conditions=conds, nominal={**nominal, **values}, name=name,
+                                    serial=True)
+                serial_instance_from_axes(exact, axes, measured, size=size, tolerances=tols)
+            except (ContradictionError, GivenGeometryError) as e:
+                notes.append(f"the special values {', '.join(d.spec for _, _, d in special)} cannot be fixed exactly "
+                             f"({_one_line(e)}); treated as generic")
+            else:
+                limb = exact
+                detected.extend(d for _, _, d in special)
         return limb
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _coincident_values(limb, inst, size, tols) -> list:
+    """The robot's constant MDH values that are exactly special: angles at a multiple of
+    90 degrees, lengths 0 (within the tolerances), which the conditions do not fix yet.
+
+    The certificate (:func:`symcal.error_model.serial_check`) is proved at a random
+    point of the nominal values left symbolic.  A value the robot has at a special
+    number there (``theta_j`` of a prismatic joint at 0: axes ``j-1, j, j+1`` in one
+    plane; ``d_j = 0`` on a revolute axis: its two common normals meet it at one point)
+    can make certified columns dependent on the robot (an RPPR chain at ``theta_2 = 0``
+    had 18 certified columns of rank 17 on its numbers), so it is fixed as well.  The
+    base and tool values (index 0 and ``n + 1``) and the fit's free choices at joint 1
+    are generic by construction and are not looked at.
+    """
+    from .parameters import Parameter
+
+    found = []
+    for name, value in inst.limbs[0].nominal.items():
+        p = Parameter.parse_nominal(name)
+        choice = p.index == 1 and p.kind in ("theta", "d")  # the fit's free choices of K_1
+        if p.kind == "beta" or name in limb.fixed or not 1 <= p.index <= limb.n or choice:
+            continue
+        axes = (p.index, p.index + 1) if p.kind in ("a", "alpha") else (p.index - 1, p.index + 1)
+        if p.kind in ("theta", "alpha"):
+            quarter = round(value / (math.pi / 2))
+            dev = abs(value - quarter * math.pi / 2)
+            if dev <= tols[0]:
+                deg = 90 * quarter % 360
+                found.append((name, deg, Detected(*axes, "quarter angle", dev, tols[0], f"{name} = {deg} deg")))
+        elif abs(value) <= tols[1] * size:
+            kind = "intersecting" if p.kind == "a" else "zero offset"
+            found.append((name, 0, Detected(*axes, kind, abs(value), tols[1] * size, f"{name} = 0")))
+    return found
 
 
 def _check_with_yourdfpy(data: bytes, source: str) -> None:

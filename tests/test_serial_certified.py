@@ -163,3 +163,56 @@ def test_coaxial_chain_is_not_certified_below_its_count():
     assert not rep["rank_check"]["agree"] and any("not certified" in w for w in rep["warnings"])
     assert "exact: not certified (at least 31, at most 32)" in format_robot_report(rep)
     assert r"Exact rank certificate of the model above & $\geq 31\text{ (not certified)}$" in render_serial_table(rep)
+
+
+def test_rppr_coincidence_is_detected_and_the_certified_set_holds_on_the_robot():
+    """theta_2 = 0 at prismatic joint 2 (axes 1, 2, 3 in one plane) was not detected: the set
+    certified at a generic theta_2 had rank 17 on the robot's numbers, which have 18 (oracle)."""
+    count, full = exact_count(RPPR)
+    assert count == full == 18
+    robot = parse_urdf(RPPR, tip="tip")
+    rep = analyze_robot(robot, configs=30)
+    c = rep["counts"]
+    assert c["exact"] == c["symcal"] == c["referee"] == count
+    assert rep["rank_check"]["agree"] and not rep["warnings"]
+    assert "theta2 = 0 deg" in [d.spec for d in robot.detected]
+
+
+def _random_chain(seed: int) -> str:
+    """test_urdf.py's random chains (rpy at multiples of 90 deg with probability 0.7, lengths 0 with 0.4)."""
+    rng = np.random.default_rng(1000 + seed)
+    n = int(rng.integers(2, 8))
+    kinds = "".join(rng.choice(["R", "R", "R", "P"]) for _ in range(n))
+    quarter = [0.0, math.pi / 2, -math.pi / 2, math.pi]
+
+    def ang():
+        return float(rng.choice(quarter)) if rng.random() < 0.7 else float(rng.uniform(-3, 3))
+
+    def length():
+        return 0.0 if rng.random() < 0.4 else float(rng.uniform(-0.4, 0.4))
+
+    joints = []
+    for j in range(n):
+        kind = "revolute" if kinds[j] == "R" else "prismatic"
+        joints.append((f"j{j + 1}", kind, f"l{j}", f"l{j + 1}", f"{length()} {length()} {length() if j else 0.1}",
+                       f"{ang()} {ang()} {ang()}"))
+    joints.append(("t", "fixed", f"l{n}", "tip", f"{length()} {length()} {length()}", f"{ang()} {ang()} {ang()}"))
+    return _urdf(joints)
+
+
+@pytest.mark.parametrize("seed", [5, 12, 14, 44, 49, 57, 94, 134, 168, 172, 185, 193, 208, 228, 251, 259, 268, 277, 318, 320, 354])
+def test_random_chain_certified_count_and_set_hold(seed):
+    """Chains where the certified count was wrong (coaxial revolute joints: one short; seed 320: the
+    rank of the §2.2 set, 19, reported where the repaired set has 20) or the certified set lost rank on
+    the robot's numbers (36 of seeds 0..399 of test_urdf.py's generator, 15 here): a certified count is
+    the oracle's, the lower bound is never above it, and the certified set has that rank on the robot."""
+    text = _random_chain(seed)
+    rep = analyze_robot(parse_urdf(text, tip="tip"), configs=30)
+    count, full = exact_count(text)
+    c = rep["counts"]
+    assert c["referee"] == count
+    if c["exact"] is not None:
+        assert c["exact"] == count == full and c["symcal"] == count
+    else:
+        assert any("not certified" in w for w in rep["warnings"]) and not rep["rank_check"]["agree"]
+    assert c["exact_lower_bound"] <= count

@@ -526,18 +526,20 @@ RPPR = """<robot name="t"><link name="l0"/><link name="l1"/><link name="l2"/><li
 
 
 def test_a_certified_column_dependent_on_the_geometry_is_left_out(tmp_path):
-    """A random RPPR chain (test_urdf's seed 5) whose numbers have a coincidence the detected conditions do
-    not express: analyze warns (the certified set has rank 18 - 1 here); the module replaces the dependent
-    column by one that restores the rank: its identification matrix has full column rank 18, the referee's."""
+    """A random RPPR chain (test_urdf's seed 5) read with tolerances below its numbers' rounding (1e-16), so
+    that no coincidence is detected (theta_2 = 0 is, at the default tolerance): analyze warns (the certified
+    set has rank 18 - 1 here); the module replaces the dependent column by one that restores the rank: its
+    identification matrix has full column rank 18, the referee's."""
     from symcal.serial import analyze_robot
 
     path = tmp_path / "rppr.urdf"
     path.write_text(RPPR)
-    robot = load_urdf(path, "tip")
+    robot = load_urdf(path, "tip", angle_tol=1e-16, length_tol=1e-16)
+    assert robot.detected == ()
     rep = analyze_robot(robot, configs=30)
     assert rep["counts"]["symcal"] == rep["counts"]["exact"] - 1 and rep["warnings"]
     out = tmp_path / "rppr_model.py"
-    assert main(["emit", str(path), "--tip", "tip", "-o", str(out)]) == 0
+    assert main(["emit", str(path), "--tip", "tip", "--angle-tol", "1e-16", "--length-tol", "1e-16", "-o", str(out)]) == 0
     m = _load(out, "rppr_model")
     assert len(m.DEPENDENT) == len(m.ADDED) == 1 and len(m.PARAMETERS) == rep["counts"]["referee"] == 18
     assert m.DEPENDENT[0] not in m.PARAMETERS and m.ADDED[0] in m.PARAMETERS

@@ -40,9 +40,18 @@ def _param(name: str, removed: set, added: set) -> Latex:
     return Latex(p.latex + mark)
 
 
-def _condition(d: dict) -> Latex:
+def _condition(d: dict) -> tuple[int, Latex]:
+    """The row (transform index) of a detected condition and its LaTeX."""
     i, k = d["axes"]
     kind = d["kind"]
+    if kind in ("quarter angle", "zero offset"):
+        name, value = d["assumed"].split(" = ")  # a fitted constant value fixed exactly: "theta2 = 0 deg", "d3 = 0"
+        p = Parameter.parse_nominal(name)
+        return p.index, Latex(f"{p.nominal_latex} = " + value.replace(" deg", r"^\circ"))
+    return i, _axes_condition(i, k, kind)
+
+
+def _axes_condition(i: int, k: int, kind: str) -> Latex:
     if kind == "perpendicular":
         return Latex(rf"\boldsymbol{{w}}_{{{i}}} \perp \boldsymbol{{w}}_{{{k}}}")
     if kind == "parallel":
@@ -64,7 +73,8 @@ def serial_table_record(rep: dict) -> dict:
         by_index.setdefault(p.index, []).append(p)
     conds = {}
     for d in rep["detected"]:
-        conds.setdefault(d["axes"][0], []).append(_condition(d))
+        row, cond = _condition(d)
+        conds.setdefault(row, []).append(cond)
     rows = []
     for j in range(n + 2):
         params = sorted(by_index.get(j, []), key=lambda p: p.sort_key)
