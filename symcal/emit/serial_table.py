@@ -40,9 +40,18 @@ def _param(name: str, removed: set, added: set) -> Latex:
     return Latex(p.latex + mark)
 
 
-def _condition(d: dict) -> Latex:
+def _condition(d: dict) -> tuple[int, Latex]:
+    """The row (transform index) of a detected condition and its LaTeX."""
     i, k = d["axes"]
     kind = d["kind"]
+    if kind in ("quarter angle", "zero offset"):
+        name, value = d["assumed"].split(" = ")  # a fitted constant value fixed exactly: "theta2 = 0 deg", "d3 = 0"
+        p = Parameter.parse_nominal(name)
+        return p.index, Latex(f"{p.nominal_latex} = " + value.replace(" deg", r"^\circ"))
+    return i, _axes_condition(i, k, kind)
+
+
+def _axes_condition(i: int, k: int, kind: str) -> Latex:
     if kind == "perpendicular":
         return Latex(rf"\boldsymbol{{w}}_{{{i}}} \perp \boldsymbol{{w}}_{{{k}}}")
     if kind == "parallel":
@@ -64,7 +73,8 @@ def serial_table_record(rep: dict) -> dict:
         by_index.setdefault(p.index, []).append(p)
     conds = {}
     for d in rep["detected"]:
-        conds.setdefault(d["axes"][0], []).append(_condition(d))
+        row, cond = _condition(d)
+        conds.setdefault(row, []).append(cond)
     rows = []
     for j in range(n + 2):
         params = sorted(by_index.get(j, []), key=lambda p: p.sort_key)
@@ -84,10 +94,12 @@ def serial_table_record(rep: dict) -> dict:
         rows.append(SerialRow(label, jn, kind, tuple(conds.get(j, ())) if 1 <= j <= n else (), offset, tuple(structural)))
     c = rep["counts"]
     po = rep.get("position_only")
+    # a lower bound only is not a certified count (symcal.error_model.SerialCheck.certified_rank)
+    exact = c["exact"] if c["exact"] is not None else Latex(rf"\geq {c['exact_lower_bound']}\text{{ (not certified)}}")
     return {
         "version": symcal_version(), "template": SERIAL_TABLE_TEMPLATE, "name": rep["name"], "base": rep["base"],
         "tip": rep["tip"], "joints": rep["joints"], "rows": rows, "n_r": rep["n_r"], "n_p": rep["n_p"],
-        "expected": c["expected"], "exact": c["exact"], "symcal": c["symcal"], "referee": c["referee"],
+        "expected": c["expected"], "exact": exact, "symcal": c["symcal"], "referee": c["referee"],
         "agree": rep["rank_check"]["agree"], "has_removed": bool(removed), "has_added": bool(added),
         "angle_tol": Latex(_sci(rep["tolerances"]["angle_rad"])), "length_tol": Latex(_sci(rep["tolerances"]["length_m"])),
         "position_only": None if po is None else {
