@@ -1,3 +1,4 @@
+import importlib.util
 import os
 
 # single-threaded BLAS: small SVDs are faster and timings steadier on 2 cores
@@ -37,3 +38,21 @@ def numba_pairs(tmp_path_factory):
         return cache[name]
 
     return get
+
+
+# pytest-xdist (``-n auto`` in pyproject.toml): each test file goes to one worker whole, as
+# with --dist loadfile, so a module-scoped fixture (a calibration, a derivation) is built once;
+# the two numba test files form one group, so their session fixture compiles each mechanism's
+# generated module once per run instead of once per worker.
+_GROUPS = {"tests/test_module_numba.py": "numba", "tests/test_module_numba_fk.py": "numba"}
+
+if importlib.util.find_spec("xdist") is not None:
+    def pytest_xdist_make_scheduler(config, log):
+        from xdist.scheduler import LoadFileScheduling
+
+        class FileGroups(LoadFileScheduling):
+            def _split_scope(self, nodeid):
+                path = nodeid.split("::", 1)[0]
+                return _GROUPS.get(path, path)
+
+        return FileGroups(config, log)
