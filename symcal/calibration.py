@@ -74,7 +74,7 @@ import numpy as np
 
 from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
-from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
+from .geometry import FLOAT, Instance, build_instance, check_seed, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import Mechanism
@@ -635,7 +635,7 @@ def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
 CHI2_WARNING = 1e4
 
 
-def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm") -> list:
+def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm", seed: int | None = None) -> list:
     """What a calibration's metrics say against using it (``metrics.warnings`` of calibration.json).
 
     * The calibrated model predicts the held-out poses worse than the nominal one (rms
@@ -647,7 +647,9 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
     swapped row), and then every identified value is wrong; the warning names the flagged
     outlier rows and, unless they were excluded (``excluded``: the rows left out), how to
     exclude them.  ``unit``, ``unit_name``: how positions are printed (metres times
-    1/``unit``); orientations in the matching angle unit (µrad for µm, mrad for mm).
+    1/``unit``); orientations in the matching angle unit (µrad for µm, mrad for mm).  ``seed``:
+    the seed that drew the machine's geometry (None for a given geometry), named as a cause:
+    data of another seed are another machine.
     """
     angle = {"µm": "µrad", "mm": "mrad"}.get(unit_name, "rad")
     flagged = [o["row"] for o in metrics.get("outliers", [])]
@@ -657,6 +659,9 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
                 "exclude them (--reject-outliers, reject_outliers=True) or correct the data")
     elif flagged:
         hint = "; the flagged outliers are excluded and it is still so: check the data and the spec"
+    if seed is not None:
+        hint = (f"; or the data are of another seed (the geometry is drawn from the seed, this is seed {seed}: "
+                "give the seed the data were made with)") + hint
     out = []
     worse = []
     for key, un in (("position", unit_name), ("orientation", angle)):
@@ -1373,7 +1378,7 @@ def calibrate_measurements(
     reject_outliers: bool = False,
     loss: str = "linear",
     model: str = "minimal",
-    seed: int = 0,
+    seed: int | None = None,
     instance: Instance | None = None,
     spec_hash: str | None = None,
     n_validation: int | None = None,
@@ -1397,8 +1402,11 @@ def calibrate_measurements(
     model : {"minimal", "eq18"}
         The combined truly minimal set, or the paper's Eq. (18) machine set plus
         frame and probe without selection (to show why it is worse).
-    seed : int
-        The instance when ``instance`` is not given (``build_instance``).
+    seed : int, optional
+        The instance when ``instance`` is not given (``build_instance``) and the sampled
+        configurations of the minimal set.  Default: the instance's, else the seed that
+        ``symcal simulate`` recorded in the data file's header, else 0 (:func:`data_seed`;
+        a drawn geometry at another seed than the data's is refused).
     instance : Instance, optional
     spec_hash : str, optional
         Recorded in the result (see :func:`spec_fingerprint`).
@@ -1431,6 +1439,7 @@ def calibrate_measurements(
     F = _check_number("validation_fraction", validation_fraction)
     if F > MAX_VALIDATION_FRACTION:
         raise SpecError(f"validation_fraction must be at most {MAX_VALIDATION_FRACTION}, got {F}")
+    seed = data_seed(mechanism, data, seed, instance)
     inst = instance or build_instance(mechanism, seed=seed)
     src = data.source
     if data.readings.shape[1] != inst.n_measured:
@@ -1491,8 +1500,10 @@ def calibrate_measurements(
         need = math.ceil(C / rows_per) + 1
         if len(fit) < max(need, 3):
             extra = f" plus {n_val} held out" if n_val else ""
+            drawn = (f"; and the seed: {mechanism.name}'s geometry is drawn from it, this is seed {seed}, give the "
+                     "seed the data were made with") if inst.geometry == "random" else ""
             lost = (f"; {len(skipped)} of the {N} poses were skipped: their closure fails in the nominal model "
-                    f"(check the readings' convention, README)") if skipped else ""
+                    f"(check the readings' convention, README{drawn})") if skipped else ""
             raise DataError(
                 f"{src}: {len(fit)} usable poses{extra} for {C} parameters ({rows_per} rows per pose): "
                 f"at least {max(need, 3)} poses are needed for the fit"
@@ -1701,7 +1712,7 @@ def calibrate_measurements(
         "model": model,
         "refinement": refined,
     }
-    metrics["warnings"] = fit_warnings(metrics, excluded)
+    metrics["warnings"] = fit_warnings(metrics, excluded, seed=seed if inst.geometry == "random" else None)
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
     # everything that, with the spec and the data, reproduces this calibration
     settings = {
@@ -1740,12 +1751,65 @@ def _eq18_columns(mechanism) -> list:
     return cols
 
 
+def data_seed(mechanism: Mechanism, data: Measurements, seed: int | None = None,
+              instance: Instance | None = None) -> int:
+    """The seed of a calibration of ``mechanism`` from ``data``.
+
+    ``seed`` when given, else ``instance.seed``, else 0.  When the mechanism's geometry is
+    drawn from the seed (no given geometry) the default is the seed that ``symcal simulate``
+    recorded in the data file's header for this mechanism (``data.seed``), and another seed is
+    another machine: a ``seed`` other than the instance's is a :class:`SpecError`, one other
+    than the data's a :class:`DataError`, naming both seeds.  (A given geometry does not depend
+    on the seed, which then only seeds the sampled configurations.)
+    """
+    if mechanism.geometry is not None:  # the seed only seeds the sampled configurations
+        return check_seed(seed if seed is not None else instance.seed if instance is not None else 0)
+    recorded = data.seed[1] if data.seed is not None and data.seed[0] == mechanism.name else None
+    chosen = seed if seed is not None else instance.seed if instance is not None else recorded
+    chosen = 0 if chosen is None else check_seed(chosen)
+    if instance is not None and instance.seed != chosen:
+        raise SpecError(f"seed {chosen} given with an instance at seed {instance.seed}: {mechanism.name}'s geometry is "
+                        "drawn from the seed; give one of them")
+    if recorded is not None and recorded != chosen:
+        raise DataError(f"{data.source}: the data were simulated for {mechanism.name} at seed {recorded} (the file's "
+                        f"header), not at seed {chosen}: {mechanism.name}'s geometry is drawn from the seed, so seed "
+                        f"{chosen} is another machine; calibrate with seed {recorded} (--seed {recorded}) or give no seed")
+    return chosen
+
+
+def recorded_seed(calibration, where: str = "") -> int | None:
+    """The ``seed`` a calibration was made at (calibration.json's ``seed``, a :class:`Calibration`'s
+    settings); None when it is not recorded (a file from before symcal recorded it)."""
+    seed = calibration.settings.get("seed") if isinstance(calibration, Calibration) else calibration.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise SpecError(f"{where}seed: expected a non-negative integer (the seed of the calibration), got {seed!r:.40}")
+    return seed
+
+
+def calibration_seed(calibration, seed: int | None, drawn: bool, name: str, where: str = "") -> int:
+    """The seed to use a ``calibration`` at: ``seed``, or when it is None the calibration's (0 if it
+    recorded none).  ``drawn``: the geometry of mechanism ``name`` is drawn from the seed (no given
+    geometry), so another seed than the calibration's is another machine: refused
+    (:class:`SpecError`, naming both seeds)."""
+    recorded = recorded_seed(calibration, where)
+    if seed is None:
+        return 0 if recorded is None else recorded
+    if drawn and recorded is not None and seed != recorded:
+        raise SpecError(f"{where}seed: the calibration was made at seed {recorded}, not at seed {seed}: {name}'s "
+                        f"geometry is drawn from the seed, so seed {seed} is another machine; use seed {recorded} "
+                        f"(--seed {recorded}) or give no seed")
+    return seed
+
+
 def load_calibration(d: dict, inst: Instance) -> MachineState:
-    """The calibrated state of a ``calibration.json`` dict (or a :class:`Calibration`)."""
+    """The calibrated state of a ``calibration.json`` dict (or a :class:`Calibration`) on the
+    instance ``inst``; refused (:func:`calibration_seed`) when ``inst`` is a drawn geometry at
+    another seed than the calibration's."""
+    if not isinstance(d, (dict, Calibration)) or (isinstance(d, dict) and d.get("format") != CALIBRATION_FORMAT):
+        raise SpecError(f"not a symcal calibration (expected format {CALIBRATION_FORMAT!r})")
+    calibration_seed(d, inst.seed, inst.geometry == "random", inst.name)
     if isinstance(d, Calibration):
         return d.state()
-    if not isinstance(d, dict) or d.get("format") != CALIBRATION_FORMAT:
-        raise SpecError(f"not a symcal calibration (expected format {CALIBRATION_FORMAT!r})")
     return MachineState(errors_from_json(d["errors"], inst), np.array(d["measurement_frame"]["matrix"], dtype=float),
                         np.array(d["probe"]["matrix"], dtype=float))
 
@@ -2133,6 +2197,7 @@ def write_json(path, obj) -> None:
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
     "ball_joint_offsets", "close_many_with_errors", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
+    "calibration_seed", "data_seed", "recorded_seed",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "rotation_vector", "rotation_vectors", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "nominal_is_special", "refine_selection",
     "refinement_line", "check_error_scale",

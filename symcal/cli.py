@@ -260,7 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("emit", help="standalone numeric Python module (numpy only)", epilog=EPILOG)
     e.add_argument("target")
     e.add_argument("-o", "--output", required=True)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=int, default=None,
+                   help="numeric instance (default: the seed of --calibration, else 0; another seed than the "
+                        "calibration's is refused for a drawn geometry)")
     e.add_argument("--no-cse", action="store_true")
     e.add_argument("--calibration", metavar="JSON",
                    help="calibration.json of symcal calibrate: also emit the calibrated machine and compensate()")
@@ -277,7 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", metavar="JSON", help="write calibration.json here")
     c.add_argument("--report", metavar="HTML", help="write a self-contained HTML report here")
     c.add_argument("--simulate", action="store_true", help="simulated study: draw a true machine, measure it, calibrate")
-    c.add_argument("--seed", type=int, default=0, help="numeric instance (random geometry); with --simulate also the truth (default 0)")
+    c.add_argument("--seed", type=int, default=None,
+                   help="numeric instance (random geometry); with --simulate also the truth (default: with --data the "
+                        "seed that symcal simulate recorded in the file's header, else 0)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--model", choices=["minimal", "eq18"], default="minimal", help="truly minimal set or the paper's Eq. 18 set")
     c.add_argument("--position-only", action="store_true", help="use the measured points only (no orientation)")
@@ -493,7 +497,7 @@ def _emit_serial(args, robot, out, say):
     from .emit.serial_module import render_serial_module
     from .serial_calibration import robot_fingerprint
 
-    if args.no_cse or args.seed != 0:
+    if args.no_cse or args.seed not in (None, 0):
         raise SymcalError("--seed and --no-cse are for mechanisms; a serial robot's module is fixed by its file")
     if args.backend != "numpy":
         raise SymcalError(f"--backend {args.backend} is for mechanisms; a serial robot's module has the numpy code only")
@@ -572,6 +576,8 @@ def _cmd_calibrate(args, say):
     from .urdf import SerialRobot
 
     target = _resolve_target(args)
+    if args.seed is None and (args.simulate or isinstance(target, SerialRobot)):  # --data: data_seed below
+        args.seed = 0
     if isinstance(target, SerialRobot):
         return _calibrate_serial(args, target, say)
     mech = _mechanism(args.target, target)
@@ -595,12 +601,19 @@ def _cmd_calibrate(args, say):
     from .geometry import build_instance
     from .measurements import read_measurements
 
-    inst = build_instance(mech, seed=args.seed)
+    inst = build_instance(mech, seed=args.seed or 0)  # the columns; the seed may come from the data
     prismatic = [li.limb.kinds[j - 1] == "P" for li in inst.limbs for j in li.measured]
     data = read_measurements(args.data, inst.n_measured, length_unit=args.length_unit,
                              position_only=args.position_only, prismatic=prismatic)
     for note in data.notes:
         print(f"symcal: note: {args.data}: {note}", file=sys.stderr)
+    seed = cal.data_seed(mech, data, args.seed)
+    if args.seed is None and seed != 0:
+        print(f"symcal: note: {args.data}: seed {seed}, as its header records (simulated by symcal; "
+              f"{mech.name}'s geometry is drawn from the seed)", file=sys.stderr)
+    args.seed = seed
+    if inst.seed != seed:
+        inst = build_instance(mech, seed=seed)
     result = cal.calibrate_measurements(
         mech, data, noise_position=args.noise_position, noise_orientation=args.noise_orientation,
         validation_fraction=args.validation_fraction, reject_outliers=args.reject_outliers, loss=args.loss,
@@ -678,7 +691,7 @@ def _simulate_serial(args, robot, say):
 
 def _cmd_simulate(args, say):
     from . import calibration as cal
-    from .measurements import format_measurements
+    from .measurements import format_measurements, simulated_comment
 
     if args.poses < 1 or args.poses > MAX_POSES + MAX_VALIDATION:
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES + MAX_VALIDATION}, got {args.poses}")
@@ -695,7 +708,7 @@ def _cmd_simulate(args, say):
                                             pose_selection=args.selection, progress=say,
                                             error_scale=args.error_scale)
     truth["spec_hash"] = cal.spec_fingerprint(args.target)
-    comments = [f"simulated by symcal for {mech.name} (seed {args.seed}, {args.selection} pose selection)",
+    comments = [simulated_comment(mech.name, args.seed, args.selection),
                 f"noise per axis: position {args.noise_position:g} m"
                 + ("" if args.position_only else f", orientation {args.noise_orientation:g} rad"),
                 "readings q1..qf (m or rad), measured point x y z (m) in the tracker frame"

@@ -50,6 +50,9 @@ QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 POSITION_COLUMNS = ("x", "y", "z")
 #: Largest data file accepted (rows), so that a wrong file is refused up front.
 MAX_ROWS = 100_000
+#: The comment line of ``symcal simulate`` that names the mechanism and the seed of the data
+#: (:func:`simulated_comment` writes it, :func:`simulated_seed` reads it back).
+SIMULATED_BY = re.compile(r"simulated by symcal for (?P<name>.+) \(seed (?P<seed>\d+), [a-z]+ pose selection\)")
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,9 @@ class Measurements:
         Line number in the file of every pose (for messages).
     notes : tuple of str
         E.g. which extra columns were ignored.
+    seed : tuple or None
+        ``(mechanism name, seed)`` that ``symcal simulate`` recorded in the file's comment
+        header (:func:`simulated_seed`); None for data that say nothing of a seed (measured data).
     """
 
     readings: np.ndarray
@@ -78,6 +84,7 @@ class Measurements:
     source: str = "<data>"
     rows: tuple = ()
     notes: tuple = field(default=())
+    seed: tuple | None = None
 
     @property
     def n_poses(self) -> int:
@@ -101,11 +108,11 @@ class Measurements:
         idx = np.asarray(index, dtype=int)
         return Measurements(
             self.readings[idx], self.positions[idx], None if self.quaternions is None else self.quaternions[idx],
-            self.source, tuple(self.rows[k] for k in idx) if self.rows else (), self.notes,
+            self.source, tuple(self.rows[k] for k in idx) if self.rows else (), self.notes, self.seed,
         )
 
     def without_orientation(self) -> "Measurements":
-        return Measurements(self.readings, self.positions, None, self.source, self.rows, self.notes)
+        return Measurements(self.readings, self.positions, None, self.source, self.rows, self.notes, self.seed)
 
 
 def _fail(source: str, row, column, problem: str) -> DataError:
@@ -166,12 +173,26 @@ def read_measurements(path, n_actuated: int, length_unit: str = "m", position_on
         raise DataError(f"{name}: cannot read: {exc.strerror}") from None
 
 
+def simulated_comment(name: str, seed: int, selection: str) -> str:
+    """The comment line of ``symcal simulate``: the mechanism, the seed and the pose selection."""
+    return f"simulated by symcal for {name} (seed {seed}, {selection} pose selection)"
+
+
+def simulated_seed(comment: str):
+    """``(mechanism name, seed)`` of a :func:`simulated_comment` line (without the ``#``), or None."""
+    m = SIMULATED_BY.fullmatch(comment.strip())
+    return (m["name"], int(m["seed"])) if m else None
+
+
 def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: str, prismatic=None) -> Measurements:
     lines = []  # (line number, text) of non-comment, non-blank lines
+    seed = None  # (name, seed) of the first comment of symcal simulate
     for k, line in enumerate(fh, 1):
         if k == 1:
             line = line.lstrip("\ufeff")  # a byte-order mark read from a stream
         s = line.strip()
+        if s.startswith("#") and seed is None:
+            seed = simulated_seed(s[1:])
         if not s or s.startswith("#"):
             continue
         lines.append((k, line))
@@ -249,7 +270,7 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
         if key in seen:
             raise _fail(source, rows[k], "q1..q%d" % f, f"duplicated pose: the same readings as row {seen[key]}")
         seen[key] = rows[k]
-    return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes))
+    return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes), seed)
 
 
 def scale_readings(readings, prismatic, length_unit: str) -> np.ndarray:
@@ -294,5 +315,5 @@ def quaternions_from_rotations(R) -> np.ndarray:
 
 __all__ = [
     "LENGTH_UNITS", "MAX_ROWS", "Measurements", "QUATERNION_TOL", "format_measurements", "quaternions_from_rotations",
-    "read_measurements", "scale_readings",
+    "read_measurements", "scale_readings", "simulated_comment", "simulated_seed",
 ]

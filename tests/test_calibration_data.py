@@ -658,3 +658,65 @@ def test_blunder_among_the_held_out_poses_is_named():
     assert f"held-out poses the fit does not predict (blunders in the validation data?): row {o['row']}" in \
         C.format_calibration(cal)
     assert [p["value"] for p in cal.parameters] == [p["value"] for p in clean.parameters]
+
+
+# --------------------------------------------------------------------------------------
+# the seed: a built-in mechanism's geometry is drawn from it (issue 23, B1)
+# --------------------------------------------------------------------------------------
+
+SIMULATED_AT_3 = "simulated by symcal for 3-RPS (seed 3, greedy pose selection)"  # as `symcal simulate` writes it
+
+
+@pytest.fixture(scope="module")
+def at_seed_3():
+    """60 full poses of the 3-RPS drawn at seed 3 (a true machine with errors, 10 um / 2 urad noise)."""
+    mech = catalog_mechanism("3-RPS")
+    data, _ = C.simulate_measurements(mech, 60, seed=3, noise_position=NOISE_P, noise_orientation=NOISE_O,
+                                      instance=build_instance(mech, seed=3))
+    return mech, data
+
+
+def test_reader_records_the_seed_of_symcal_simulate():
+    assert read(f"# {SIMULATED_AT_3}\n# noise\nq1,q2,q3,x,y,z\n1,2,3,4,5,6\n").seed == ("3-RPS", 3)
+    assert read("# simulated 3-RPS, seed 3\nq1,q2,q3,x,y,z\n1,2,3,4,5,6\n").seed is None  # not symcal's line
+    assert read(GOOD).seed is None
+
+
+def test_cli_calibrate_takes_the_seed_of_the_data_header(at_seed_3, tmp_path, capsys):
+    """A CSV that `symcal simulate --seed 3` wrote, calibrated without --seed, was calibrated on the seed-0
+    machine (6-UPS: gross-error warnings; 3-RPS: 53 of 60 poses do not close).  Now the header's seed is
+    taken, with a note; a contradicting --seed is refused in one line naming both seeds."""
+    mech, data = at_seed_3
+    csv, out = tmp_path / "d.csv", tmp_path / "c.json"
+    csv.write_text(format_measurements(data, [SIMULATED_AT_3]))
+    assert main(["calibrate", "3-RPS", "--data", str(csv), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"symcal: note: {csv}: seed 3, as its header records" in err
+    d = json.loads(out.read_text())
+    assert d["seed"] == 3 and d["data"]["skipped"] == [] and d["metrics"]["warnings"] == []
+    assert d["metrics"]["position_rms_after"] < 3 * NOISE_P
+    assert main(["calibrate", "3-RPS", "--data", str(csv), "--seed", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"symcal: error: {csv}: the data were simulated for 3-RPS "
+                                                         "at seed 3 (the file's header), not at seed 1")
+    # the API: the same refusal; a header that names another mechanism says nothing of this one's seed
+    header = Measurements(data.readings, data.positions, data.quaternions, "d.csv", data.rows, (), ("3-RPS", 3))
+    with pytest.raises(DataError, match="at seed 3 .* not at seed 1"):
+        C.calibrate_measurements(mech, header, seed=1)
+    assert C.data_seed(mech, header) == 3
+    assert C.data_seed(mech, Measurements(data.readings, data.positions, None, "d.csv", seed=("3-PRS", 3))) == 0
+
+
+def test_poses_that_do_not_close_hint_at_the_seed(at_seed_3):
+    """Seed-3 data without a header, calibrated at the default seed: the refusal names the seed as a cause."""
+    mech, data = at_seed_3
+    with pytest.raises(DataError, match="closure fails in the nominal model .*and the seed: 3-RPS's geometry is "
+                                        "drawn from it, this is seed 0"):
+        C.calibrate_measurements(mech, data, NOISE_P, NOISE_O)
+
+
+def test_fit_warnings_name_the_seed_of_a_drawn_geometry():
+    metrics = {"chi2_reduced": 3.8e9, "outliers": [], "position_rms_before": 1.0, "position_rms_after": 2.0}
+    drawn = C.fit_warnings(metrics, seed=3)
+    assert len(drawn) == 2 and all("data are of another seed" in w and "this is seed 3" in w for w in drawn)
+    assert not any("seed" in w for w in C.fit_warnings(metrics))  # a given geometry: the seed is no cause

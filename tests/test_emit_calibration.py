@@ -165,6 +165,8 @@ BAD = [
     (lambda d: d["probe"]["matrix"][0].__setitem__(3, float("nan")), "probe.matrix: expected a finite 4x4 matrix, "
                                                                       "got 1 entries that are not finite"),
     (lambda d: d.update(kind="serial"), "kind: a calibration of a serial robot, not of a parallel machine"),
+    (lambda d: d.update(seed="3"), "seed: expected a non-negative integer"),
+    (lambda d: d.update(seed=-1), "seed: expected a non-negative integer"),
 ]
 
 
@@ -201,3 +203,62 @@ def test_calibration_of_another_mechanism_is_refused_by_the_api(calibrated):
     mech, inst, truth, cal, _, _ = calibrated("3-RPS")
     with pytest.raises(SpecError, match="refusing"):
         render_module(catalog_mechanism("3-PRS"), calibration=cal, calibration_source="c.json")
+
+
+# -- the seed: a built-in mechanism's geometry is drawn from it (issue 23, B1) ---------------------------------
+
+@pytest.fixture(scope="module")
+def seed3(tmp_path_factory):
+    """3-RPS simulated and calibrated at seed 3 (the API, instance given, no seed argument)."""
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=3)
+    data, _ = C.simulate_measurements(mech, 60, seed=3, noise_position=NOISE_P, noise_orientation=NOISE_O,
+                                      instance=inst)
+    cal = C.calibrate_measurements(mech, data, NOISE_P, NOISE_O, instance=inst).to_json()
+    path = tmp_path_factory.mktemp("seed3") / "calibration.json"
+    path.write_text(json.dumps(cal), encoding="utf-8")
+    return mech, data, cal, path
+
+
+def test_calibration_records_the_seed_of_the_instance_it_was_given(seed3):
+    """calibrate_measurements(instance=seed 3) recorded seed 0 (its default argument): a calibration.json
+    that named another machine."""
+    _, _, cal, _ = seed3
+    assert cal["seed"] == 3 and cal["settings"]["seed"] == 3
+
+
+def test_emit_takes_the_calibration_seed_and_refuses_another(seed3, tmp_path, capsys):
+    """emit --calibration without --seed built the seed-0 machine from a seed-3 calibration: exit 0 and a
+    calibrated forward kinematics metres off the calibration's own data.  Now it takes seed 3; an explicit
+    other --seed is refused in one line that names both seeds."""
+    mech, data, _, path = seed3
+    out = tmp_path / "m.py"
+    assert main(["emit", "3-RPS", "--calibration", str(path), "-o", str(out)]) == 0
+    m = _load(out, "calibrated_seed3")
+    assert m.SEED == 3
+    poses, _, ok = m.calibrated_forward_kinematics(data.readings, return_ok=True)
+    rms = np.sqrt(np.mean(np.sum((poses[ok, :3, 3] - data.positions[ok]) ** 2, axis=1)))
+    print(f"calibrated FK against the calibration's data: rms {rms:.3g} m, {ok.sum()} of {len(ok)} poses")
+    assert ok.all() and rms < 3 * np.sqrt(3) * NOISE_P  # the data's noise: 10 um per axis
+    capsys.readouterr()
+    assert main(["emit", "3-RPS", "--seed", "1", "--calibration", str(path), "-o", str(tmp_path / "x.py")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{path}: seed:" in err
+    assert "made at seed 3, not at seed 1" in err and not (tmp_path / "x.py").exists()
+    same = tmp_path / "same.py"
+    assert main(["emit", "3-RPS", "--seed", "3", "--calibration", str(path), "-o", str(same)]) == 0
+    assert same.read_bytes() == out.read_bytes()
+
+
+def test_api_refuses_a_calibration_at_another_seed(seed3):
+    """render_module and compensate with a seed-3 calibration on a seed-1 machine (a drawn geometry)."""
+    mech, data, cal, _ = seed3
+    with pytest.raises(SpecError, match="made at seed 3, not at seed 1"):
+        render_module(mech, seed=1, calibration=cal)
+    with pytest.raises(SpecError, match="made at seed 3, not at seed 1"):
+        C.compensate(build_instance(mech, seed=1), cal, data.positions[:2])
+    # the same calibration without a recorded seed (a file of an older symcal) is taken at the seed given
+    old = {k: v for k, v in cal.items() if k != "seed"}
+    assert C.calibration_seed(old, None, True, mech.name) == 0 and C.calibration_seed(old, 1, True, mech.name) == 1
+    # a given geometry does not depend on the seed (it seeds the sampled configurations): not refused
+    assert C.calibration_seed(cal, 1, False, mech.name) == 1 and C.calibration_seed(cal, None, False, mech.name) == 3

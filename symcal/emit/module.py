@@ -637,6 +637,8 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
         large deviations (> :data:`MAX_DEVIATION`), a measurement frame or probe that is
         not a rigid 4x4 transform.
     """
+    from ..calibration import calibration_seed
+
     where = (source or "calibration") + ": "
     spec, position_only, noise = calibration_header(calibration, where)
     if calibration.get("kind", "mechanism") != "mechanism":  # a mechanism's calibration.json has no kind
@@ -648,6 +650,7 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     if spec_hash is not None and spec["hash"] != spec_hash:
         raise SpecError(f"{where}spec.hash: the spec differs from the one calibrated ({spec['hash']} != {spec_hash}); "
                         f"refusing: recalibrate with this spec or give the calibrated one")
+    calibration_seed(calibration, instance.seed, instance.geometry == "random", mechanism.name, where)
     errors = calibration.get("errors")
     if not isinstance(errors, dict):
         raise SpecError(f"{where}errors: expected an object of limbs (\"L1\": {{\"dtheta1\": value, ...}})")
@@ -678,7 +681,7 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     )
 
 
-def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
+def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
                   rank=None, calibration=None, spec_hash: str | None = None,
                   calibration_source: str | None = None, backend: str = "numpy") -> ModuleRecord:
     """The typed record of a generated module (see :func:`render_module`).
@@ -695,6 +698,13 @@ def module_record(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
         raise SpecError(f"cse must be True or False, got {cse!r}")
     if source is not None and not isinstance(source, str):
         raise SpecError(f"source must be a string or None, got {type(source).__name__}")
+    spec = calibration.get("spec") if isinstance(calibration, dict) else None
+    if isinstance(spec, dict) and spec.get("name") == mechanism.name:  # its seed; another refused before the rank
+        from ..calibration import calibration_seed
+
+        seed = calibration_seed(calibration, seed, mechanism.geometry is None, mechanism.name,
+                                (calibration_source or "calibration") + ": ")
+    seed = 0 if seed is None else seed
     tr = true_rank(mechanism, seed=seed) if rank is None else rank
     if not isinstance(tr, TrueRank) or not isinstance(tr.instance, Instance):
         raise SpecError(f"rank must be a true_rank result (TrueRank), got {type(tr).__name__}")
@@ -806,7 +816,7 @@ def runtime_source() -> str:
     return resources.files("symcal").joinpath("subproblems.py").read_text(encoding="utf-8")
 
 
-def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source: str | None = None,
+def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
                   rank=None, calibration=None, spec_hash: str | None = None,
                   calibration_source: str | None = None, backend: str = "numpy") -> str:
     """Generate a standalone numpy module of the mechanism's identification model.
@@ -814,9 +824,11 @@ def render_module(mechanism: Mechanism, seed: int = 0, cse: bool = True, source:
     Parameters
     ----------
     mechanism : Mechanism
-    seed : int
+    seed : int, optional
         Seed of the numeric instance and of the rank measurement
-        (:func:`~symcal.rank.true_rank`).
+        (:func:`~symcal.rank.true_rank`).  Default: the ``calibration``'s seed, else 0.  A
+        drawn geometry (no given geometry) at another seed than the calibration's is another
+        machine: refused (:func:`symcal.calibration.calibration_seed`).
     cse : bool
         Run ``sympy.cse`` on each limb's twists (the expressions are otherwise
         printed as derived).
