@@ -214,6 +214,23 @@ def _check_number(name, v, positive=False):
     return float(v)
 
 
+#: Range of a per-axis noise σ, stated (the weights 1/σ) or simulated: 0 or MIN_NOISE <= σ <= MAX_NOISE,
+#: metres for positions, radians for orientations.  Below 1 nm and 1 nrad the weighted residuals of
+#: ordinary data overflow (1e-300 did) and no tracker measures so finely; above 1 m or 1 rad the noise
+#: is the size of the machine.  0 (stated): the weights of the default noise; simulated: exact data.
+MIN_NOISE, MAX_NOISE = 1e-9, 1.0
+
+
+def check_noise(name, v, positive=False) -> float:
+    """A per-axis noise ``v`` (``noise_position`` m, ``noise_orientation`` rad): a finite number,
+    0 (unless ``positive``) or in [:data:`MIN_NOISE`, :data:`MAX_NOISE`]."""
+    v = _check_number(name, v, positive=positive)
+    if v != 0 and not MIN_NOISE <= v <= MAX_NOISE:
+        raise SpecError(f"{name} must be {'' if positive else '0 or '}between {MIN_NOISE:g} and {MAX_NOISE:g} "
+                        f"({'m' if 'position' in name else 'rad'} per axis), got {v!r}")
+    return v
+
+
 def check_error_scale(v) -> float:
     """The ``error_scale`` of a simulation: a finite number in (0, :data:`MAX_ERROR_SCALE`]."""
     v = _check_number("error_scale", v, positive=True)
@@ -1214,8 +1231,8 @@ def simulate_measurements(
         raise SpecError(f"unknown pose_selection {pose_selection!r}; use 'greedy' or 'random'")
     n_poses = _check_int("n_poses", n_poses, 1, MAX_POSES + MAX_VALIDATION)
     seed = _check_int("seed", seed, 0)
-    sp_ = _check_number("noise_position", noise_position)
-    so_ = _check_number("noise_orientation", noise_orientation)
+    sp_ = check_noise("noise_position", noise_position)
+    so_ = check_noise("noise_orientation", noise_orientation)
     error_scale = check_error_scale(error_scale)
     inst = instance or build_instance(mechanism, seed=seed)
     rng = np.random.default_rng([seed, 7])
@@ -1434,8 +1451,8 @@ def calibrate_measurements(
     if model not in MODELS:
         raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
     _check_eq18_defined(mechanism, model)
-    sp_ = _check_number("noise_position", noise_position)
-    so_ = _check_number("noise_orientation", noise_orientation)
+    sp_ = check_noise("noise_position", noise_position)
+    so_ = check_noise("noise_orientation", noise_orientation)
     F = _check_number("validation_fraction", validation_fraction)
     if F > MAX_VALIDATION_FRACTION:
         raise SpecError(f"validation_fraction must be at most {MAX_VALIDATION_FRACTION}, got {F}")
@@ -2030,8 +2047,8 @@ def calibrate(
     seed = _check_int("seed", seed, 0)
     n_poses = _check_int("n_poses", n_poses, 1, MAX_POSES)
     n_validation = _check_int("n_validation", n_validation, 1, MAX_VALIDATION)
-    sp_ = _check_number("noise_position", noise_position)
-    so_ = _check_number("noise_orientation", noise_orientation)
+    sp_ = check_noise("noise_position", noise_position)
+    so_ = check_noise("noise_orientation", noise_orientation)
     inst = build_instance(mechanism, seed=seed)
     total = n_poses + n_validation
     data, truth = simulate_measurements(mechanism, total, seed=seed, noise_position=sp_, noise_orientation=so_,
@@ -2197,7 +2214,7 @@ def write_json(path, obj) -> None:
 __all__ = [
     "Calibration", "CalibrationResult", "MachineState", "calibrate", "calibrate_measurements", "compensate",
     "ball_joint_offsets", "close_many_with_errors", "close_with_errors", "least_squares_closure_model", "draw_true_errors", "format_calibration", "format_result", "greedy_selection", "load_calibration",
-    "calibration_seed", "data_seed", "recorded_seed",
+    "calibration_seed", "check_noise", "data_seed", "recorded_seed",
     "machine_jacobian", "measured_poses", "observability", "pose_jacobian", "register", "rotation_vector", "rotation_vectors", "simulate_measurements",
     "spec_fingerprint", "truth_state", "combined_selection", "model_parameters", "on_variety", "nominal_is_special", "refine_selection",
     "refinement_line", "check_error_scale",

@@ -528,6 +528,8 @@ def _read_calibration(path):
         raise SpecError(f"{escape_text(path)}: not UTF-8 text (expected a calibration.json)") from None
     except json.JSONDecodeError as exc:
         raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except RecursionError:  # json recurses once per level: a hostile or broken file, not a calibration
+        raise SpecError(f"{escape_text(path)}: JSON nested too deeply (a calibration.json is a few levels deep)") from None
     if not isinstance(calibration, dict):  # `null` would read as no calibration: an uncalibrated module
         raise SpecError(f"{escape_text(path)}: expected a JSON object (a calibration.json written by symcal calibrate), "
                         f"got {type(calibration).__name__ if calibration is not None else 'null'}")
@@ -569,6 +571,7 @@ def _cmd_calibrate(args, say):
     for k, default in CALIBRATE_DEFAULTS.items():
         if getattr(args, k) is None:
             setattr(args, k, default)
+    _check_noise_options(args)
     if args.poses < 1 or args.poses > MAX_POSES:
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES}, got {args.poses}")
     if args.validation < 1 or args.validation > MAX_VALIDATION:
@@ -619,6 +622,14 @@ def _cmd_calibrate(args, say):
         validation_fraction=args.validation_fraction, reject_outliers=args.reject_outliers, loss=args.loss,
         model=args.model, seed=args.seed, instance=inst, spec_hash=cal.spec_fingerprint(args.target), progress=say)
     _calibration_outputs(args, result, cal.format_calibration)
+
+
+def _check_noise_options(args):
+    """``--noise-position`` and ``--noise-orientation``, refused by option name (:func:`symcal.calibration.check_noise`)."""
+    from .calibration import check_noise
+
+    check_noise("--noise-position", args.noise_position)
+    check_noise("--noise-orientation", args.noise_orientation)
 
 
 def _calibration_outputs(args, result, format_result, printed=None):
@@ -695,6 +706,7 @@ def _cmd_simulate(args, say):
 
     if args.poses < 1 or args.poses > MAX_POSES + MAX_VALIDATION:
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES + MAX_VALIDATION}, got {args.poses}")
+    _check_noise_options(args)
     if args.output == args.truth or _same_file(args.output, args.target) or _same_file(args.truth, args.target):
         raise SymcalError("-o, --truth and the spec must be three different files")
     from .urdf import SerialRobot
@@ -911,6 +923,11 @@ def main(argv=None) -> int:
         except KeyboardInterrupt:
             print("symcal: interrupted", file=sys.stderr)
             return 130
+        except MemoryError:
+            if args.debug:
+                raise
+            _say_error(resources.memory_error_message())
+            return 2
         except Exception as exc:  # a bug in symcal: still one line, the traceback with --debug
             if args.debug:
                 raise

@@ -184,6 +184,18 @@ def simulated_seed(comment: str):
     return (m["name"], int(m["seed"])) if m else None
 
 
+def _fields(text: str, source: str, line_no: int) -> list:
+    """The fields of one CSV line; a malformed one (a field longer than the csv module's limit, a
+    stray quote) is a :class:`DataError` naming the row."""
+    try:
+        return next(csv.reader([text]))
+    except csv.Error as exc:
+        if "field larger than field limit" in str(exc):
+            raise _fail(source, line_no, None, f"a field longer than {csv.field_size_limit():,} characters: not a "
+                                               "number (is this the data file?)") from None
+        raise _fail(source, line_no, None, f"not a CSV row: {exc}") from None
+
+
 def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: str, prismatic=None) -> Measurements:
     lines = []  # (line number, text) of non-comment, non-blank lines
     seed = None  # (name, seed) of the first comment of symcal simulate
@@ -201,7 +213,7 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     if not lines:
         raise _fail(source, None, None, "no header row (expected columns q1..qf, x, y, z [, qw, qx, qy, qz])")
     header_line, header_text = lines[0]
-    header = [h.strip() for h in next(csv.reader([header_text]))]
+    header = [h.strip() for h in _fields(header_text, source, header_line)]
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
         raise _fail(source, header_line, dup, "column appears twice in the header")
@@ -231,7 +243,7 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     cols = need + (list(QUATERNION_COLUMNS) if use_quat else [])
     data, rows = [], []
     for line_no, text in lines[1:]:
-        fields = next(csv.reader([text]))
+        fields = _fields(text, source, line_no)
         if len(fields) != len(header):
             raise _fail(source, line_no, None, f"{len(fields)} fields, the header has {len(header)}")
         vals = []

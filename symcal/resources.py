@@ -18,6 +18,14 @@ budget; exit code 2, one line on stderr).  :func:`guard` alone (for API users)
 also starts a watchdog thread that interrupts long *Python* loops without
 checkpoints.
 
+Under an address-space limit (``ulimit -v``, ``RLIMIT_AS``) a failed allocation
+inside python-flint (or GMP) is not an exception: the library prints its own
+message and aborts the process.  The parent therefore also stops the child, with
+one line and exit code 2, when its mapped address space comes within
+:data:`AS_HEADROOM` of that limit, before an allocation fails; a child that
+aborted all the same (one allocation larger than the headroom) is reported in
+one line naming the limit, with exit code 2.
+
 >>> with guard(seconds=60, memory_bytes=None):
 ...     checkpoint()
 """
@@ -36,6 +44,9 @@ from .errors import BudgetError
 
 GRACE = 0.5  # seconds the main thread gets to stop by itself
 POLL = 0.1  # watchdog polling interval
+#: Share of an address-space limit (``ulimit -v``) kept free: the isolated child is stopped
+#: when its mapped address space exceeds ``(1 - AS_HEADROOM)`` times the limit.
+AS_HEADROOM = 0.1
 
 _state = {"deadline": None, "memory": None, "seconds": None, "progress": None, "last": 0.0, "t0": 0.0,
           "exceeded": None}
@@ -48,6 +59,35 @@ def rss_bytes() -> int:
             return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
     except (OSError, ValueError, IndexError):
         return 0
+
+
+def address_space_limit() -> int | None:
+    """The soft address-space limit of this process (``ulimit -v``, ``RLIMIT_AS``) in bytes;
+    None when there is none (or it cannot be read)."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    except (ImportError, OSError, ValueError, AttributeError):
+        return None
+    return None if soft == resource.RLIM_INFINITY or soft <= 0 else int(soft)
+
+
+def _address_space_message(limit: int, mapped: int | None = None) -> str:
+    """One line about the address-space limit: nearly reached (``mapped``), or an abort under it."""
+    if mapped is not None:
+        return (f"address-space limit of {_size(limit)} (ulimit -v) nearly reached ({_size(mapped)} mapped); the run "
+                f"was stopped before an allocation failed (raise the limit, or run a smaller problem)")
+    return (f"the computation was aborted by a failed allocation inside a C library (python-flint/GMP; the line "
+            f"before is its own message) under the address-space limit of {_size(limit)} (ulimit -v); raise the limit")
+
+
+def memory_error_message() -> str:
+    """One line for a ``MemoryError`` (a failed allocation in Python or numpy), naming the limit if any."""
+    limit = address_space_limit()
+    return "out of memory: an allocation failed" + (
+        f" under the address-space limit of {_size(limit)} (ulimit -v); raise the limit" if limit is not None
+        else "; free memory or run a smaller problem")
 
 
 def peak_rss_bytes() -> int:
@@ -223,10 +263,11 @@ def can_isolate() -> bool:
     return hasattr(os, "fork") and os.path.exists("/proc/self/statm")
 
 
-def _rss_of(pid: int) -> int:
+def _rss_of(pid: int, field: int = 1) -> int:
+    """Resident set (``field`` 1) or mapped address space (``field`` 0) of process ``pid``, bytes."""
     try:
         with open(f"/proc/{pid}/statm", "rb") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+            return int(fh.read().split()[field]) * os.sysconf("SC_PAGE_SIZE")
     except (OSError, ValueError, IndexError):
         return 0
 
@@ -251,10 +292,15 @@ def run_isolated(fn, seconds: float | None = None, memory_bytes: int | None = No
     past ``seconds`` (the child's own :func:`checkpoint` normally stops it first,
     with the same message) or its resident set exceeds ``memory_bytes``.  The
     child's exit code is returned otherwise (``128 + signal`` if it was killed).
-    Latency: about ``poll`` seconds, whatever the child is doing."""
+    Latency: about ``poll`` seconds, whatever the child is doing.  Under an address-space
+    limit (:func:`address_space_limit`) the child is also stopped (exit code 2, one line) when
+    its mapped address space exceeds ``1 - AS_HEADROOM`` of the limit, and a child that aborts
+    (SIGABRT: python-flint's and GMP's answer to a failed allocation) is named in one line,
+    exit code 2."""
     sys.stdout.flush()
     sys.stderr.flush()
     t0 = time.monotonic()
+    as_limit = address_space_limit()
     pid = os.fork()
     if pid == 0:  # child
         code = 1
@@ -282,15 +328,19 @@ def run_isolated(fn, seconds: float | None = None, memory_bytes: int | None = No
             done, status = os.waitpid(pid, os.WNOHANG)
             if done:
                 code = os.waitstatus_to_exitcode(status)
+                if code == -signal.SIGABRT and as_limit is not None:
+                    sys.stderr.write(f"symcal: error: {_address_space_message(as_limit)}\n")
+                    sys.stderr.flush()
+                    return 2
                 return 128 - code if code < 0 else code
             now = time.monotonic()
             if deadline is not None and now > deadline:
                 msg = f"time budget of {seconds:g} s exceeded; the run was stopped (raise it with --budget-seconds)"
-            elif memory_bytes is not None:
-                rss = _rss_of(pid)
-                if rss > memory_bytes:
-                    msg = (f"memory budget of {_size(memory_bytes)} exceeded ({_size(rss)} resident); "
-                           f"the run was stopped (raise it with --budget-memory)")
+            elif memory_bytes is not None and (rss := _rss_of(pid)) > memory_bytes:
+                msg = (f"memory budget of {_size(memory_bytes)} exceeded ({_size(rss)} resident); "
+                       f"the run was stopped (raise it with --budget-memory)")
+            elif as_limit is not None and (mapped := _rss_of(pid, 0)) > (1 - AS_HEADROOM) * as_limit:
+                msg = _address_space_message(as_limit, mapped)
             if msg:
                 break
             time.sleep(poll)

@@ -49,7 +49,8 @@ import numpy as np
 
 from .calibration import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE, FRAME_NAMES, LOSSES, MAX_VALIDATION_FRACTION,
                           PROBE_NAMES, PROBE_OFFSET, REGROUPING_NOTE, SELECTION_CONFIGS, SELECTION_RTOL,
-                          VALIDATION_SEED, VALIDATION_SPLIT, check_error_scale, draw_true_errors, errors_by_limb,
+                          VALIDATION_SEED, VALIDATION_SPLIT, check_error_scale, check_noise, draw_true_errors,
+                          errors_by_limb,
                           fit_warnings, greedy_selection, register)
 from .errors import DataError, SpecError
 from .geometry import FLOAT, inverse_transform, limb_frames, rotation_from_vector
@@ -231,12 +232,6 @@ def _weights(sp_, so_, position_only):
     return w
 
 
-def _check_positive(name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise SpecError(f"{name} must be a positive number, got {v!r}")
-    return float(v)
-
-
 def _sample_readings(robot, count, rng):
     """Readings uniform within the URDF limits (±π where none or wider; ±size/2 for P without limits)."""
     out = np.empty((count, robot.n))
@@ -296,8 +291,8 @@ def simulate_serial(robot, n_poses: int = 60, seed: int = 0, noise_position: flo
         raise SpecError(f"unknown pose_selection {pose_selection!r}; use 'greedy' or 'random'")
     if isinstance(n_poses, bool) or not isinstance(n_poses, int) or not 1 <= n_poses <= 1000:
         raise SpecError(f"n_poses must be an integer 1..1000, got {n_poses!r}")
-    sp_ = _check_positive("noise_position", noise_position)
-    so_ = _check_positive("noise_orientation", noise_orientation)
+    sp_ = check_noise("noise_position", noise_position, positive=True)
+    so_ = check_noise("noise_orientation", noise_orientation, positive=True)
     inst = robot.instance()
     model = _Model(robot, inst.limbs[0], inverse_transform(robot.tool_offset), position_only)
     rng = np.random.default_rng([seed, 13])
@@ -511,8 +506,8 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
             raise SpecError(f"target must be 3 finite numbers (the probe point in tool coordinates), got {target!r}") from None
         if target.shape != (3,) or not np.all(np.isfinite(target)):
             raise SpecError(f"target must be 3 finite numbers (the probe point in tool coordinates), got {target.tolist()!r}")
-    sp_ = _check_positive("noise_position", noise_position)
-    so_ = _check_positive("noise_orientation", noise_orientation)
+    sp_ = check_noise("noise_position", noise_position, positive=True)
+    so_ = check_noise("noise_orientation", noise_orientation, positive=True)
     if isinstance(validation_fraction, bool) or not isinstance(validation_fraction, (int, float)) or not (
             0 <= validation_fraction <= MAX_VALIDATION_FRACTION):
         raise SpecError(f"validation_fraction must be in [0, {MAX_VALIDATION_FRACTION}], got {validation_fraction!r}")

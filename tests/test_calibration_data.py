@@ -11,7 +11,7 @@ import pytest
 
 from symcal import calibration as C
 from symcal.cli import main
-from symcal.errors import DataError
+from symcal.errors import DataError, SpecError
 from symcal.geometry import build_instance
 from symcal.mechanisms import catalog_mechanism
 from symcal.measurements import Measurements, format_measurements, quaternions_from_rotations, read_measurements
@@ -81,6 +81,9 @@ def test_reader_good_file():
         ("q1,q2,q3,x,y,z\n1,2,3,1e400,5,6\n", "row 2, column x", "not a finite number"),
         ("q1;q2;q3;x;y;z\n1;2;3;4;5;6\n", "row 1, column q1", "no commas but ';'"),
         ("q1\tq2\tq3\tx\ty\tz\n1\t2\t3\t4\t5\t6\n", "row 1, column q1", "no commas but '\\t'"),
+        # the csv module's field limit: "internal error: Error: field larger than field limit (131072)"
+        ("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n1,2," + "7" * 140_000 + ",4,5,6\n", "row 3", "a field longer than 131,072"),
+        ("q1,q2,q3,x,y," + "z" * 140_000 + "\n1,2,3,4,5,6\n", "row 1", "a field longer than 131,072"),
     ],
 )
 def test_reader_errors(text, where, what):
@@ -720,3 +723,35 @@ def test_fit_warnings_name_the_seed_of_a_drawn_geometry():
     drawn = C.fit_warnings(metrics, seed=3)
     assert len(drawn) == 2 and all("data are of another seed" in w and "this is seed 3" in w for w in drawn)
     assert not any("seed" in w for w in C.fit_warnings(metrics))  # a given geometry: the seed is no cause
+
+
+# --------------------------------------------------------------------------------------
+# the noise options (issue 23, D): 1e-300 overflowed the weights into an IndexError
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("command", [["calibrate", "3-RPS", "--data", "{csv}"], ["calibrate", "3-RPS", "--simulate"],
+                                     ["simulate", "3-RPS", "-o", "{out}", "--truth", "{truth}"]])
+@pytest.mark.parametrize("option, value, text", [
+    ("--noise-position", "1e-300", "must be 0 or between 1e-09 and 1 (m per axis), got 1e-300"),
+    ("--noise-orientation", "1e-300", "must be 0 or between 1e-09 and 1 (rad per axis), got 1e-300"),
+    ("--noise-orientation", "10", "must be 0 or between 1e-09 and 1 (rad per axis), got 10.0"),
+    ("--noise-position", "-1e-05", "must be non-negative, got -1e-05"),
+    ("--noise-position", "nan", "must be a finite number, got nan"),
+])
+def test_cli_noise_out_of_range_is_refused(tmp_path, capsys, command, option, value, text):
+    csv = tmp_path / "d.csv"
+    csv.write_text("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n")
+    args = [a.format(csv=csv, out=tmp_path / "o.csv", truth=tmp_path / "t.json") for a in command]
+    assert main([*args, f"{option}={value}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"symcal: error: {option} {text}"
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_api_noise_out_of_range_is_refused(at_seed_3):
+    mech, data = at_seed_3
+    with pytest.raises(SpecError, match=r"noise_position must be 0 or between 1e-09 and 1 \(m per axis\), got 1e-300"):
+        C.calibrate_measurements(mech, data, noise_position=1e-300, seed=3)
+    with pytest.raises(SpecError, match="noise_orientation must be 0 or between"):
+        C.simulate_measurements(mech, 5, noise_orientation=1e-300)
+    assert C.check_noise("noise_position", 0) == 0 and C.check_noise("noise_position", 1e-9) == 1e-9

@@ -187,7 +187,9 @@ def test_bad_calibration_file_exit_2_one_line(calibrated, tmp_path, capsys, edit
                                            # null read as "no calibration" and gave an uncalibrated module
                                            ("null", "expected a JSON object (a calibration.json written by symcal "
                                                     "calibrate), got null"),
-                                           ("[1, 2]", "got list")])
+                                           ("[1, 2]", "got list"),
+                                           # json.load recursed out: "internal error: RecursionError", exit 1
+                                           ("[" * 100000 + "]" * 100000, "JSON nested too deeply")])
 def test_unreadable_calibration_file(tmp_path, capsys, content, text):
     path = tmp_path / "c.json"
     if isinstance(content, str):

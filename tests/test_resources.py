@@ -123,3 +123,56 @@ def test_isolated_run_stops_a_long_c_call():
     r = subprocess.run([sys.executable, "-c", "import sys\nfrom symcal import resources\n"
                         "sys.exit(resources.run_isolated(lambda: 7))"], capture_output=True, text=True, env=_env())
     assert r.returncode == 7
+
+
+# A python-flint (GMP) allocation that fails under an address-space limit (ulimit -v) aborts the process
+# with the library's own message: "internal error"-free but exit 134 and a raw "GNU MP: Cannot reallocate
+# memory" line (issue 23, D).  The command is replaced by a workload of python-flint integers, in a child
+# that runs the real CLI (isolated, as the program) under RLIMIT_AS.
+ABORT = (
+    "import resource, sys\n"
+    "resource.setrlimit(resource.RLIMIT_AS, ({cap}, {cap}))\n"
+    "import flint\n"
+    "from symcal import cli\n"
+    "def huge(args, say):\n"
+    "    flint.fmpz(3) ** (2 ** 35)  # one allocation of 6.8 GB\n"
+    "def growing(args, say):\n"
+    "    keep = []\n"
+    "    while True:  # 8 MB at a time\n"
+    "        keep.append(flint.fmpz(1) << (2 ** 26 + len(keep)))\n"
+    "cli.COMMANDS['list'] = {work}\n"
+    "sys.argv = ['symcal', 'list', '--budget-seconds', '100']\n"
+    "sys.exit(cli.main())\n"
+)
+
+
+@pytest.mark.skipif(not resources.can_isolate(), reason="needs fork and /proc")
+@pytest.mark.parametrize("work, text", [
+    ("growing", "address-space limit of 640 MB (ulimit -v) nearly reached"),
+    ("huge", "the computation was aborted by a failed allocation inside a C library (python-flint/GMP; the line "
+             "before is its own message) under the address-space limit of 640 MB (ulimit -v); raise the limit"),
+])
+def test_flint_allocation_failure_under_an_address_space_limit(work, text):
+    """Growing by steps: stopped before an allocation fails (exit 2, one line).  One allocation beyond the
+    limit cannot be pre-empted: the abort is named in one line after GMP's own, exit 2 (was 134)."""
+    env = dict(_env(), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-c", ABORT.format(cap=640 << 20, work=work)], capture_output=True,
+                       text=True, env=env, timeout=120)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    if work == "huge":
+        assert len(lines) == 2 and "GNU MP" in lines[0] and lines[1] == f"symcal: error: {text}"
+    else:
+        assert len(lines) == 1 and lines[0].startswith(f"symcal: error: {text}")
+
+
+def test_memory_error_is_one_line_exit_2(monkeypatch, capsys):
+    from symcal import cli
+
+    def out_of_memory(args, say):
+        raise MemoryError
+
+    monkeypatch.setitem(cli.COMMANDS, "list", out_of_memory)
+    assert cli.main(["list"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("symcal: error: out of memory: an allocation failed") and len(err.splitlines()) == 1
