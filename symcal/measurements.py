@@ -50,6 +50,9 @@ QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 POSITION_COLUMNS = ("x", "y", "z")
 #: Largest data file accepted (rows), so that a wrong file is refused up front.
 MAX_ROWS = 100_000
+#: The comment line of ``symcal simulate`` that names the mechanism and the seed of the data
+#: (:func:`simulated_comment` writes it, :func:`simulated_seed` reads it back).
+SIMULATED_BY = re.compile(r"simulated by symcal for (?P<name>.+) \(seed (?P<seed>\d+), [a-z]+ pose selection\)")
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,9 @@ class Measurements:
         Line number in the file of every pose (for messages).
     notes : tuple of str
         E.g. which extra columns were ignored.
+    seed : tuple or None
+        ``(mechanism name, seed)`` that ``symcal simulate`` recorded in the file's comment
+        header (:func:`simulated_seed`); None for data that say nothing of a seed (measured data).
     """
 
     readings: np.ndarray
@@ -78,6 +84,7 @@ class Measurements:
     source: str = "<data>"
     rows: tuple = ()
     notes: tuple = field(default=())
+    seed: tuple | None = None
 
     @property
     def n_poses(self) -> int:
@@ -101,11 +108,11 @@ class Measurements:
         idx = np.asarray(index, dtype=int)
         return Measurements(
             self.readings[idx], self.positions[idx], None if self.quaternions is None else self.quaternions[idx],
-            self.source, tuple(self.rows[k] for k in idx) if self.rows else (), self.notes,
+            self.source, tuple(self.rows[k] for k in idx) if self.rows else (), self.notes, self.seed,
         )
 
     def without_orientation(self) -> "Measurements":
-        return Measurements(self.readings, self.positions, None, self.source, self.rows, self.notes)
+        return Measurements(self.readings, self.positions, None, self.source, self.rows, self.notes, self.seed)
 
 
 def _fail(source: str, row, column, problem: str) -> DataError:
@@ -166,12 +173,38 @@ def read_measurements(path, n_actuated: int, length_unit: str = "m", position_on
         raise DataError(f"{name}: cannot read: {exc.strerror}") from None
 
 
+def simulated_comment(name: str, seed: int, selection: str) -> str:
+    """The comment line of ``symcal simulate``: the mechanism, the seed and the pose selection."""
+    return f"simulated by symcal for {name} (seed {seed}, {selection} pose selection)"
+
+
+def simulated_seed(comment: str):
+    """``(mechanism name, seed)`` of a :func:`simulated_comment` line (without the ``#``), or None."""
+    m = SIMULATED_BY.fullmatch(comment.strip())
+    return (m["name"], int(m["seed"])) if m else None
+
+
+def _fields(text: str, source: str, line_no: int) -> list:
+    """The fields of one CSV line; a malformed one (a field longer than the csv module's limit, a
+    stray quote) is a :class:`DataError` naming the row."""
+    try:
+        return next(csv.reader([text]))
+    except csv.Error as exc:
+        if "field larger than field limit" in str(exc):
+            raise _fail(source, line_no, None, f"a field longer than {csv.field_size_limit():,} characters: not a "
+                                               "number (is this the data file?)") from None
+        raise _fail(source, line_no, None, f"not a CSV row: {exc}") from None
+
+
 def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: str, prismatic=None) -> Measurements:
     lines = []  # (line number, text) of non-comment, non-blank lines
+    seed = None  # (name, seed) of the first comment of symcal simulate
     for k, line in enumerate(fh, 1):
         if k == 1:
             line = line.lstrip("\ufeff")  # a byte-order mark read from a stream
         s = line.strip()
+        if s.startswith("#") and seed is None:
+            seed = simulated_seed(s[1:])
         if not s or s.startswith("#"):
             continue
         lines.append((k, line))
@@ -180,7 +213,7 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     if not lines:
         raise _fail(source, None, None, "no header row (expected columns q1..qf, x, y, z [, qw, qx, qy, qz])")
     header_line, header_text = lines[0]
-    header = [h.strip() for h in next(csv.reader([header_text]))]
+    header = [h.strip() for h in _fields(header_text, source, header_line)]
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
         raise _fail(source, header_line, dup, "column appears twice in the header")
@@ -210,7 +243,7 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     cols = need + (list(QUATERNION_COLUMNS) if use_quat else [])
     data, rows = [], []
     for line_no, text in lines[1:]:
-        fields = next(csv.reader([text]))
+        fields = _fields(text, source, line_no)
         if len(fields) != len(header):
             raise _fail(source, line_no, None, f"{len(fields)} fields, the header has {len(header)}")
         vals = []
@@ -249,7 +282,7 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
         if key in seen:
             raise _fail(source, rows[k], "q1..q%d" % f, f"duplicated pose: the same readings as row {seen[key]}")
         seen[key] = rows[k]
-    return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes))
+    return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes), seed)
 
 
 def scale_readings(readings, prismatic, length_unit: str) -> np.ndarray:
@@ -294,5 +327,5 @@ def quaternions_from_rotations(R) -> np.ndarray:
 
 __all__ = [
     "LENGTH_UNITS", "MAX_ROWS", "Measurements", "QUATERNION_TOL", "format_measurements", "quaternions_from_rotations",
-    "read_measurements", "scale_readings",
+    "read_measurements", "scale_readings", "simulated_comment", "simulated_seed",
 ]
