@@ -6,7 +6,7 @@ rank (:mod:`symcal.serial_referee`), full pose and position only (the tool-frame
 origin and the off-axis target :data:`symcal.serial.OFF_AXIS_TARGET`), the referee
 without tool errors (the model of a joint-placement kinematic regressor, FIGAROH's),
 and the wall time of the URDF import and of the whole analysis.  Then the exact
-serial analysis time of generic 7- and 8-joint chains (every dimension symbolic).
+serial analysis time of generic 6- to 8- and 12-joint chains (every dimension symbolic).
 
     pip install -e '.[test]' && python benchmarks/bench_serial_robots.py
 """
@@ -45,7 +45,7 @@ def main():
         print(f"{name:<7} {robot.joints:<9} {full:>27} {po['symcal']:>12}/{po['referee']:<8} {off['symcal']:>16}/{off['referee']:<8} "
               f"{nt[0]:>15}/{nt[1]:<7} {t1 - t0:>9.3f} {t2 - t1:>11.3f}")
     print("\nexact serial analysis (minimal_model + serial_check), generic chains (every dimension symbolic):")
-    for joints in ("RRRRRR", "RRRRRRR", "PRRRRRRR", "RRRRRRRR"):
+    for joints in ("RRRRRR", "RRRRRRR", "PRRRRRRR", "RRRRRRRR", "R" * 12):
         t = time.perf_counter()
         limb = Limb.define(joints, serial=True)
         minimal_model(limb)

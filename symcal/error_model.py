@@ -31,7 +31,7 @@ from functools import lru_cache
 import sympy as sp
 
 from .errors import GeometryError, SpecError
-from .frames import local_frames
+from .frames import frame_variables, local_frames, modular_error_twists
 from .limbs import Limb
 from .parameters import Parameter, all_parameters
 from .resources import checkpoint, stage
@@ -230,12 +230,15 @@ class SerialCheck:
 
 def _stacked_values(limb: Limb, params, rng, configs: int):
     """Columns of ``params`` evaluated over GF(p) and stacked over ``configs``
-    configurations that share one random draw of the nominal dimensions."""
-    from .exact import evaluate_mod, flint_point, modular_point
+    configurations that share one random draw of the nominal dimensions.  The
+    values come from the link transforms evaluated over GF(p)
+    (:func:`~symcal.frames.modular_error_twists`, about ``K_0``): the symbolic frames
+    of a generic chain grow exponentially with its length, and a change of reference
+    frame multiplies each configuration's six rows by one invertible matrix, which
+    changes neither the pivots nor the null space."""
+    from .exact import TrigRing, modular_point
 
-    L = local_frames(limb)
-    R = L.ring
-    cols = [L.ferror_twist(p) for p in params]  # flint: the same values as the sympy elements
+    R = TrigRing(*frame_variables(limb))
     base = modular_point(R, rng)
     dims = {x: (base[2 * i + 1], base[2 * i]) for i, x in enumerate(R.angles) if not x.startswith("q")}
     off = 2 * len(R.angles)
@@ -243,10 +246,8 @@ def _stacked_values(limb: Limb, params, rng, configs: int):
     rows = []
     for _ in range(configs):
         checkpoint()
-        pt = modular_point(R, rng, fixed=dims)
-        fpt = flint_point(pt)
-        vals = [[evaluate_mod(e, pt, fpt) for e in col] for col in cols]
-        rows += [[vals[c][r] for c in range(len(cols))] for r in range(6)]
+        vals = modular_error_twists(limb, R, modular_point(R, rng, fixed=dims), params)
+        rows += [[vals[c][r] for c in range(len(params))] for r in range(6)]
     return rows
 
 
@@ -283,8 +284,6 @@ def serial_check(limb: Limb, algorithm: str = "forward", seed: int = 0) -> Seria
     removed = tuple(p for p in paper if p not in kept)
     added = tuple(p for p in kept if p not in paper)
     col = {p: i for i, p in enumerate(ordered)}
-    L = local_frames(limb)
-    R = L.ring
     deps = []
     basis = [q for q in paper if q not in removed]
     for p in removed:
@@ -297,6 +296,8 @@ def serial_check(limb: Limb, algorithm: str = "forward", seed: int = 0) -> Seria
         if any(c is None for c in coeffs.values()):
             deps.append(f"{p.name} depends on the other columns (rank certificate over GF(p))")
             continue
+        L = local_frames(limb)  # the exact identity (symbolic frames) only where a column was removed
+        R = L.ring
         acc = list(L.error_twist(p))
         for q, c in coeffs.items():
             acc = [a - R.const(c) * b for a, b in zip(acc, L.error_twist(q))]

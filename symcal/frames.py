@@ -250,6 +250,88 @@ class LocalFrames:
         return self._sym(self.ferror_twist(p))
 
 
+def _mod_rational(v) -> int:
+    """An exact rational constant (sympy) as an element of GF(PRIME)."""
+    from .exact import PRIME
+
+    v = sp.nsimplify(v) if not sp.sympify(v).is_Rational else sp.sympify(v)
+    return int(v.p) % PRIME * pow(int(v.q) % PRIME, PRIME - 2, PRIME) % PRIME
+
+
+def _mod_matmul(A, B) -> list:
+    from .exact import PRIME
+
+    return [[sum(A[r][k] * B[k][c] for k in range(4)) % PRIME for c in range(4)] for r in range(4)]
+
+
+def _mod_cross(u, v) -> list:
+    from .exact import PRIME
+
+    return [(u[1] * v[2] - u[2] * v[1]) % PRIME, (u[2] * v[0] - u[0] * v[2]) % PRIME,
+            (u[0] * v[1] - u[1] * v[0]) % PRIME]
+
+
+def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> list[list[int]]:
+    """Unit error twists (Eq. 2) of ``params`` at a point of
+    :func:`~symcal.exact.modular_point` of ``ring`` (the ring of
+    :func:`frame_variables`), about the origin of ``K_0`` in ``K_0``: the values of
+    ``LocalFrames(limb, 0, ring).ferror_twist(p)`` there, element of GF(PRIME) each.
+
+    The link transforms are evaluated over GF(PRIME) and multiplied as numbers, so
+    the cost grows linearly with the number of joints; the polynomials of
+    :class:`LocalFrames` grow exponentially (a generic 9R chain: 39 s and 0.7 GB,
+    every reference frame tried, against milliseconds here).  Evaluation is a ring
+    homomorphism, and ``s² + c² = 1`` holds at the point, so the values are exactly
+    those of the normal forms (``tests/test_exact.py`` checks it)."""
+    vals = dict(zip(ring.names, point))
+    one = 1
+
+    def cs(p: Parameter):
+        v = limb.nominal_value(p)
+        name = f"q{p.index}" if v == "joint" else p.nominal_name
+        if v == "joint" or v is None:
+            return vals[f"c_{name}"], vals[f"s_{name}"]
+        return _mod_rational(sp.cos(v)), _mod_rational(sp.sin(v))
+
+    def length(p: Parameter):
+        v = limb.nominal_value(p)
+        if v == "joint" or v is None:
+            return vals[f"q{p.index}" if v == "joint" else p.nominal_name]
+        return _mod_rational(v)
+
+    n = limb.n
+    poses = [[[int(r == c) for c in range(4)] for r in range(4)]]
+    for j in range(n + 2):  # the same transforms as LocalFrames._link
+        ct, st = cs(Parameter("theta", j))
+        d = length(Parameter("d", j))
+        if j == n + 1:
+            A = [[ct, -st, 0, 0], [st, ct, 0, 0], [0, 0, one, d], [0, 0, 0, one]]
+        else:
+            a = length(Parameter("a", j))
+            ca, sa = cs(Parameter("alpha", j))
+            A = [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, one]]
+        poses.append(_mod_matmul(poses[-1], A))
+
+    def column(k, c):
+        return [poses[k][r][c] for r in range(3)]
+
+    def line(k, c):
+        return _mod_cross(column(k, 3), column(k, c)) + column(k, c)
+
+    out = []
+    for p in params:  # as LocalFrames.ferror_twist
+        j = p.index
+        if p.kind == "theta":
+            out.append(line(j, 2))
+        elif p.kind == "d":
+            out.append(column(j, 2) + [0, 0, 0])
+        elif p.kind == "a":
+            out.append(column(j + 1, 0) + [0, 0, 0])
+        else:
+            out.append(line(j + 1, 0 if p.kind == "alpha" else 1))
+    return out
+
+
 def frame_variables(limb: Limb, relations=()) -> tuple[list, list]:
     """``(angles, lengths)``: the variables of a limb's frames — joint variables
     and the symbolic nominal values, base to end.  On a variety (``relations``,

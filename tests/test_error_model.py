@@ -170,3 +170,43 @@ def test_certified_model_against_the_independent_referee(name):
     cert = stacked_rank(inst, samples, [list(serial_check(limb).certified)], model="mdh")
     assert ref.rank == full
     assert cert.rank == full == cert.shape[1]  # full column rank: minimal and complete
+
+
+@pytest.mark.parametrize("name", ["RPS", "UPS", "SPR", "UPR", "two prismatic (RPRP)", "SCARA"])
+def test_modular_error_twists_are_the_ring_elements_at_the_point(name):
+    """The error twists of the serial certificate are evaluated over GF(p) from the link
+    transforms (modular_error_twists): exactly the values of the ring's normal forms of
+    every error twist (LocalFrames about K_0) at the same point of the variety."""
+    import numpy as np
+
+    from symcal.exact import TrigRing, evaluate_mod, flint_point, modular_point
+    from symcal.frames import LocalFrames, frame_variables, modular_error_twists
+    from symcal.parameters import all_parameters
+
+    limb = SERIAL[name]
+    R = TrigRing(*frame_variables(limb))
+    L = LocalFrames(limb, 0, ring=R)
+    params = all_parameters(limb.n)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        pt = modular_point(R, rng)
+        fpt = flint_point(pt)
+        want = [[evaluate_mod(e, pt, fpt) for e in L.ferror_twist(p)] for p in params]
+        assert modular_error_twists(limb, R, pt, params) == want
+
+
+def test_serial_certificate_of_a_generic_12_joint_chain_forms_no_polynomial(monkeypatch):
+    """The documented chain limit (MAX_SERIAL_JOINTS = 12), every dimension symbolic: the
+    certificate evaluates the transforms over GF(p) and never forms the frames'
+    polynomials, which grow exponentially with the chain (a 10-joint URDF chain took
+    3.5 GB).  Rank 4 * 12 + 6 = 54, the upper bound: complete and minimal."""
+    import symcal.error_model as em
+    from symcal.limbs import MAX_SERIAL_JOINTS
+
+    def refuse(limb):
+        raise AssertionError("the symbolic frames were built")
+
+    monkeypatch.setattr(em, "local_frames", refuse)
+    limb = Limb.define("R" * MAX_SERIAL_JOINTS, serial=True)
+    c = serial_check.__wrapped__(limb)
+    assert c.rank == c.full == 4 * MAX_SERIAL_JOINTS + 6 and c.minimal and not c.removed

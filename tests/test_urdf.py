@@ -231,6 +231,29 @@ def test_chain_length_serial_vs_limb():
         Mechanism.define("m", [seven.renamed("L1")])
 
 
+
+def _generic_chain(n, seed=7):
+    """n revolute joints with generic origins (no two axes parallel or meeting)."""
+    rng = np.random.default_rng(seed)
+    joints = [(f"j{j + 1}", "revolute", f"l{j}", f"l{j + 1}", " ".join(f"{v:.6f}" for v in rng.uniform(0.05, 0.3, 3)),
+               " ".join(f"{v:.6f}" for v in rng.uniform(0.3, 1.2, 3) * rng.choice([-1, 1], 3)), "0 0 1")
+              for j in range(n)]
+    return urdf(joints + [("t", "fixed", f"l{n}", "tip", "0.1 0.05 0.08", "0.3 0.2 0.1", "1 0 0")])
+
+
+def test_generic_chain_at_the_joint_limit_is_analysed():
+    """A generic URDF chain of MAX_SERIAL_JOINTS = 12 revolute joints (the documented limit):
+    the exact certificate, symcal's numeric rank and the independent referee all give
+    4 * 12 + 6 = 54 (before the certificate evaluated its columns over GF(p) a 10-joint
+    chain took 3.5 GB and 145 s; now 0.4 s)."""
+    from symcal.limbs import MAX_SERIAL_JOINTS
+
+    robot = parse_urdf(_generic_chain(MAX_SERIAL_JOINTS), tip="tip")
+    assert robot.joints == "R" * MAX_SERIAL_JOINTS and not robot.detected
+    c = analyze_robot(robot)["counts"]
+    assert c["expected"] == c["exact"] == c["symcal"] == c["referee"] == 4 * MAX_SERIAL_JOINTS + 6
+
+
 # -- complete base and tool frames ------------------------------------------------------
 
 def test_user_frames_as_mdh_frames_would_lose_two_parameters():
