@@ -431,7 +431,11 @@ class FloatClosure:
             r[:, g.limbs, 3], r[:, g.limbs, 4], r[:, g.limbs, 5] = v0, v1, v2
             per_group.append((F, E))
         rf = r.reshape(B, -1)
-        return [Evaluation(rf[b], [F[:, b] for F, _ in per_group], [E[b] for _, E in per_group]) for b in range(B)]
+        # copies, not views: a view of one evaluation would keep the whole batch alive as long as
+        # its caller keeps it (a continuation keeps its last closed point), and the batches of many
+        # targets that progress at different rates then add up (6-UPS, 4500 targets: GBs)
+        return [Evaluation(rf[b].copy(), [F[:, b].copy() for F, _ in per_group], [E[b].copy() for _, E in per_group])
+                for b in range(B)]
 
     def _stacked(self, evs: list) -> list:
         """Per group, the frames ``(B, n+3, L, 4, 4)`` and ``E`` ``(B, L, 3, 3)`` of evaluations."""
@@ -485,7 +489,7 @@ class FloatClosure:
                 Jf[:, top_i] = top
                 Jf[:, bottom_i] = bottom[:, rev]
             for ev, Jb in zip(todo, J):
-                ev.J = Jb
+                ev.J = Jb.copy()  # not a view that keeps the batch alive (see evaluate_many)
         return [ev.J for ev in evs]
 
     def tangent_rhs_many(self, evs: list, das: np.ndarray) -> np.ndarray:

@@ -56,6 +56,9 @@ from .subproblems import limb_inverse_kinematics, poe_axes
 SINGULAR_COND = 1e10
 #: Largest change of any measured joint per continuation step of :func:`parallel_fk`.
 MAX_STEP = 0.05
+#: Targets that :func:`parallel_fk_many` solves together (in flight at once): its memory is
+#: bounded by this many continuations' states (about 0.1 MB each for 6-UPS), whatever the count.
+CLOSURE_BLOCK = 256
 
 def limb_fk(instance: Instance, i: int, q, errors: Mapping | None = None, frames: bool = False):
     """Forward kinematics of limb ``i`` by the MDH+β transforms of Eq. (1).
@@ -269,7 +272,7 @@ def _solve_many(Js: list, rs: list) -> list:
         except np.linalg.LinAlgError:
             x = [np.linalg.solve(J[i], -rs[square[i]]) for i in good]
         for i, xi in zip(good, x):
-            out[square[i]] = (True, xi)
+            out[square[i]] = (True, xi.copy())  # not a view that keeps the batch alive
     return out
 
 
@@ -589,7 +592,10 @@ def parallel_fk_many(instance: Instance, actuated, starts=None, errors=None, max
         qs = check_configuration(inst, inst.home if st is None else st)
         P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
         gens.append(_fk_steps(inst, fc, dev, fc.flat(qs), P, a, inst.measured_values(qs), max_step, tol))
-    return [None if isinstance(r, SingularError) else r for r in _run_many(fc, dev, gens)]
+    done = []
+    for lo in range(0, len(gens), CLOSURE_BLOCK):  # blocks: memory bounded, the same numbers
+        done += _run_many(fc, dev, gens[lo: lo + CLOSURE_BLOCK])
+    return [None if isinstance(r, SingularError) else r for r in done]
 
 
 def _fk_steps(inst: Instance, fc: FloatClosure, dev, q, P, target, a0, max_step, tol):
@@ -664,7 +670,7 @@ def _execute_many(fc: FloatClosure, dev, requests: dict) -> dict:
         Q2, P2 = _fast_apply_many(fc, np.array([r[1] for _, r in trials]), np.array([r[2] for _, r in trials]),
                                   np.array([r[3] for _, r in trials]), np.array([r[4] for _, r in trials]))
         for (k, _), q2, p2, ev in zip(trials, Q2, P2, fc.evaluate_many(Q2, P2, dev)):
-            out[k] = (True, (q2, p2, ev))
+            out[k] = (True, (q2.copy(), p2.copy(), ev))  # own arrays: a view would keep the batch alive
     steps = [(k, r) for k, r in requests.items() if r[0] == "step"]
     tangents = [(k, r) for k, r in requests.items() if r[0] == "tangent"]
     if not steps and not tangents:
@@ -1186,7 +1192,7 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
 
 
 __all__ = [
-    "CLOSED_FORM_PATTERNS", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "check_poses", "closure_condition",
+    "CLOSED_FORM_PATTERNS", "CLOSURE_BLOCK", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "check_poses", "closure_condition",
     "closure_jacobian", "closure_residual", "forward_kinematics", "ik_pattern", "inverse_kinematics",
     "is_overconstrained", "least_squares_closure", "limb_fk", "overdetermined_solve", "parallel_fk",
     "parallel_fk_many",

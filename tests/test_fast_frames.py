@@ -400,3 +400,80 @@ def test_rotation_vectors_is_bitwise_rotation_vector():
     got = rotation_vectors(R)
     assert all(_same_bits(got[k], rotation_vector(R[k])) for k in range(len(R)))
     assert rotation_vectors(np.zeros((0, 3, 3))).shape == (0, 3)
+
+
+def test_batched_results_do_not_keep_their_batch_alive():
+    """What evaluate_many, jacobian_many, _solve_many and the batched trial points return
+    per target owns its memory: one result kept (a continuation keeps its last closed
+    point) holds one target's arrays, not the batch's (views did: the targets of
+    parallel_fk_many progress at different rates, and 4500 sampling targets of 6-UPS held
+    GBs).  Measured with tracemalloc: what one kept result holds after the rest is freed."""
+    import gc
+    import tracemalloc
+
+    from symcal.closure import float_closure
+    from symcal.kinematics import _execute_many, limb_fk
+    from symcal.sampling import sample_configurations
+
+    inst = build_instance(catalog_mechanism("6-UPS"), seed=0)
+    fc = float_closure(inst)
+    dev = fc.deviations([{} for _ in inst.limbs])
+    S = sample_configurations(inst, 1, seed=3)
+    B = 400
+    Q = np.repeat(fc.flat([s[0] for s in S])[None], B, axis=0)
+    Ps = np.repeat(limb_fk(inst, 0, S[0][0])[None], B, axis=0)
+    one_ev = fc.evaluate(Q[0], Ps[0], dev)
+    fc.jacobian(one_ev)
+
+    def held(make):
+        gc.collect()
+        tracemalloc.start()
+        base = tracemalloc.get_traced_memory()[0]
+        kept = make()
+        gc.collect()
+        size = tracemalloc.get_traced_memory()[0] - base
+        tracemalloc.stop()
+        del kept
+        return size
+
+    def evaluation():
+        ev = fc.evaluate_many(Q, Ps, dev)[0]
+        fc.jacobian_many([ev] + fc.evaluate_many(Q[1:], Ps[1:], dev))
+        return ev
+
+    def trial_and_step():
+        dx = np.zeros(6 + fc.npas)
+        reqs = {k: ("trial", Q[k], Ps[k], dx, 1.0) for k in range(B)}
+        reqs.update({B + k: ("step", one_ev) for k in range(B)})
+        out = _execute_many(fc, dev, reqs)
+        return out[0], out[B]
+
+    one = one_ev.r.nbytes + sum(F.nbytes for F in one_ev.frames) + sum(E.nbytes for E in one_ev.E) + one_ev.J.nbytes
+    assert held(evaluation) < 3 * one + 4096
+    assert held(trial_and_step) < 6 * one + 8192
+
+
+def test_parallel_fk_many_solves_in_blocks_with_the_same_numbers(monkeypatch):
+    """parallel_fk_many keeps at most CLOSURE_BLOCK targets in flight (its memory is
+    bounded whatever the count: 6-UPS sampling of 4500 targets at once held 0.5 GB of
+    continuation states), with bitwise parallel_fk's configurations across block ends."""
+    import symcal.kinematics as kin
+
+    inst = build_instance(catalog_mechanism("3-RPS"), seed=0)
+    rng = np.random.default_rng(4)
+    a_home = inst.measured_values(inst.home)
+    targets = a_home + rng.uniform(-0.1, 0.1, size=(12, len(a_home)))
+    sizes = []
+    run_many = kin._run_many
+    monkeypatch.setattr(kin, "CLOSURE_BLOCK", 5)
+    monkeypatch.setattr(kin, "_run_many", lambda fc, dev, gens: sizes.append(len(gens)) or run_many(fc, dev, gens))
+    got = kin.parallel_fk_many(inst, targets)
+    assert sizes == [5, 5, 2]
+    for a, g in zip(targets, got):
+        try:
+            want = kin.parallel_fk(inst, a)
+        except kin.SingularError:
+            assert g is None
+            continue
+        assert _same_bits(g.platform, want.platform)
+        assert all(_same_bits(x, y) for x, y in zip(g.q, want.q))
