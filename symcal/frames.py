@@ -250,11 +250,16 @@ class LocalFrames:
         return self._sym(self.ferror_twist(p))
 
 
-def _mod_rational(v) -> int:
-    """An exact rational constant (sympy) as an element of GF(PRIME)."""
+def _mod_rational(value) -> int:
+    """An exact rational constant as an element of GF(PRIME) (what
+    :meth:`~symcal.exact.TrigRing.fconst` accepts: floats are not)."""
     from .exact import PRIME
 
-    v = sp.nsimplify(v) if not sp.sympify(v).is_Rational else sp.sympify(v)
+    v = sp.sympify(value)
+    if not v.is_Rational:  # e.g. cos(pi/2)
+        v = sp.nsimplify(v) if not v.has(sp.Float) else v
+    if not v.is_Rational:
+        raise ValueError(f"not a rational constant: {value!r}")
     return int(v.p) % PRIME * pow(int(v.q) % PRIME, PRIME - 2, PRIME) % PRIME
 
 
@@ -282,9 +287,8 @@ def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> lis
     :class:`LocalFrames` grow exponentially (a generic 9R chain: 39 s and 0.7 GB,
     every reference frame tried, against milliseconds here).  Evaluation is a ring
     homomorphism, and ``s² + c² = 1`` holds at the point, so the values are exactly
-    those of the normal forms (``tests/test_exact.py`` checks it)."""
+    those of the normal forms (``tests/test_error_model.py`` checks it)."""
     vals = dict(zip(ring.names, point))
-    one = 1
 
     def cs(p: Parameter):
         v = limb.nominal_value(p)
@@ -305,11 +309,11 @@ def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> lis
         ct, st = cs(Parameter("theta", j))
         d = length(Parameter("d", j))
         if j == n + 1:
-            A = [[ct, -st, 0, 0], [st, ct, 0, 0], [0, 0, one, d], [0, 0, 0, one]]
+            A = [[ct, -st, 0, 0], [st, ct, 0, 0], [0, 0, 1, d], [0, 0, 0, 1]]
         else:
             a = length(Parameter("a", j))
             ca, sa = cs(Parameter("alpha", j))
-            A = [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, one]]
+            A = [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
         poses.append(_mod_matmul(poses[-1], A))
 
     def column(k, c):
