@@ -36,7 +36,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 _WRAPPER = r"""
 import json, resource, subprocess, sys, time
 t0 = time.perf_counter()
-p = subprocess.run(json.loads(sys.argv[1]), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+p = subprocess.run(json.loads(sys.argv[1]), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                   check=False)
 dt = time.perf_counter() - t0
 ru = resource.getrusage(resource.RUSAGE_CHILDREN)
 err = [line for line in p.stderr.splitlines() if line.strip()]
@@ -105,7 +106,7 @@ def main(argv=None):
             if only and key not in only:
                 continue
             res = subprocess.run([sys.executable, "-c", _WRAPPER, json.dumps(cmd)], capture_output=True, text=True,
-                                 env=env, cwd=d)
+                                 env=env, cwd=d, check=True)
             r = json.loads(res.stdout)
             note = f"  ({r['stderr'][:90]})" if r["rc"] else ""
             print(f"{label:<58} {r['rc']:>4} {r['seconds']:>8.1f} {r['cpu']:>8.1f} {r['peak_mb']:>8.0f}{note}", flush=True)
