@@ -77,7 +77,7 @@ from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
-from .mechanisms import Mechanism
+from .mechanisms import ALIASES, Mechanism, canonical_name
 from .measurements import Measurements, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
 from .sampling import sample_configurations
@@ -231,12 +231,31 @@ def _check_int(name, v, lo, hi=None):
 
 
 def spec_fingerprint(target) -> str:
-    """``sha256:…`` of a spec file's bytes, or of ``catalog:NAME`` for a built-in mechanism."""
-    if isinstance(target, (str, os.PathLike)) and os.path.isfile(target):
+    """``sha256:…`` of a spec file's bytes, or of ``catalog:NAME`` for a built-in mechanism.
+
+    A built-in's name is canonical (:func:`~symcal.mechanisms.canonical_name`: ``hexapod``,
+    ``6-ups`` and ``6-UPS`` are one machine) and wins over a file of the same name, as in
+    :func:`~symcal.specs.resolve`."""
+    name = canonical_name(target)
+    if name is None and isinstance(target, (str, os.PathLike)) and os.path.isfile(target):
         with open(target, "rb") as fh:
             return "sha256:" + hashlib.sha256(fh.read()).hexdigest()
-    name = target.name if isinstance(target, Mechanism) else str(target)
+    if name is None:
+        name = target.name if isinstance(target, Mechanism) else str(target)
     return "sha256:" + hashlib.sha256(f"catalog:{name}".encode()).hexdigest()
+
+
+def legacy_fingerprints(target) -> set:
+    """The ``spec.hash`` values that calibration.json files written before built-in names were
+    canonical recorded for ``target``'s built-in: ``catalog:`` the name as typed, which may have
+    been ``target`` or any usual spelling of its built-in (the name or an alias, upper or lower
+    case).  Empty for a spec file."""
+    name = canonical_name(target)
+    if name is None:
+        return set()
+    spellings = {str(target), name, name.lower()} | {a for alias, v in ALIASES.items() if v == name
+                                                   for a in (alias, alias.lower())}
+    return {"sha256:" + hashlib.sha256(f"catalog:{v}".encode()).hexdigest() for v in spellings}
 
 
 def nominal_target(mechanism: Mechanism) -> np.ndarray:

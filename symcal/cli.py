@@ -477,10 +477,13 @@ def _cmd_emit(args, say):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
     calibration = spec_hash = None
     if args.calibration:
-        from .calibration import spec_fingerprint
+        from .calibration import legacy_fingerprints, spec_fingerprint
 
         calibration = _read_calibration(args.calibration)
         spec_hash = spec_fingerprint(args.target)
+        recorded = calibration.get("spec", {}).get("hash") if isinstance(calibration.get("spec"), dict) else None
+        if recorded in legacy_fingerprints(args.target):  # the built-in, written before names were canonical
+            spec_hash = recorded
     analyze_located(target)
     say(f"generating the module for {target.name}" + (f" calibrated by {args.calibration}" if calibration else ""))
     with located(f"{target.origin}: limbs" if target.origin else ""):

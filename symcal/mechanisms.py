@@ -179,6 +179,20 @@ ALIASES = {"TRICEPT": "3-UPS&UP", "GOUGH-STEWART": "6-UPS", "HEXAPOD": "6-UPS", 
            "3-RUU": "DELTA", "PLANAR-3RRR": "3-RRR"}
 
 
+def canonical_name(text) -> str | None:
+    """The built-in mechanism a name denotes (case-insensitive, aliases mapped:
+    ``hexapod`` and ``6-ups`` are ``6-UPS``), or None.
+
+    >>> canonical_name("hexapod"), canonical_name(" 6-ups "), canonical_name("robot.toml")
+    ('6-UPS', '6-UPS', None)
+    """
+    if not isinstance(text, str):
+        return None
+    key = text.strip().upper()
+    key = ALIASES.get(key, key)
+    return key if key in MECHANISMS else None
+
+
 def catalog_names() -> list[str]:
     return list(MECHANISMS) + [a.lower() for a in ALIASES] + list(CATALOG)
 

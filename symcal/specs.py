@@ -824,9 +824,13 @@ def resolve(target, tip: str | None = None, base: str | None = None):
                     f"U counts 2, S counts 3)"
                 )
             ) from None
+    names = catalog_names()
+    close = difflib.get_close_matches(target.strip().upper(), [n.upper() for n in names], n=3, cutoff=0.6)
+    close = [next(n for n in names if n.upper() == c) for c in close]
     raise SpecError(
         _escape(
-            f"{_quote(target, 80)}: not a built-in mechanism or limb (built-in: {', '.join(catalog_names())}), "
-            f"and the spec file does not exist"
+            f"{_quote(target, 80)}: not a built-in mechanism or limb"
+            + (f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else "")
+            + f" (built-in: {', '.join(names)}), and the spec file does not exist"
         )
     )

@@ -554,8 +554,9 @@ def rigid_transform(M, where: str) -> np.ndarray:
 
 def calibration_header(calibration, where: str) -> tuple:
     """``(spec, position_only, noise)`` of a ``calibration.json`` dict, checked: a JSON
-    object of :data:`symcal.calibration.CALIBRATION_FORMAT` with ``spec.name`` and
-    ``spec.hash`` strings, a boolean ``position_only`` and finite noise values >= 0.
+    object of :data:`symcal.calibration.CALIBRATION_FORMAT` with ``kind`` absent,
+    ``"mechanism"`` or ``"serial"``, ``spec.name`` and ``spec.hash`` strings, a boolean
+    ``position_only`` and finite noise values >= 0.
     ``where`` (e.g. ``"file.json: "``) starts every message (one line, :class:`SpecError`)."""
     from ..calibration import CALIBRATION_FORMAT
 
@@ -564,6 +565,10 @@ def calibration_header(calibration, where: str) -> tuple:
     if calibration.get("format") != CALIBRATION_FORMAT:
         raise SpecError(f"{where}format: not a symcal calibration (expected {CALIBRATION_FORMAT!r}, "
                         f"got {calibration.get('format')!r:.60})")
+    kind = calibration.get("kind", "mechanism")
+    if kind not in ("mechanism", "serial"):  # null read as 'a calibration of a None robot'
+        raise SpecError(f"{where}kind: expected \"serial\" (a serial robot) or no kind (a parallel machine), got "
+                        f"{'null' if kind is None else repr(kind)[:40]}")
     spec = calibration.get("spec")
     if not isinstance(spec, dict) or not isinstance(spec.get("name"), str) or not isinstance(spec.get("hash"), str):
         raise SpecError(f"{where}spec: expected {{\"name\": ..., \"hash\": ...}}")
