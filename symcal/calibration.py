@@ -78,7 +78,7 @@ from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_fro
 from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import ALIASES, Mechanism, canonical_name
-from .measurements import Measurements, quaternions_from_rotations
+from .measurements import Measurements, check_readings, quaternions_from_rotations
 from .parameters import Parameter, all_parameters
 from .sampling import sample_configurations
 
@@ -750,6 +750,32 @@ def _spans_plane(X) -> bool:
     return bool(np.all(np.isfinite(s)) and s[1] > 1e-6 * max(s[0], 1e-300))
 
 
+#: :func:`register` refuses measured points spread this many times wider than the model's
+#: points, or narrower by this factor: no rigid motion maps one onto the other (a unit
+#: mistake, millimetres read as metres, rather than a machine).
+SCALE_RATIO_MAX = 100.0
+
+
+def _spread(X) -> float:
+    """Median distance of the points ``X`` (rows) from their coordinate-wise median (one far
+    blunder does not move it)."""
+    return float(np.median(np.linalg.norm(X - np.median(X, axis=0), axis=1)))
+
+
+def _check_scale(P, Q) -> None:
+    ratio = _spread(Q) / max(_spread(P), 1e-300)
+    if 1 / SCALE_RATIO_MAX < ratio < SCALE_RATIO_MAX:
+        return
+    if 300 < ratio < 3000:
+        hint = "the positions look like millimetres: pass --length-unit mm (length_unit='mm')"
+    elif 1 / 3000 < ratio < 1 / 300:
+        hint = "the positions look like metres read as millimetres: drop --length-unit mm"
+    else:
+        hint = "check the unit of x, y, z (metres, or --length-unit mm)"
+    raise DataError(f"the measured points spread {ratio:.3g} times as wide as the model's (median distance from "
+                    f"their centre {_spread(Q):.3g} against {_spread(P):.3g} m): {hint}")
+
+
 def register(points_base, positions) -> np.ndarray:
     """Closed-form rigid registration (Kabsch/Horn): ``T_MB`` (4×4) minimizing
     ``Σ ||T_MB p_base − p_meas||²`` (``Rotation.align_vectors``).
@@ -757,7 +783,9 @@ def register(points_base, positions) -> np.ndarray:
     Raises
     ------
     DataError
-        If the points are (nearly) collinear: the rotation is not determined.
+        If the points are (nearly) collinear: the rotation is not determined; if the
+        measured points are :data:`SCALE_RATIO_MAX` times as wide as the model's or more
+        (or as narrow): no rigid motion registers them (millimetres read as metres).
     """
     from scipy.spatial.transform import Rotation
 
@@ -770,6 +798,7 @@ def register(points_base, positions) -> np.ndarray:
         raise DataError("the measured points span no plane (nearly collinear, or one far off all the others: "
                         f"largest |x, y, z| {float(np.max(np.abs(Q))):.3g} m): the measurement frame cannot be "
                         "registered")
+    _check_scale(P, Q)
     R, _ = Rotation.align_vectors(Q - qc, P - pc)
     R = R.as_matrix()
     return _pose(R, qc - R @ pc)
@@ -1454,6 +1483,8 @@ def calibrate_measurements(
     src = data.source
     if data.readings.shape[1] != inst.n_measured:
         raise DataError(f"{src}: {data.readings.shape[1]} readings per pose, {mechanism.name} has {inst.n_measured}")
+    check_readings(data, inst.home_readings, inst.measured_values(inst.home),  # millimetres, absolute lengths
+                   [li.limb.kinds[j - 1] == "P" for li in inst.limbs for j in li.measured], inst.size)
     position_only = data.position_only
     rows_per = 3 if position_only else 6
     w = _weights(sp_, so_, position_only)

@@ -165,6 +165,16 @@ class Instance:
         return [li.home.copy() for li in self.limbs]
 
     @property
+    def size(self) -> float:
+        """The machine's size (length units): the largest distance from the base origin of the
+        platform at home or of a limb's mounting, or the largest measured prismatic value at home."""
+        home = self.measured_values(self.home)
+        legs = [abs(float(v)) for v, (li, j) in zip(home, ((li, j) for li in self.limbs for j in li.measured))
+                if li.limb.kinds[j - 1] == "P"]
+        return max([float(np.linalg.norm(self.platform[:3, 3]))] + legs
+                   + [float(np.linalg.norm(li.base[:3, 3])) for li in self.limbs])
+
+    @property
     def n_measured(self) -> int:
         return sum(len(li.measured) for li in self.limbs)
 

@@ -8,8 +8,10 @@ character is ``#`` are comments.
   (:meth:`~symcal.geometry.Instance.readings`);
 * ``x y z`` — the measured point in the measurement (tracker) frame;
 * ``qw qx qy qz`` (optional) — the measured orientation of the probe in the
-  tracker frame, a unit quaternion with the scalar first.  Without them the data
-  is position-only.
+  tracker frame, a unit quaternion with the scalar first (one rounded to a few
+  decimals, norm within :data:`QUATERNION_NORMALIZE_TOL` of 1, is normalised with
+  a note).  Without them the data is position-only.  Column names are
+  case-insensitive (``Q1``, ``X``, ``QW``).
 
 Lengths are metres unless ``length_unit="mm"``; angles (revolute readings) are
 radians.  Extra columns are ignored (:attr:`Measurements.notes` says which).
@@ -40,8 +42,12 @@ from .errors import DataError
 #: Python's ``float`` also reads ``1_000`` (digit grouping), which no CSV writer produces and
 #: which is more often two numbers run together than one: refused, as a spreadsheet would.
 PLAIN_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
-#: Largest accepted deviation of a quaternion's norm from 1.
+#: Largest deviation of a quaternion's norm from 1 read as a unit quaternion as it is.
 QUATERNION_TOL = 1e-6
+#: Largest accepted deviation of a quaternion's norm from 1: beyond :data:`QUATERNION_TOL`
+#: and up to this the quaternion is normalised, with a note (4 decimals leave up to
+#: about 1e-4); beyond it the row is refused.
+QUATERNION_NORMALIZE_TOL = 1e-3
 #: Length units accepted by :func:`read_measurements` and their factor to metres.
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 #: The orientation columns, scalar first.
@@ -180,12 +186,15 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     if not lines:
         raise _fail(source, None, None, "no header row (expected columns q1..qf, x, y, z [, qw, qx, qy, qz])")
     header_line, header_text = lines[0]
-    header = [h.strip() for h in next(csv.reader([header_text]))]
+    qcols = [f"q{i}" for i in range(1, n_actuated + 1)]
+    need = qcols + list(POSITION_COLUMNS)
+    known = set(need) | set(QUATERNION_COLUMNS)
+    # the column names are case-insensitive (Q1, X, QW); other columns keep their spelling
+    header = [h.strip().lower() if h.strip().lower() in known else h.strip()
+              for h in next(csv.reader([header_text]))]
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
         raise _fail(source, header_line, dup, "column appears twice in the header")
-    qcols = [f"q{i}" for i in range(1, n_actuated + 1)]
-    need = qcols + list(POSITION_COLUMNS)
     missing = [c for c in need if c not in header]
     if missing:
         separator = next((c for c in (";", "\t", "|") if len(header) == 1 and c in header[0]), None)
@@ -239,10 +248,18 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
     if use_quat:
         quats = A[:, f + 3: f + 7]
         norms = np.linalg.norm(quats, axis=1)
-        bad = np.flatnonzero(np.abs(norms - 1.0) > QUATERNION_TOL)
+        deviation = np.abs(norms - 1.0)
+        bad = np.flatnonzero(deviation > QUATERNION_NORMALIZE_TOL)
         if bad.size:
             k = int(bad[0])
-            raise _fail(source, rows[k], "qw..qz", f"quaternion is not unit (norm {norms[k]:.9g}, tolerance {QUATERNION_TOL:g})")
+            raise _fail(source, rows[k], "qw..qz", f"quaternion is not unit (norm {norms[k]:.9g}, tolerance "
+                                                   f"{QUATERNION_NORMALIZE_TOL:g}); give unit quaternions")
+        rounded = np.flatnonzero(deviation > QUATERNION_TOL)
+        if rounded.size:  # rounded to a few decimals: normalised (the rows within QUATERNION_TOL stay as read)
+            quats[rounded] /= norms[rounded, None]
+            k = int(rounded[np.argmax(deviation[rounded])])
+            notes.append(f"{rounded.size} quaternion{'s' if rounded.size > 1 else ''} normalised (largest norm "
+                         f"deviation {deviation[k]:.2g} at row {rows[k]}, within {QUATERNION_NORMALIZE_TOL:g})")
     seen = {}
     for k, r in enumerate(readings):
         key = tuple(r.tolist())
@@ -250,6 +267,61 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
             raise _fail(source, rows[k], "q1..q%d" % f, f"duplicated pose: the same readings as row {seen[key]}")
         seen[key] = rows[k]
     return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes))
+
+
+#: :func:`check_readings`: prismatic readings a median of more than this many times the machine's
+#: size from their home reading are not lengths in metres (millimetres read as metres).
+MM_READING_FACTOR = 10.0
+#: :func:`check_readings`: the smallest difference (m) between a leg's length at home and its
+#: home reading for which absolute leg lengths are told apart from displacements.
+ABSOLUTE_READING_MIN = 0.05
+
+
+def check_readings(m: Measurements, home_readings, home_values, prismatic, size: float) -> None:
+    """Refuse prismatic readings that follow another convention than the instance's.
+
+    A reading is ``q − q(home) + home_reading`` (:meth:`~symcal.geometry.Instance.readings`).
+    Refused, naming the file and the column:
+
+    * readings in millimetres read as metres: the readings of the column lie a median of more
+      than :data:`MM_READING_FACTOR` × ``size`` from its home reading;
+    * absolute leg lengths where displacements from home are expected: the leg's MDH
+      value at home ``L`` differs from the home reading ``h`` by at least
+      :data:`ABSOLUTE_READING_MIN`, and in every prismatic column every reading is closer
+      to ``L`` than to ``h``.
+
+    Parameters
+    ----------
+    m : Measurements
+    home_readings, home_values : array_like, shape (f,)
+        The readings and the measured MDH joint values at home.
+    prismatic : sequence of bool, shape (f,)
+    size : float
+        The machine's size (m), e.g. the largest distance of a joint from the base origin.
+
+    Raises
+    ------
+    DataError
+    """
+    h = np.asarray(home_readings, dtype=float)
+    L = np.asarray(home_values, dtype=float)
+    cols = [j for j, p in enumerate(prismatic) if p]
+    for j in cols:
+        far = float(np.median(np.abs(m.readings[:, j] - h[j])))  # one far blunder is a pose that does not close
+        if far > MM_READING_FACTOR * size:
+            raise _fail(m.source, None, f"q{j + 1}",
+                        f"the readings lie a median {far:.3g} m from home on a machine of {size:.3g} m: the lengths "
+                        f"look like millimetres: pass --length-unit mm (length_unit='mm')")
+    absolute = [j for j in cols if abs(L[j] - h[j]) >= ABSOLUTE_READING_MIN
+                and np.all(np.abs(m.readings[:, j] - L[j]) < np.abs(m.readings[:, j] - h[j]))]
+    if cols and absolute == cols:
+        j = cols[0]
+        raise _fail(m.source, None, f"q{j + 1}",
+                    f"the readings look like absolute leg lengths (median {np.median(m.readings[:, j]):.4g} m; "
+                    f"the leg is {L[j]:.4g} m long at home), but the spec expects the displacement from home "
+                    f"(reading = q - q(home) + home_reading, {h[j]:.4g} at home): subtract the home lengths from the "
+                    f"readings, or give them as the spec's home_reading (one per copy of each [[limbs]] table; here "
+                    f"{', '.join(f'{L[k]:.6g}' for k in cols)})")
 
 
 def scale_readings(readings, prismatic, length_unit: str) -> np.ndarray:
@@ -293,6 +365,7 @@ def quaternions_from_rotations(R) -> np.ndarray:
 
 
 __all__ = [
-    "LENGTH_UNITS", "MAX_ROWS", "Measurements", "QUATERNION_TOL", "format_measurements", "quaternions_from_rotations",
-    "read_measurements", "scale_readings",
+    "ABSOLUTE_READING_MIN", "LENGTH_UNITS", "MAX_ROWS", "MM_READING_FACTOR", "Measurements", "QUATERNION_NORMALIZE_TOL",
+    "QUATERNION_TOL", "check_readings", "format_measurements", "quaternions_from_rotations", "read_measurements",
+    "scale_readings",
 ]
