@@ -51,6 +51,11 @@ PRISMATIC_HOME = (0.5, 1.0)
 #: that home lies well inside the workspace (away from folds of the forward kinematics).
 HOME_COND_MAX = 1e2
 _HOME_TRIES = 200
+#: A given geometry is refused by :func:`instance_from_axes` when its home is this close to a
+#: singularity: :func:`~symcal.kinematics.actuation_sensitivity` (platform motion per unit
+#: actuation) above this.  The examples/ specs have 0.2–19 (the Exechon 19, the 3-RPS 4.5); the
+#: 6-UPS example's platform turned 85° about z has 51, 88° 150, 90° 530.
+MAX_HOME_SENSITIVITY = 100.0
 
 
 # --------------------------------------------------------------------------------------
@@ -160,11 +165,6 @@ class Instance:
         return self.mechanism is None
 
     @property
-    def home(self) -> list:
-        """Home joint values, one array ``(n_i,)`` per limb."""
-        return [li.home.copy() for li in self.limbs]
-
-    @property
     def size(self) -> float:
         """The machine's size (length units): the largest distance from the base origin of the
         platform at home or of a limb's mounting, or the largest measured prismatic value at home."""
@@ -173,6 +173,11 @@ class Instance:
                 if li.limb.kinds[j - 1] == "P"]
         return max([float(np.linalg.norm(self.platform[:3, 3]))] + legs
                    + [float(np.linalg.norm(li.base[:3, 3])) for li in self.limbs])
+
+    @property
+    def home(self) -> list:
+        """Home joint values, one array ``(n_i,)`` per limb."""
+        return [li.home.copy() for li in self.limbs]
 
     @property
     def n_measured(self) -> int:
@@ -1036,9 +1041,11 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
         A bad platform frame or home reading.
     SingularError
         If the machine is singular at home (condition number of the closure
-        Jacobian above :data:`symcal.kinematics.SINGULAR_COND`).
+        Jacobian above :data:`symcal.kinematics.SINGULAR_COND`) or close to a
+        singularity (:func:`~symcal.kinematics.actuation_sensitivity` above
+        :data:`MAX_HOME_SENSITIVITY`).
     """
-    from .kinematics import SINGULAR_COND, closure_condition  # deferred: kinematics builds on this module
+    from .kinematics import SINGULAR_COND, actuation_sensitivity, closure_condition  # deferred: kinematics imports this
 
     seed = check_seed(seed)
     if not isinstance(mechanism, Mechanism):
@@ -1079,6 +1086,13 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
         raise SingularError(
             f"{mechanism.name}: the given geometry is singular at home (closure Jacobian condition number {cond:.1e} "
             f"> {SINGULAR_COND:.0e}): the platform could move with every actuator locked"
+        )
+    sensitivity = actuation_sensitivity(inst, inst.home)
+    if not sensitivity <= MAX_HOME_SENSITIVITY:
+        raise SingularError(
+            f"{mechanism.name}: the given home is close to a singularity of the actuation (platform motion "
+            f"{sensitivity:.3g} per unit actuation > {MAX_HOME_SENSITIVITY:g}; the examples have at most 19): a small "
+            f"actuator error moves the platform far; choose a home farther from the singularity"
         )
     return inst
 
@@ -1373,6 +1387,7 @@ def mp_instance(instance: Instance) -> Instance:
 
 __all__ = [
     "ANGLE_BANDS_DEG", "Configuration", "FLOAT", "FloatBackend", "HOME_COND_MAX", "Instance", "LENGTH_RANGE",
+    "MAX_HOME_SENSITIVITY",
     "GEOMETRY_ATOL", "GEOMETRY_RTOL", "GivenGeometry", "GivenGeometryError", "axes_from_json", "check_platform_frame",
     "instance_from_axes", "instance_from_geometry", "serial_instance_from_axes", "COMPACT_FAMILIES", "axes_from_joints",
     "LimbInstance", "MPBackend", "PRISMATIC_HOME", "build_instance", "check_configuration", "check_errors",

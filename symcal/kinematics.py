@@ -884,6 +884,23 @@ def closure_condition(instance: Instance, q) -> float:
     return float(np.inf) if s[-1] <= 0 else float(s[0] / s[-1])
 
 
+def actuation_sensitivity(instance: Instance, q) -> float:
+    """Largest platform motion per unit actuation at the closed configuration ``q`` of a
+    mechanism: the largest singular value of the first-order map from the measured joints
+    to the platform twist ``(δp; δω)`` about ``P`` (:func:`_tangent`; metres or radians
+    per metre or radian).  It grows without bound towards a singularity of the actuation,
+    where the platform moves with the actuators locked: 0.2–19 at the homes of the
+    examples/ specs (the Exechon's 19), against 150 and 530 for the 6-UPS example's
+    platform turned 88° and 90° about z."""
+    qs = check_configuration(instance, q)
+    P = limb_fk(instance, 0, qs[0])
+    errs = errors_per_limb(instance, None)
+    _, J, frames = _system(instance, qs, P, errs, FLOAT)
+    eye = np.eye(instance.n_measured)
+    T = np.array([_tangent(instance, qs, P, errs, eye[k], [J, frames])[:6] for k in range(instance.n_measured)]).T
+    return float(np.linalg.svd(T, compute_uv=False)[0]) if T.size else 0.0
+
+
 def closure_residual(instance: Instance, q, errors=None, backend=None):
     """Largest deviation of any limb's end frame from limb 0's (max-norm of
     ``(δp; vee(skew(R_i R_0ᵀ)))``); 0 at a closed configuration.
@@ -1186,7 +1203,8 @@ def forward_kinematics(instance: Instance, readings, errors=None, block: int = F
 
 
 __all__ = [
-    "CLOSED_FORM_PATTERNS", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "check_poses", "closure_condition",
+    "CLOSED_FORM_PATTERNS", "FK_BLOCK", "IK_TOL", "MAX_STEP", "SINGULAR_COND", "actuation_sensitivity", "check_poses",
+    "closure_condition",
     "closure_jacobian", "closure_residual", "forward_kinematics", "ik_pattern", "inverse_kinematics",
     "is_overconstrained", "least_squares_closure", "limb_fk", "overdetermined_solve", "parallel_fk",
     "parallel_fk_many",

@@ -23,6 +23,9 @@ COND_MAX = 1e3
 #: Ranges of the random actuated targets of :func:`sample_configurations` around home
 #: (radians for R, length units for P): mechanism, serial chain.
 TARGET_RANGE = {"mechanism": {"R": 0.35, "P": 0.15}, "serial": {"R": 1.0, "P": 0.3}}
+#: A machine larger than this (metres, :attr:`~symcal.geometry.Instance.size`) whose sampling fails
+#: is told that lengths are metres (a spec written in millimetres is 1000 times too large).
+LARGE_SIZE = 10.0
 
 def sample_configurations(instance: Instance, count: int, seed: int = 0, max_tries: int | None = None) -> list:
     """Well-conditioned configurations over the workspace.
@@ -145,8 +148,11 @@ class ConfigurationSampler:
             for k, q in enumerate(qs):
                 self._out[k].append(q)
         if self.count < count:
+            size = instance.size
             raise SingularError(
                 f"{instance.name}: only {self.count} of {count} well-conditioned configurations in {self._tries} draws"
+                + (f"; its joints lie up to {size:.4g} m from the base origin: lengths are metres (a geometry "
+                   f"in millimetres is 1000 times too large: divide its lengths by 1000)" if size > LARGE_SIZE else "")
             )
         return [np.array(rows[:count]) for rows in self._out]
 
