@@ -18,6 +18,10 @@ import numpy as np
 from .errors import SymcalError
 
 
+#: How to install the ``report`` extra, from a package index or in a clone of the repository.
+REPORT_INSTALL = "pip install 'symcal[report]' (or pip install '.[report]' in a clone)"
+
+
 def _figures():
     try:
         import matplotlib
@@ -25,8 +29,14 @@ def _figures():
         matplotlib.use("Agg", force=True)
         import matplotlib.pyplot as plt
     except ImportError:
-        raise SymcalError("--report needs matplotlib: pip install 'symcal[report]'") from None
+        raise SymcalError(f"--report needs matplotlib: {REPORT_INSTALL}") from None
     return plt
+
+
+def check_report_requirements() -> None:
+    """Raise the :class:`~symcal.errors.SymcalError` of :func:`render_report` without
+    matplotlib now (``calibrate --report`` calls it before the fit)."""
+    _figures()
 
 
 def _png(fig) -> str:

@@ -18,7 +18,9 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import os
+import re
 import stat
 import sys
 import tempfile
@@ -87,6 +89,12 @@ EPILOG = "TARGET is a built-in mechanism (3-RPS, 3-UPS&UP alias tricept, 6-UPS a
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # a negative number is a value, also with an exponent: argparse's own pattern misses '-1e-5', which
+        # then read as an option ("expected one argument") instead of reaching the option's own check
+        self._negative_number_matcher = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
+
     def error(self, message):  # one line, exit code 2
         self.exit(2, f"symcal: error: {message}\n")
 
@@ -214,6 +222,22 @@ def _budget_seconds(text: str) -> float | None:
     return v  # 0 (no limit) is told apart from None (the command's default)
 
 
+def _noise(unit: str, zero: bool = False):
+    """The argparse type of a per-axis noise option: a finite number > 0 in ``unit`` (>= 0 with
+    ``zero``: noise-free simulated data)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = float("nan")
+        if not (math.isfinite(v) and (v > 0 or (zero and v == 0))):
+            raise argparse.ArgumentTypeError(
+                f"must be a {'non-negative' if zero else 'positive'} {unit} (the per-axis standard deviation), "
+                f"got {text!r}")
+        return v
+    return parse
+
+
 def _budget_bytes(text: str) -> int | None:
     units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}
     t = text.strip().upper().removesuffix("B")
@@ -286,8 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--reject-outliers", action="store_true", help="exclude the flagged outlier poses and fit again")
     c.add_argument("--loss", choices=["linear", "soft_l1", "huber", "cauchy"], default="linear", help="least-squares loss (default linear)")
     c.add_argument("--length-unit", choices=["m", "mm"], default=None, help="--data: unit of the lengths in the data file (default m)")
-    c.add_argument("--noise-position", type=float, default=1e-5, help="stated per-axis position noise, m (default 1e-5)")
-    c.add_argument("--noise-orientation", type=float, default=2e-6, help="stated per-axis orientation noise, rad (default 2e-6)")
+    c.add_argument("--noise-position", type=_noise("length in metres"), default=1e-5,
+                   help="stated per-axis position noise, m, > 0 (default 1e-5)")
+    c.add_argument("--noise-orientation", type=_noise("angle in radians"), default=2e-6,
+                   help="stated per-axis orientation noise, rad, > 0 (default 2e-6)")
     c.add_argument("--poses", type=int, default=None, help=f"--simulate: measurement poses (default 40, at most {MAX_POSES})")
     c.add_argument("--validation", type=int, default=None, help=f"--simulate: held-out poses (default 20, at most {MAX_VALIDATION})")
     c.add_argument("--error-scale", type=float, default=None, metavar="F",
@@ -299,8 +325,10 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("target")
     sm.add_argument("--poses", type=int, default=60, help="poses, 1..1000 (default 60)")
     sm.add_argument("--seed", type=int, default=0, help="instance, true machine, poses and noise (default 0)")
-    sm.add_argument("--noise-position", type=float, default=1e-5, help="per-axis position noise, m (default 1e-5)")
-    sm.add_argument("--noise-orientation", type=float, default=2e-6, help="per-axis orientation noise, rad (default 2e-6)")
+    sm.add_argument("--noise-position", type=_noise("length in metres", zero=True), default=1e-5,
+                    help="per-axis position noise, m, >= 0 (default 1e-5)")
+    sm.add_argument("--noise-orientation", type=_noise("angle in radians", zero=True), default=2e-6,
+                    help="per-axis orientation noise, rad, >= 0 (default 2e-6)")
     sm.add_argument("--position-only", action="store_true", help="write positions only (no quaternion columns)")
     sm.add_argument("--selection", choices=["greedy", "random"], default="greedy", help="pose selection (default greedy D-optimal)")
     sm.add_argument("--error-scale", type=float, default=1.0, metavar="F",
@@ -553,6 +581,12 @@ def _cmd_calibrate(args, say):
             raise SymcalError(f"refusing to overwrite the input {o!r}; choose another output path")
     if args.output and args.report and args.output == args.report:
         raise SymcalError("-o and --report name the same file")
+    for o in outputs:  # before the fit, not after it
+        _check_output(o, inputs)
+    if args.report:
+        from .calibration_report import check_report_requirements
+
+        check_report_requirements()
     if args.simulate and args.data:
         raise SymcalError("give either --data FILE or --simulate, not both")
     if not args.simulate and not args.data:
@@ -687,6 +721,8 @@ def _cmd_simulate(args, say):
         raise SymcalError(f"--poses must be between 1 and {MAX_POSES + MAX_VALIDATION}, got {args.poses}")
     if args.output == args.truth or _same_file(args.output, args.target) or _same_file(args.truth, args.target):
         raise SymcalError("-o, --truth and the spec must be three different files")
+    for o in (args.output, args.truth):  # before the simulation, not between the two files
+        _check_output(o, [args.target])
     from .urdf import SerialRobot
 
     target = _resolve_target(args)
@@ -772,7 +808,8 @@ def _same_file(a: str, b: str) -> bool:
 
 
 def _check_output(path: str, inputs) -> str:
-    """Refuse an output path that is one of the inputs (or a directory); return
+    """Refuse an output path that is one of the inputs, a directory, or in a directory that
+    does not exist or cannot be written (checked before the work, not after it); return
     the path to write (symbolic links resolved, so that the link is kept)."""
     shown = escape_text(path)
     if not path:
@@ -788,6 +825,12 @@ def _check_output(path: str, inputs) -> str:
         raise SymcalError(f"cannot write {shown}: {getattr(exc, 'strerror', None) or exc}") from None
     if st is not None and stat.S_ISDIR(st.st_mode):
         raise SymcalError(f"cannot write {shown}: it is a directory")
+    if st is None or stat.S_ISREG(st.st_mode):  # written as a temporary file in its directory, then renamed
+        directory = os.path.dirname(os.path.realpath(path))
+        if not os.path.isdir(directory):
+            raise SymcalError(f"cannot write {shown}: the directory {escape_text(directory)} does not exist")
+        if not os.access(directory, os.W_OK | os.X_OK):
+            raise SymcalError(f"cannot write {shown}: the directory {escape_text(directory)} is not writable")
     return os.path.realpath(path) if st is not None and stat.S_ISREG(st.st_mode) else path
 
 
