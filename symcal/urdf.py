@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ContradictionError, SpecError
+from .errors import ContradictionError, SpecError, escape_text
 from .geometry import GEOMETRY_ATOL, GEOMETRY_RTOL, serial_instance_from_axes
 from .limbs import MAX_SERIAL_JOINTS, Limb
 
@@ -254,6 +254,17 @@ def _one_line(text) -> str:
     return " ".join(str(text).split())
 
 
+def _check_names(source, root) -> None:
+    """Refuse a robot, link or joint name with a character that is not printable (XML allows
+    ``&#10;``, ``&#9;``, ``&#13;``): names are printed in messages, reports, tables and code."""
+    named = [("robot", root.get("name") or "")] + [(el.tag, el.get("name") or "") for tag in ("link", "joint")
+                                                   for el in root.findall(tag)]
+    for what, name in named:
+        if not name.isprintable():
+            raise UrdfError(f"{source}: {what} name '{escape_text(name)}' has a character that is not printable; "
+                            f"rename the {what}")
+
+
 def _vec(text, n, what, source, joint):
     try:
         v = np.array([float(x) for x in (text or "").split()], dtype=float)
@@ -307,6 +318,7 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
         raise UrdfError(f"{source}: the file uses xacro macros; expand it first (xacro robot.urdf.xacro > robot.urdf)")
     if root.tag != "robot":
         raise UrdfError(f"{source}: the root element is <{root.tag}>, expected <robot>")
+    _check_names(source, root)
     links = [el.get("name") for el in root.findall("link")]
     if any(not name for name in links):
         raise UrdfError(f"{source}: a <link> has no name")
