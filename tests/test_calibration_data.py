@@ -735,8 +735,8 @@ def test_fit_warnings_name_the_seed_of_a_drawn_geometry():
     ("--noise-position", "1e-300", "must be 0 or between 1e-09 and 1 (m per axis), got 1e-300"),
     ("--noise-orientation", "1e-300", "must be 0 or between 1e-09 and 1 (rad per axis), got 1e-300"),
     ("--noise-orientation", "10", "must be 0 or between 1e-09 and 1 (rad per axis), got 10.0"),
-    ("--noise-position", "-1e-05", "must be non-negative, got -1e-05"),
-    ("--noise-position", "nan", "must be a finite number, got nan"),
+    ("--noise-position", "-1e-05", None),  # refused by the option's type (test_messages.py): see below
+    ("--noise-position", "nan", None),
 ])
 def test_cli_noise_out_of_range_is_refused(tmp_path, capsys, command, option, value, text):
     csv = tmp_path / "d.csv"
@@ -744,7 +744,12 @@ def test_cli_noise_out_of_range_is_refused(tmp_path, capsys, command, option, va
     args = [a.format(csv=csv, out=tmp_path / "o.csv", truth=tmp_path / "t.json") for a in command]
     assert main([*args, f"{option}={value}"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == f"symcal: error: {option} {text}"
+    if text is None:  # not a number in the option's range at all: argparse names the option
+        kind = "non-negative" if command[0] == "simulate" else "positive"
+        text = f"argument {option}: must be a {kind} length in metres (the per-axis standard deviation), got '{value}'"
+        assert err == f"symcal: error: {text}"
+    else:
+        assert err == f"symcal: error: {option} {text}"
     assert not (tmp_path / "o.csv").exists()
 
 

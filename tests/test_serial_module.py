@@ -26,7 +26,7 @@ from symcal.measurements import format_measurements, read_measurements  # noqa: 
 from symcal.serial_calibration import (calibrate_serial, format_serial_calibration, robot_fingerprint,  # noqa: E402
                                        simulate_serial)
 from symcal.serial_referee import referee_samples  # noqa: E402
-from symcal.urdf import load_urdf, parse_urdf  # noqa: E402
+from symcal.urdf import UrdfError, load_urdf, parse_urdf  # noqa: E402
 
 ROBOTS = {
     "UR5": ("ur_description/urdf/ur5_robot.urdf", "tool0", None),
@@ -502,9 +502,11 @@ def test_calibrate_simulate_and_report(robot_data, tmp_path, capsys):
 
 
 def test_hostile_names_reach_the_module_as_literals(tmp_path):
-    name = 'r"""\\n\'; import os #&#10;x'
+    """Quotes, backslashes and comment signs in URDF names reach the generated module as string
+    literals; a name with a control character (an XML &#10;) is refused at load (test_messages.py)."""
+    name = 'r"""\\n\'; import os #x'
     text = f"""<robot name="{name.replace('"', '&quot;')}"><link name="b"/><link name="t&quot;'"/>
-      <joint name="j&#10;&quot;&quot;&quot;" type="revolute"><parent link="b"/><child link="t&quot;'"/>
+      <joint name="j &quot;&quot;&quot;" type="revolute"><parent link="b"/><child link="t&quot;'"/>
       <origin xyz="0.3 0 0.1"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"""
     path = tmp_path / "hostile.urdf"
     path.write_text(text)
@@ -512,8 +514,11 @@ def test_hostile_names_reach_the_module_as_literals(tmp_path):
     out = tmp_path / "hostile_model.py"
     assert main(["emit", str(path), "--tip", "t\"'", "-o", str(out)]) == 0
     m = _load(out, "hostile_model")
-    assert m.ROBOT == robot.name and "\n" in m.JOINTS[0] and m.TIP_LINK == "t\"'"
+    assert m.ROBOT == robot.name == name and m.JOINTS[0] == 'j """' and m.TIP_LINK == "t\"'"
     np.testing.assert_allclose(m.forward_kinematics([[0.5]]), sm.poe_forward_kinematics(robot, [[0.5]]), atol=1e-14)
+    path.write_text(text.replace("#x", "#&#10;x"))
+    with pytest.raises(UrdfError, match="not printable"):
+        load_urdf(path, "t\"'")
 
 
 RPPR = """<robot name="t"><link name="l0"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tip"/>
