@@ -134,6 +134,14 @@ CLOSURE_TOL = 1e-11
 MAX_EVALUATIONS = 60
 #: Compensation searches actuated values within this distance of home (m or rad, per joint).
 COMPENSATION_RANGE = 1.0
+#: Evaluations of each ``least_squares`` stage of :func:`compensate` (per target).
+COMPENSATION_EVALUATIONS = 50
+#: A target of :func:`compensate` with at most as many coordinates as actuated joints is reached
+#: when the calibrated model at the returned readings is within this of it (m, and rad for poses).
+COMPENSATION_TOL = 1e-9
+#: With fewer actuated joints than coordinates: the gradient test of the least-squares optimum
+#: (``|J_jᵀ r| ≤ COMPENSATION_STATIONARY |J_j| |r|`` for every actuated joint j).
+COMPENSATION_STATIONARY = 1e-6
 #: Residual (weighted units) used for a pose whose closure fails at a trial point.
 FAILED_RESIDUAL = 1e6
 FRAME_NAMES = ("frame.tx", "frame.ty", "frame.tz", "frame.rx", "frame.ry", "frame.rz")
@@ -1754,6 +1762,24 @@ def load_calibration(d: dict, inst: Instance) -> MachineState:
 # compensation
 # --------------------------------------------------------------------------------------
 
+def _closed_from_home(inst: Instance, actuated, state: MachineState):
+    """The configuration closed at ``actuated`` under ``state``'s errors, continued from home (never
+    from an earlier closure, so a function of ``actuated`` alone): :func:`measured_poses`, else the
+    nominal closure from home continued in the errors (:func:`close_with_errors`).
+
+    Raises
+    ------
+    SingularError
+        If neither closes.
+    """
+    c = measured_poses(inst, actuated[None, :], state)[1][0]
+    if c is None:
+        if not any(state.errors):
+            raise SingularError("the closure from home failed")
+        c = close_with_errors(inst, actuated, list(parallel_fk(inst, actuated).q), state.names())
+    return c
+
+
 def compensate(instance: Instance, calibration, target_poses, weights=None, return_info: bool = False):
     """Readings to command so that the calibrated machine reaches target poses.
 
@@ -1771,18 +1797,30 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
     Returns
     -------
     readings : ndarray, shape (N, f)
-        NaN rows where no solution was found.
+        NaN rows where ``ok`` is False.
     info : dict (with ``return_info``)
-        ``residual`` (N, 6) predicted − target in the calibrated model, ``ok`` (N,).
+        ``residual`` (N, 6) predicted − target in the calibrated model (NaN rows where
+        ``ok`` is False), ``ok`` (N,), ``exact`` (bool: at least as many actuated
+        joints as target coordinates, see Notes).
 
     Notes
     -----
-    Per target: Gauss–Newton (``scipy.optimize.least_squares``) on the actuated
-    joint values, first in the nominal model (frame and probe from the
-    calibration), then in the calibrated model from there; forward kinematics by
-    :func:`~symcal.kinematics.parallel_fk` with the identified deviations, the
-    Jacobian from the encoder-offset columns of Eq. (8).  A machine with fewer
-    than 6 actuators reaches a full-pose target in the weighted least-squares sense.
+    Per target, on its own: Gauss–Newton (``scipy.optimize.least_squares``, at most
+    :data:`COMPENSATION_EVALUATIONS` evaluations per stage) on the actuated joint
+    values within :data:`COMPENSATION_RANGE` of home, first in the nominal model
+    (frame and probe from the calibration), then in the calibrated model from
+    there; forward kinematics by :func:`measured_poses` (the closure continued
+    from home, never from a previous evaluation, so the function minimized is the
+    machine's), the Jacobian from the encoder-offset columns of Eq. (8).
+
+    ``ok`` is decided on the closure from home at the returned readings.  With at
+    least as many actuated joints as target coordinates (*exact*: a point on a
+    machine with three or more, a pose with six) the target must be reached to
+    :data:`COMPENSATION_TOL` (m, and rad for poses).  With fewer, a full-pose target
+    is met in the weighted least-squares sense: the readings must be a stationary
+    point (every column ``J_j`` of the weighted Jacobian has
+    ``|J_jᵀ r| ≤`` :data:`COMPENSATION_STATIONARY` ``|J_j| |r|``), and ``residual``
+    is the remaining difference.
     """
     from scipy.optimize import least_squares
 
@@ -1804,31 +1842,23 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
     resid = np.full((len(T), 6), np.nan)
     ok = np.zeros(len(T), dtype=bool)
     rows = _rows(po)
+    exact = inst.n_measured >= rows.stop
     for k in range(len(T)):
         p_t = T[k] if position else T[k][:3, 3]
         R_t = None if position else T[k][:3, :3]
         a = a_home.copy()
-        last = {"cfg": None}  # the last closed configuration: the next closure continues from it
         try:
             for st in (nominal, state):
-                names = st.names()
                 cache = {}
 
-                def cfg_at(x, st=st, names=names, cache=cache):
+                def cfg_at(x, st=st, cache=cache):
                     key = x.tobytes()
                     if key not in cache:
                         if not np.all(np.isfinite(x)) or np.max(np.abs(x - a_home)) > COMPENSATION_RANGE:
                             raise SingularError("the solver left the workspace")
-                        c = None
-                        if last["cfg"] is not None:
-                            try:
-                                c = parallel_fk(inst, x, start=list(last["cfg"].q), errors=names)
-                            except SingularError:
-                                c = None
-                        if c is None:
-                            c = close_with_errors(inst, x, list(parallel_fk(inst, x).q), names)
+                        c = _closed_from_home(inst, x, st)
                         cache.clear()
-                        cache[key] = last["cfg"] = c
+                        cache[key] = c
                     return cache[key]
 
                 def fun(x, st=st):
@@ -1845,17 +1875,24 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
                     c = cfg_at(x)
                     return pose_jacobian(inst, c, st, offsets)[rows] * w[:, None]
 
-                res = least_squares(fun, a, jac=jac, method="trf", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=50)
+                res = least_squares(fun, a, jac=jac, method="trf", xtol=1e-14, ftol=1e-14, gtol=1e-14,
+                                    max_nfev=COMPENSATION_EVALUATIONS)
                 a = res.x
-                cfg_at(a)
-            c = parallel_fk(inst, a, start=list(last["cfg"].q), errors=state.names())
-            resid[k] = _pose_difference(_predicted(c, state), p_t, R_t)
-            out[k] = a - a_home + inst.home_readings
-            ok[k] = True
+            c = cfg_at(a)
         except SymcalError:
             continue
+        d = _pose_difference(_predicted(c, state), p_t, R_t)
+        if exact:
+            ok[k] = np.linalg.norm(d[:3]) <= COMPENSATION_TOL and np.linalg.norm(d[3:]) <= COMPENSATION_TOL
+        else:
+            J, r = pose_jacobian(inst, c, state, offsets)[rows] * w[:, None], d[rows] * w
+            ok[k] = bool(np.all(np.abs(J.T @ r) <= COMPENSATION_STATIONARY * np.linalg.norm(J, axis=0)
+                                * np.linalg.norm(r)))
+        if ok[k]:
+            resid[k] = d
+            out[k] = a - a_home + inst.home_readings
     if return_info:
-        return out, {"residual": resid, "ok": ok}
+        return out, {"residual": resid, "ok": ok, "exact": exact}
     return out
 
 

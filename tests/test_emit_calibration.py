@@ -201,3 +201,119 @@ def test_calibration_of_another_mechanism_is_refused_by_the_api(calibrated):
     mech, inst, truth, cal, _, _ = calibrated("3-RPS")
     with pytest.raises(SpecError, match="refusing"):
         render_module(catalog_mechanism("3-PRS"), calibration=cal, calibration_source="c.json")
+
+
+# --------------------------------------------------------------------------------------
+# compensate: ok means reached (exact cases) or a least-squares optimum (fewer actuators),
+# rows independent of the batch (issue 23, items 2 and 3)
+# --------------------------------------------------------------------------------------
+
+#: The module's forward kinematics and the library's closure agree to this (m) on the targets
+#: below: under calibrated S-joint errors the two wrist branches of a near-gimbal-lock S give
+#: poses about 2e-6 m apart (6-UPS, measured), and the module picks the S branch nearest home
+#: where the library continues it from home.  Far below the 5e-2 to 3 m misses of issue 23.
+FK_AGREEMENT = 1e-5
+
+
+def _away(m, distance, n, seed=5, pose=False):
+    """Targets at ``distance`` from the calibrated home of the measured frame, seeded random
+    directions: points (n, 3), or poses (n, 4, 4) with the home orientation."""
+    home, _ = m.calibrated_forward_kinematics(m.HOME_READING[None, :])
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(n, 3))
+    p = home[0, :3, 3] + distance * u / np.linalg.norm(u, axis=1)[:, None]
+    if not pose:
+        return p
+    out = np.repeat(home, n, axis=0)
+    out[:, :3, 3] = p
+    return out
+
+
+def _misses(poses, targets):
+    """Position (and, for pose targets, rotation) miss per row: (n,) m, (n,) rad."""
+    where = targets if targets.ndim == 2 else targets[:, :3, 3]
+    dp = np.linalg.norm(poses[:, :3, 3] - where, axis=1)
+    if targets.ndim == 2:
+        return dp, np.zeros_like(dp)
+    return dp, np.array([np.linalg.norm(C.rotation_vector(a[:3, :3] @ b[:3, :3].T)) for a, b in zip(poses, targets)])
+
+
+def _library_fk(inst, cal, readings):
+    """The library's closure from home (an independent implementation of the module's FK)."""
+    poses, _ = C.measured_poses(inst, inst.measured_from_readings(readings), C.load_calibration(cal, inst))
+    return poses
+
+
+EXACT_CASES = [("3-RPS", 0.1, False), ("3-RPS", 0.3, False), ("3-RPS", 3.0, False), ("3-RPS", 100.0, False),
+               ("6-UPS", 0.3, False), ("6-UPS", 2.0, True), ("6-UPS", 100.0, True)]
+
+
+@pytest.mark.parametrize("name,distance,pose", EXACT_CASES)
+def test_module_compensate_ok_means_reached(calibrated, name, distance, pose):
+    """Exact cases (a point with 3 or 6 actuators, a pose with 6): every ok row's readings bring
+    the calibrated machine to the target, by the module's own FK (1e-9) and by the library's
+    closure (FK_AGREEMENT); rows not ok are NaN."""
+    mech, inst, truth, cal, _, m = calibrated(name)
+    targets = _away(m, distance, 8, pose=pose)
+    readings, ok = m.compensate(targets, return_ok=True)
+    assert np.all(np.isnan(readings[~ok])) and np.all(np.isfinite(readings[ok]))
+    print(f"{name} {distance} m {'poses' if pose else 'points'}: module ok {ok.sum()} of {len(ok)}")
+    if not ok.any():
+        return
+    own = np.array([m.calibrated_forward_kinematics(r[None, :])[0][0] for r in readings[ok]])
+    dp, do = _misses(own, targets[ok])
+    assert dp.max() <= 1e-9 and do.max() <= 1e-9
+    dp, do = _misses(_library_fk(inst, cal, readings[ok]), targets[ok])
+    assert dp.max() <= FK_AGREEMENT and do.max() <= FK_AGREEMENT
+
+
+@pytest.mark.parametrize("name,distance,pose", [c for c in EXACT_CASES if c[1] != 3.0])
+def test_library_compensate_ok_means_reached(calibrated, name, distance, pose):
+    """The same for ``symcal.calibration.compensate``: its own closure from home (1e-9), and the
+    module's FK as the independent oracle (FK_AGREEMENT)."""
+    mech, inst, truth, cal, _, m = calibrated(name)
+    targets = _away(m, distance, 3, pose=pose)
+    readings, info = C.compensate(inst, cal, targets, return_info=True)
+    ok = info["ok"]
+    assert np.all(np.isnan(readings[~ok]))
+    print(f"{name} {distance} m: library ok {ok.sum()} of {len(ok)}")
+    if ok.any():
+        dp, do = _misses(_library_fk(inst, cal, readings[ok]), targets[ok])
+        assert dp.max() <= 1e-9 and do.max() <= 1e-9
+        assert np.max(np.abs(info["residual"][ok])) <= 1e-9
+        own = np.array([m.calibrated_forward_kinematics(r[None, :])[0][0] for r in readings[ok]])
+        dp, do = _misses(own, targets[ok])
+        assert dp.max() <= FK_AGREEMENT and do.max() <= FK_AGREEMENT
+    assert info["exact"]
+
+
+def test_compensate_fewer_actuators_is_the_least_squares_optimum(calibrated):
+    """3-RPS, full poses 0.1 m off: no exact solution; ok rows of the module are the library's
+    optimum (scipy least_squares on the library's closure), with the same weighted cost."""
+    mech, inst, truth, cal, _, m = calibrated("3-RPS")
+    targets = _away(m, 0.1, 3, seed=6, pose=True)
+    readings, ok = m.compensate(targets, return_ok=True)
+    lib, info = C.compensate(inst, cal, targets, return_info=True)
+    assert ok.any() and np.array_equal(ok, info["ok"])
+    assert np.max(np.abs(readings[ok] - lib[ok])) < 1e-6
+    w = C._weights(cal["noise"]["position"], cal["noise"]["orientation"], False)
+    poses = _library_fk(inst, cal, readings[ok])
+    d = np.array([C._pose_difference(p, t[:3, 3], t[:3, :3]) for p, t in zip(poses, targets[ok])]) * w
+    np.testing.assert_allclose(np.sum(d * d, axis=1), np.sum((info["residual"][ok] * w) ** 2, axis=1), rtol=1e-6)
+    assert not info["exact"]
+
+
+@pytest.mark.parametrize("name,distance,pose", [("6-UPS", 0.1, True), ("3-RPS", 0.1, False)])
+def test_module_compensate_rows_are_independent(calibrated, name, distance, pose):
+    """A row's answer alone equals its answer in a batch with an unreachable row (100 m) between
+    reachable ones."""
+    mech, inst, truth, cal, _, m = calibrated(name)
+    near = _away(m, distance, 2, seed=7, pose=pose)
+    far = _away(m, 100.0, 1, seed=8, pose=pose)
+    batch = np.concatenate([near[:1], far, near[1:]])
+    readings, ok = m.compensate(batch, return_ok=True)
+    assert not ok[1]
+    for k in range(3):
+        alone, alone_ok = m.compensate(batch[k:k + 1], return_ok=True)
+        assert alone_ok[0] == ok[k]
+        np.testing.assert_allclose(alone[0], readings[k], rtol=0, atol=1e-12)
