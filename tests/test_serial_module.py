@@ -645,3 +645,34 @@ def test_serial_blunder_among_the_held_out_poses_is_named(robot_data):
     cal = calibrate_serial(robot, Measurements(data.readings, pos, data.quaternions, "b.csv", data.rows), NOISE_P, NOISE_O)
     assert [o["row"] for o in cal.metrics["held_out_outliers"]] == [data.rows[k]]
     assert "held-out poses the fit does not predict" in format_serial_calibration(cal)
+
+
+def test_ur5_compensate_stays_on_the_nominal_branch(ur5_calibration):
+    """Issue 23 item 6: without a reference, compensate continues from the nominal inverse
+    kinematics' solution of the target (its branch), never jumping to another branch or 2 pi
+    away; with the readings that produced a target as reference, it returns them."""
+    m = ur5_calibration["module"]
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(-1.0, 1.0, size=(40, 6))
+    largest = max(abs(v) for e in ur5_calibration["cal"]["errors"].values() for v in e.values())  # 0.015 rad here
+    for targets in (m.calibrated_forward_kinematics(Q), m.calibrated_forward_kinematics(Q)[:, :3, 3]):
+        r, ok = m.compensate(targets, return_ok=True)
+        assert ok.all()
+        base, tip = m._base_targets(targets)
+        nominal, found = m.inverse_kinematics(base, point=tip if base.ndim == 2 else None, return_ok=True)
+        assert found.all()
+        # within a few times the calibration's deviations of the nominal solution (measured 0.036 rad
+        # for poses and 0.15 rad in the redundant wrist roll for points; 12 rad before)
+        assert np.max(np.abs(r - nominal)) <= 12 * largest
+        if targets.ndim == 3:  # where the nominal branch is that of Q: Q itself
+            # (away from the elbow (q3 = 0) and wrist (sin q5 = 0) singularities, where the two
+            # branches meet and the nominal and calibrated solutions may lie on either side)
+            regular = (np.abs(Q[:, 2]) > 0.1) & (np.abs(np.sin(Q[:, 4])) > 0.1)
+            same = regular & (np.max(np.abs(nominal - Q), axis=1) <= 12 * largest)
+            assert same.sum() >= 5
+            assert np.max(np.abs(r[same] - Q[same])) <= 1e-8
+        back, ok = m.compensate(targets, reference=Q, return_ok=True)
+        assert ok.all()
+        np.testing.assert_allclose(m.calibrated_forward_kinematics(back)[..., :3, 3], m.calibrated_forward_kinematics(Q)[..., :3, 3], atol=1e-9)
+        if targets.ndim == 3:
+            assert np.max(np.abs(back - Q)) <= 1e-8
