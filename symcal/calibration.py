@@ -1817,8 +1817,8 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
     least as many actuated joints as target coordinates (*exact*: a point on a
     machine with three or more, a pose with six) the target must be reached to
     :data:`COMPENSATION_TOL` (m, and rad for poses).  With fewer, a full-pose target
-    is met in the weighted least-squares sense: the readings must be a stationary
-    point (every column ``J_j`` of the weighted Jacobian has
+    is met in the weighted least-squares sense: it must be reached so, or the readings
+    must be a stationary point (every column ``J_j`` of the weighted Jacobian has
     ``|J_jᵀ r| ≤`` :data:`COMPENSATION_STATIONARY` ``|J_j| |r|``), and ``residual``
     is the remaining difference.
     """
@@ -1882,9 +1882,8 @@ def compensate(instance: Instance, calibration, target_poses, weights=None, retu
         except SymcalError:
             continue
         d = _pose_difference(_predicted(c, state), p_t, R_t)
-        if exact:
-            ok[k] = np.linalg.norm(d[:3]) <= COMPENSATION_TOL and np.linalg.norm(d[3:]) <= COMPENSATION_TOL
-        else:
+        ok[k] = np.linalg.norm(d[:3]) <= COMPENSATION_TOL and np.linalg.norm(d[3:]) <= COMPENSATION_TOL
+        if not (exact or ok[k]):  # reached is the optimum (the gradient test is rounding there)
             J, r = pose_jacobian(inst, c, state, offsets)[rows] * w[:, None], d[rows] * w
             ok[k] = bool(np.all(np.abs(J.T @ r) <= COMPENSATION_STATIONARY * np.linalg.norm(J, axis=0)
                                 * np.linalg.norm(r)))
