@@ -140,8 +140,9 @@ COMPENSATION_EVALUATIONS = 50
 #: when the calibrated model at the returned readings is within this of it (m, and rad for poses).
 COMPENSATION_TOL = 1e-9
 #: With fewer actuated joints than coordinates: the gradient test of the least-squares optimum
-#: (``|J_jᵀ r| ≤ COMPENSATION_STATIONARY |J_j| |r|`` for every actuated joint j).
-COMPENSATION_STATIONARY = 1e-6
+#: (``|J_jᵀ r| ≤ COMPENSATION_STATIONARY |J_j| |r|`` for every actuated joint j: no joint lowers
+#: ``|r|²`` by more than 1e-8 of it; least_squares stops at up to 1.4e-5 on noise-level residuals).
+COMPENSATION_STATIONARY = 1e-4
 #: Residual (weighted units) used for a pose whose closure fails at a trial point.
 FAILED_RESIDUAL = 1e6
 FRAME_NAMES = ("frame.tx", "frame.ty", "frame.tz", "frame.rx", "frame.ry", "frame.rz")
