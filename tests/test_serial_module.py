@@ -673,6 +673,7 @@ def test_ur5_compensate_stays_on_the_nominal_branch(ur5_calibration):
             assert np.max(np.abs(r[same] - Q[same])) <= 1e-8
         back, ok = m.compensate(targets, reference=Q, return_ok=True)
         assert ok.all()
-        np.testing.assert_allclose(m.calibrated_forward_kinematics(back)[..., :3, 3], m.calibrated_forward_kinematics(Q)[..., :3, 3], atol=1e-9)
+        np.testing.assert_allclose(m.calibrated_forward_kinematics(back)[..., :3, 3],
+                                   m.calibrated_forward_kinematics(Q)[..., :3, 3], atol=1e-9)
         if targets.ndim == 3:
             assert np.max(np.abs(back - Q)) <= 1e-8
