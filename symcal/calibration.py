@@ -117,8 +117,11 @@ MAX_ERROR_SCALE = 10.0
 REFINE_PASSES = 3
 #: Tail of the χ² test that accepts a refined fit (:func:`refine_selection`).
 REFINE_TAIL = 1e-3
-#: Robust losses accepted (``scipy.optimize.least_squares``); ``f_scale`` = 3 (weighted units).
+#: Robust losses accepted (``scipy.optimize.least_squares``); ``f_scale`` = :data:`ROBUST_SCALE`.
 LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+#: ``f_scale`` of a robust loss, in weighted units (the residuals are divided by the stated σ): a
+#: residual beyond 3σ of the stated noise is down-weighted, one of clean data mostly not.
+ROBUST_SCALE = 3.0
 MODELS = ("minimal", "eq18")
 SELECTIONS = ("greedy", "random")
 #: Typical sizes of the unknowns (``x_scale`` of ``least_squares``: the first trust region is
@@ -131,7 +134,10 @@ COARSE_TOL = 1e-4
 COARSE_EVALUATIONS = 8
 #: Closure residual at which the forward kinematics of a fit stops (m, rad; far below any measurement noise).
 CLOSURE_TOL = 1e-11
+#: Evaluation limit of a least-squares stage: this many per unknown, at least :data:`MAX_EVALUATIONS`
+#: (:func:`evaluation_limit`); a stage that ends there has not converged (a warning names it).
 MAX_EVALUATIONS = 60
+EVALUATIONS_PER_PARAMETER = 5
 #: Compensation searches actuated values within this distance of home (m or rad, per joint).
 COMPENSATION_RANGE = 1.0
 #: Residual (weighted units) used for a pose whose closure fails at a trial point.
@@ -635,9 +641,13 @@ def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
 CHI2_WARNING = 1e4
 
 
-def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm") -> list:
+def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm", not_converged=()) -> list:
     """What a calibration's metrics say against using it (``metrics.warnings`` of calibration.json).
 
+    * A least-squares stage stopped at its evaluation limit (``not_converged``: per stage
+      ``{"step", "evaluations"}``, scipy's status 0): the fit is not a least-squares solution, so its
+      residuals, outlier flags and χ² are those of an unfinished fit; the other warnings name it first
+      among the causes.
     * The calibrated model predicts the held-out poses worse than the nominal one (rms
       ``after > before``, position or orientation): it is not a calibration.
     * The reduced χ² exceeds :data:`CHI2_WARNING`: the residuals are about 100 times the
@@ -654,10 +664,15 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
     hint = ""
     if flagged and not excluded:
         hint = (f"; outlier poses flagged at row{'s' if len(flagged) > 1 else ''} {', '.join(map(str, flagged))}: "
-                "exclude them (--reject-outliers, reject_outliers=True) or correct the data")
+                + ("flagged by a fit that did not converge, they need not be outliers; if they hold gross errors, "
+                   if not_converged else "")
+                + "exclude them (--reject-outliers, reject_outliers=True) or correct the data")
     elif flagged:
         hint = "; the flagged outliers are excluded and it is still so: check the data and the spec"
-    out = []
+    unfinished = "the fit did not converge (above), or " if not_converged else ""
+    out = [f"the {c['step']} stage did not converge: it stopped at its evaluation limit ({c['evaluations']} "
+           "evaluations), so the calibration is not a least-squares solution and its residuals, chi-square and "
+           f"outlier flags are those of an unfinished fit; do not use it as it is{hint}" for c in not_converged]
     worse = []
     for key, un in (("position", unit_name), ("orientation", angle)):
         before, after = metrics.get(f"{key}_rms_before"), metrics.get(f"{key}_rms_after")
@@ -669,14 +684,21 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
                      f"{'are' if len(inflated) > 1 else 'is'} not predicted by the fit either: a blunder among the "
                      "held-out poses inflates their rms before and after alike" if inflated else "")
         out.append(f"the calibrated model predicts the held-out poses worse than the nominal one "
-                   f"({', '.join(worse)}): do not use it; gross errors in the data spoil a least-squares "
+                   f"({', '.join(worse)}): do not use it; {unfinished}gross errors in the data spoil a least-squares "
                    f"fit{hint}{held_hint}")
     chi2 = metrics.get("chi2_reduced")
     if chi2 is not None and chi2 > CHI2_WARNING:
         out.append(f"the fit's residuals are about {math.sqrt(chi2):.3g} times the stated noise (reduced chi-square "
-                   f"{chi2:.3g}): gross errors in the data, a spec that is not this machine, or a stated noise far "
-                   f"too small; do not use it before you know which{hint}")
+                   f"{chi2:.3g}): {unfinished}gross errors in the data, a spec that is not this machine, or a stated "
+                   f"noise far too small; do not use it before you know which{hint}")
     return out
+
+
+def evaluation_limit(n_parameters: int) -> int:
+    """The evaluation limit of a least-squares stage on ``n_parameters`` unknowns:
+    :data:`EVALUATIONS_PER_PARAMETER` per unknown, at least :data:`MAX_EVALUATIONS` (a fixed 60 stopped the
+    fine stage of the 6-UPS example before it converged).  A converging stage takes a handful."""
+    return max(MAX_EVALUATIONS, EVALUATIONS_PER_PARAMETER * int(n_parameters))
 
 
 def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
@@ -712,8 +734,8 @@ def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only,
     method = "lm" if loss == "linear" else "trf"
     scale = np.array([PARAMETER_SCALE[lab[0] if lab[0] in ("frame", "probe") else "machine"] for lab in labels])
     res = least_squares(prob.residuals, x0, jac=prob.jacobian, x_scale=scale, loss=loss,
-                        f_scale=1.0 if loss == "linear" else 3.0, method=method, xtol=tol or FIT_TOL,
-                        ftol=tol or FIT_TOL, gtol=tol or FIT_TOL, max_nfev=max_nfev or MAX_EVALUATIONS)
+                        f_scale=1.0 if loss == "linear" else ROBUST_SCALE, method=method, xtol=tol or FIT_TOL,
+                        ftol=tol or FIT_TOL, gtol=tol or FIT_TOL, max_nfev=max_nfev or evaluation_limit(len(labels)))
     state = _apply(anchor, labels, res.x)
     prob.jacobian(res.x)  # refresh warm starts at the solution
     res.initial_cost = float(0.5 * r0 @ r0)
@@ -1536,17 +1558,23 @@ def calibrate_measurements(
         raise DataError(f"{src}: the {len(fit)} poses determine only {rank} of the {C} parameters of the minimal set; "
                         f"add poses that move every actuated joint")
 
-    conv = []
+    conv, unconverged = [], []
 
-    def stage(name, anchor, labels, idx, starts=None, tol=None, max_nfev=None):
+    def stage(name, anchor, labels, idx, starts=None, tol=None, max_nfev=None, robust=True, start=False):
+        """One least-squares stage; ``robust``: with the calibration's loss (else linear), ``start``: its
+        result only starts the next stage (stopped early by design; not a convergence failure)."""
         say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")
         st, res, prob = _fit(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx],
-                             anchor, labels, w, position_only, loss=loss, starts=starts, tol=tol,
-                             max_nfev=max_nfev, rows=[row_of[k] for k in idx], name=name)
-        conv.append({"step": name, "iteration": len(conv) + 1, "rms_weighted": float(np.sqrt(2 * res.cost / res.fun.size)),
+                             anchor, labels, w, position_only, loss=loss if robust else "linear", starts=starts,
+                             tol=tol, max_nfev=max_nfev, rows=[row_of[k] for k in idx], name=name)
+        # the weighted rms of the residuals (a robust loss's cost is not their sum of squares)
+        after = float(np.sqrt(float(np.dot(res.fun, res.fun)) / res.fun.size))
+        conv.append({"step": name, "iteration": len(conv) + 1, "rms_weighted": after,
                      "parameters": len(labels), "evaluations": int(res.nfev),
                      "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
-                     "rms_weighted_after": float(np.sqrt(2 * res.cost / res.fun.size)), "status": int(res.status)})
+                     "rms_weighted_after": after, "status": int(res.status)})
+        if res.status == 0 and not start:
+            unconverged.append({"step": name, "evaluations": int(res.nfev)})
         return st, res, prob
 
     starts = [list(cfgs[k].q) for k in fit]
@@ -1559,10 +1587,18 @@ def calibrate_measurements(
     def stages(start, sel, fit, starts, tag=""):
         """Registration, coarse and fine least squares (and the refinement on a variety) from ``start``
         on the poses ``fit``: (registered state, fitted state, result, problem, selection, refinement)."""
-        reg, _, pr = stage("registration" + tag, start, frame_probe, fit, starts)
+        unconverged.clear()  # a fit again from the start replaces the previous one (it followed the outliers)
+        # registration, coarse and (before a robust loss) the first fine fit are linear: they start far
+        # from the solution, where every residual is many times the noise and a robust loss would treat
+        # them all as outliers (soft_l1 from the registration took the 60 evaluations of every stage and
+        # ended 0.7 mm off on clean 3-RPS data); the robust loss continues from the least-squares fit
+        reg, _, pr = stage("registration" + tag, start, frame_probe, fit, starts, robust=False)
         coarse, _, pr = stage("coarse" + tag, reg, offsets + frame_probe, fit, pr.starts, tol=COARSE_TOL,
-                              max_nfev=COARSE_EVALUATIONS)
-        fine, res, pr = stage("fine" + tag, coarse, sel.labels, fit, pr.starts)
+                              max_nfev=COARSE_EVALUATIONS, robust=False, start=True)
+        fine, res, pr = stage("fine" + tag, coarse, sel.labels, fit, pr.starts, robust=False,
+                              start=loss != "linear")
+        if loss != "linear":
+            fine, res, pr = stage(f"fine ({loss})" + tag, fine, sel.labels, fit, pr.starts)
         refined = None
         if nominal_is_special(inst):
             fine, res, pr, sel, refined = refine_selection(
@@ -1701,7 +1737,7 @@ def calibrate_measurements(
         "model": model,
         "refinement": refined,
     }
-    metrics["warnings"] = fit_warnings(metrics, excluded)
+    metrics["warnings"] = fit_warnings(metrics, excluded, not_converged=unconverged)
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
     # everything that, with the spec and the data, reproduces this calibration
     settings = {

@@ -50,7 +50,7 @@ import numpy as np
 from .calibration import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE, FRAME_NAMES, LOSSES, MAX_VALIDATION_FRACTION,
                           PROBE_NAMES, PROBE_OFFSET, REGROUPING_NOTE, SELECTION_CONFIGS, SELECTION_RTOL,
                           VALIDATION_SEED, VALIDATION_SPLIT, check_error_scale, draw_true_errors, errors_by_limb,
-                          fit_warnings, greedy_selection, register)
+                          ROBUST_SCALE, evaluation_limit, fit_warnings, greedy_selection, register)
 from .errors import DataError, SpecError
 from .geometry import FLOAT, inverse_transform, limb_frames, rotation_from_vector
 from .identification import error_twist, minimal_selection
@@ -62,7 +62,7 @@ __all__ = ["SerialCalibration", "calibrate_serial", "format_serial_calibration",
 
 #: A reading may exceed the URDF limits by this much (rad or m) before it is refused.
 LIMIT_MARGIN = 1e-6
-#: Evaluations of each least-squares stage.
+#: Evaluations of each least-squares stage, at least (more for many unknowns: calibration.evaluation_limit).
 MAX_EVALUATIONS = 100
 
 
@@ -211,13 +211,16 @@ class _Problem:
                 blocks.append(J[:3] * self.w[:, None])
         return np.vstack(blocks)
 
-    def fit(self, x0=None, loss="linear", tol=FIT_TOL, max_nfev=MAX_EVALUATIONS):
+    def fit(self, x0=None, loss="linear", tol=FIT_TOL, max_nfev=None):
+        """``least_squares`` from ``x0``; at most ``max_nfev`` evaluations (default :data:`MAX_EVALUATIONS`,
+        more for many unknowns: :func:`~symcal.calibration.evaluation_limit`)."""
         from scipy.optimize import least_squares
 
         x0 = np.zeros(len(self.labels)) if x0 is None else np.asarray(x0, float)
         scale = np.array([1e-3 if isinstance(lab, Parameter) else 1e-2 for lab in self.labels])
+        limit = max_nfev or max(MAX_EVALUATIONS, evaluation_limit(len(self.labels)))
         return least_squares(self.residual, x0, jac=self.jacobian, method="trf", x_scale=scale, loss=loss,
-                             f_scale=3.0, xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev)
+                             f_scale=ROBUST_SCALE, xtol=tol, ftol=tol, gtol=tol, max_nfev=limit)
 
 
 def _label_name(lab) -> str:
@@ -561,27 +564,40 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
 
     M0, P0 = registered(fit)
 
-    conv = []
+    conv, unconverged = [], []
 
     def problem(idx, errors0, M, P, labels):
         return _Problem(model, data.readings[idx], data.positions[idx], None if rotations is None else rotations[idx],
                         errors0, M, P, labels, w)
 
-    def stage(name, idx, errors0, M, P, labels, **kw):
+    def stage(name, idx, errors0, M, P, labels, robust=True, start=False, **kw):
+        """One least-squares stage, as for a mechanism: ``robust`` with the calibration's loss (else linear),
+        ``start``: its result only starts the next stage (stopped early by design)."""
         say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")
         pr = problem(idx, errors0, M, P, labels)
         r0 = pr.residual(np.zeros(len(labels)))
-        res = pr.fit(loss=loss, **kw)
+        res = pr.fit(loss=loss if robust else "linear", **kw)
         res.initial_cost = 0.5 * float(r0 @ r0)
         conv.append({"step": name, "iteration": len(conv) + 1, "parameters": len(labels), "evaluations": int(res.nfev),
                      "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
-                     "rms_weighted_after": float(np.sqrt(2 * res.cost / res.fun.size)), "status": int(res.status)})
+                     "rms_weighted_after": float(np.sqrt(float(np.dot(res.fun, res.fun)) / res.fun.size)),
+                     "status": int(res.status)})
+        if res.status == 0 and not start:
+            unconverged.append({"step": name, "evaluations": int(res.nfev)})
         err, M2, P2, _, _ = pr.state(res.x)
         return err, M2, P2, res, pr
 
+    def fine_stage(tag, idx, errors0, M, P):
+        """The fine fit: linear, then (a robust loss) continued with the loss from the least-squares fit (far
+        from the solution every residual is many times the noise and a robust loss takes them all for outliers)."""
+        out = stage("fine" + tag, idx, errors0, M, P, labels, robust=False, start=loss != "linear")
+        if loss != "linear":
+            out = stage(f"fine ({loss})" + tag, idx, *out[:3], labels)
+        return out
+
     fp = [lab for lab in labels_all if isinstance(lab, tuple)]
     offsets = [lab for lab in labels_all if isinstance(lab, Parameter) and robot.limb.is_joint_variable(lab)]
-    _, Mr, Pr, _, _ = stage("registration", fit, {}, M0, P0, fp)
+    _, Mr, Pr, _, _ = stage("registration", fit, {}, M0, P0, fp, robust=False)
     extra = max(0, SELECTION_CONFIGS - len(fit))
     sel_readings = np.vstack([data.readings[fit], _sample_readings(robot, extra, np.random.default_rng([seed, 11]))])
 
@@ -596,7 +612,8 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         return minimal_selection(A / cs, candidates, rtol=SELECTION_RTOL), cs
 
     coarse_labels = select(fp + offsets, {}, Mr, Pr)[0].kept
-    e_c, Mc, Pc, _, _ = stage("coarse", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20)
+    e_c, Mc, Pc, _, _ = stage("coarse", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20, robust=False,
+                              start=True)
 
     # -- the combined minimal set at the coarse estimate
     say("minimal set of robot + measurement frame + probe")
@@ -615,7 +632,7 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         rank = int(np.sum(s_data > SELECTION_RTOL * s_data[0]))
         raise DataError(f"{src}: the {len(fit)} poses determine only {rank} of the {C} parameters of the minimal set; "
                         "add poses that move every joint")
-    e_f, Mf, Pf, res, pr = stage("fine", fit, e_c, Mc, Pc, labels)
+    e_f, Mf, Pf, res, pr = fine_stage("", fit, e_c, Mc, Pc)
 
     # -- outlier poses: studentized weighted χ² per fitted pose (as for a mechanism), excluded on request
     from .calibration import STRONG_CORRELATION, flag_outliers, held_out_outliers, restore_consistent
@@ -635,9 +652,11 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         fit = [k for i, k in enumerate(fit) if i not in set(out_k)]
         # again from the start, as for a mechanism: the fit with the outliers followed them
         M0, P0 = registered(fit)
-        _, Mr, Pr, _, _ = stage("registration (outliers excluded)", fit, {}, M0, P0, fp)
-        e_c, Mc, Pc, _, _ = stage("coarse (outliers excluded)", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20)
-        e_f, Mf, Pf, res, pr = stage("fine (outliers excluded)", fit, e_c, Mc, Pc, labels)
+        unconverged.clear()  # the fit again from the start replaces the one that followed the outliers
+        _, Mr, Pr, _, _ = stage("registration (outliers excluded)", fit, {}, M0, P0, fp, robust=False)
+        e_c, Mc, Pc, _, _ = stage("coarse (outliers excluded)", fit, {}, Mr, Pr, coarse_labels, tol=1e-6, max_nfev=20,
+                                  robust=False, start=True)
+        e_f, Mf, Pf, res, pr = fine_stage(" (outliers excluded)", fit, e_c, Mc, Pc)
         fit, excluded, outliers, back = restore_consistent(at_fit, flagged_fit, fit, outliers, res.jac, rows_per,
                                                            threshold, row_of)
         if back:
@@ -712,10 +731,9 @@ def calibrate_serial(robot, data: Measurements, noise_position: float = 1e-5, no
         "held_out_outliers": held_outliers,
         "loss": loss,
         "model": "minimal",
-        "warnings": ([] if res.status > 0 else [f"the fine fit stopped at its evaluation limit ({MAX_EVALUATIONS}) "
-                                               "before converging: do not use this calibration as it is"]),
+        "warnings": [],
     }
-    metrics["warnings"] += fit_warnings(metrics, excluded, unit=1e-3, unit_name="mm")
+    metrics["warnings"] = fit_warnings(metrics, excluded, unit=1e-3, unit_name="mm", not_converged=unconverged)
     col = {lab: k for k, lab in enumerate(labels_all)}
     regrouping = {_label_name(d): {_label_name(k): float(c * cs[col[d]] / cs[col[k]]) for k, c in combo.items()}
                   for d, combo in sel.coefficients.items()}
