@@ -75,7 +75,7 @@ import numpy as np
 from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, limb_frames, rotation_from_vector
-from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
+from .identification import LIMB_RCOND, W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import Mechanism
 from .measurements import Measurements, quaternions_from_rotations
@@ -101,6 +101,8 @@ MAX_VALIDATION = 500
 MAX_VALIDATION_FRACTION = 0.5
 #: Configurations sampled to decide the truly minimal set of the combined model.
 SELECTION_CONFIGS = 30
+#: At most this many of the measured poses (evenly spaced in the data) decide it (:func:`selection_sample`).
+SELECTION_POSES = 500
 #: A stacked column whose norm is below this fraction of the largest column norm is treated as zero.
 ZERO_COLUMN = 1e-10
 #: Relative threshold of the minimal selection on the column-scaled stack.
@@ -319,6 +321,142 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     return np.linalg.solve(W.T, Lam)
 
 
+def _lines(r, s, c) -> np.ndarray:
+    """:func:`~symcal.identification.error_twist`'s unit line twists ``((r−c)×s; s)`` of a stack: r, s, c (B, 3)."""
+    d = r - c
+    return np.concatenate([np.stack([d[:, 1] * s[:, 2] - d[:, 2] * s[:, 1], d[:, 2] * s[:, 0] - d[:, 0] * s[:, 2],
+                                     d[:, 0] * s[:, 1] - d[:, 1] * s[:, 0]], axis=1), s], axis=1)
+
+
+def _frees(s) -> np.ndarray:
+    return np.concatenate([s, s * 0], axis=1)
+
+
+def _deviated_error_twists(F, p: Parameter, c, errors) -> np.ndarray:
+    """:func:`deviated_error_twist` at ``B`` configurations: frames ``F`` (n+3, B, 4, 4), ``c`` (B, 3); (B, 6)."""
+    j = p.index
+    b = errors.get(f"beta{p.index}", 0.0) if p.kind in ("a", "alpha") else 0.0
+    if p.kind == "theta":
+        return _lines(F[j][:, :3, 3], F[j][:, :3, 2], c)
+    if p.kind == "d":
+        return _frees(F[j][:, :3, 2])
+    T = F[j + 1]
+    if p.kind == "beta":
+        return _lines(T[:, :3, 3], T[:, :3, 1], c)
+    x = T[:, :3, 0] if b == 0.0 else math.cos(b) * T[:, :3, 0] + math.sin(b) * T[:, :3, 2]
+    return _frees(x) if p.kind == "a" else _lines(T[:, :3, 3], x, c)
+
+
+def machine_jacobians(inst: Instance, Q, params, errors) -> np.ndarray:
+    """:func:`machine_jacobian` at ``B`` configurations at once: ``Q`` (B, N) their flat joint vectors
+    (all closed under ``errors``); shape (B, 6, len(params)).  The same quantities, batched over the poses
+    (one numpy call per limb and per parameter instead of per pose): a fit's Jacobian costs a small
+    constant per pose.
+
+    Raises
+    ------
+    SingularError
+        If a limb or the wrench system is singular at one of the configurations.
+    """
+    fc = float_closure(inst)
+    Q = np.asarray(Q, dtype=float).reshape(-1, fc.offsets[-1])
+    B = Q.shape[0]
+    frames = [None] * len(inst.limbs)
+    for g, dev in zip(fc.groups, fc.deviations(errors)):
+        F = g.frames_many(Q, dev)  # (n+3, B, L, 4, 4)
+        for gi, i in enumerate(g.limbs):
+            frames[i] = F[:, :, gi]
+    c = frames[0][-1][:, :3, 3]
+    Ws = []
+    for li, F in zip(inst.limbs, frames):
+        k = len(li.passive)
+        if k == 0:
+            Ws.append(np.broadcast_to(np.eye(6), (B, 6, 6)))
+            continue
+        Jp = np.stack([_lines(F[j][:, :3, 3], F[j][:, :3, 2], c) if li.limb.kinds[j - 1] == "R"
+                       else _frees(F[j][:, :3, 2]) for j in li.passive], axis=2)
+        U, sv, _ = np.linalg.svd(Jp, full_matrices=True)
+        bad = sv[:, -1] <= LIMB_RCOND * sv[:, 0]
+        if np.any(bad):
+            t = int(np.argmax(bad))
+            raise SingularError(f"limb {li.limb.name} is singular here: its passive joint twists are dependent "
+                                f"(σ_min/σ_max = {sv[t, -1] / sv[t, 0]:.2e})")
+        Ws.append(U[:, :, k:])
+    W = np.concatenate(Ws, axis=2)
+    cw = np.linalg.cond(W) if W.shape[2] == 6 else np.array([np.linalg.cond(x) for x in W])
+    limit = SINGULAR_W_OVERCONSTRAINED if W.shape[2] > 6 else W_COND_MAX
+    if not np.all(np.isfinite(cw)) or np.any(cw > limit):
+        worst = float(np.max(np.where(np.isfinite(cw), cw, np.inf)))
+        raise SingularError(f"{inst.name}: wrenches of actuation and constraint are dependent (cond {worst:.3g})")
+    off = np.cumsum([0] + [w.shape[2] for w in Ws])
+    Lam = np.zeros((B, W.shape[2], len(params)))
+    for col, (i, p) in enumerate(params):
+        E = _deviated_error_twists(frames[i], p, c, errors[i])
+        Lam[:, off[i]: off[i + 1], col] = np.matmul(np.swapaxes(Ws[i], 1, 2), E[..., None])[..., 0]
+    if W.shape[2] > 6:
+        return np.array([least_squares_closure_model(Wb, Lb) for Wb, Lb in zip(W, Lam)])
+    return np.linalg.solve(np.swapaxes(W, 1, 2), Lam)
+
+
+def _left_jacobians(phi) -> np.ndarray:
+    """:func:`_left_jacobian` of a stack ``(B, 3)``: ``(B, 3, 3)``."""
+    phi = np.asarray(phi, dtype=float).reshape(-1, 3)
+    t = np.linalg.norm(phi, axis=1)
+    K = np.zeros((len(phi), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    small = t < 1e-8
+    ts = np.where(small, 1.0, t)
+    a = np.where(small, 0.5, (1 - np.cos(ts)) / ts ** 2)
+    b = np.where(small, 0.0, (ts - np.sin(ts)) / ts ** 3)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def pose_jacobians(inst: Instance, cfgs, state: MachineState, labels, frame_increment=None,
+                   probe_increment=None) -> np.ndarray:
+    """:func:`pose_jacobian` of many closed configurations ``cfgs`` at once: shape (len(cfgs), 6, len(labels))."""
+    B = len(cfgs)
+    D = np.zeros((B, 6, len(labels)))
+    if B == 0:
+        return D
+    mach = [(k, lab) for k, lab in enumerate(labels) if lab[0] not in ("frame", "probe")]
+    R_MB = state.frame[:3, :3]
+    # the products as pose_jacobian takes them (matrix-vector per column), so the result is bitwise its own
+    T_P = np.array([cfg.platform for cfg in cfgs])
+    p_b = np.matmul(T_P[:, :3, :3], state.probe[:3, 3]) + T_P[:, :3, 3]
+    c = T_P[:, :3, 3]
+
+    def rotate(V):  # R_MB @ V[b][:, col] for every pose b and column col: (B, 3, k)
+        return np.swapaxes(np.matmul(R_MB, np.swapaxes(V, 1, 2)[..., None])[..., 0], 1, 2)
+
+    if mach:
+        fc = float_closure(inst)
+        Q = np.array([fc.flat(cfg.q) for cfg in cfgs])
+        G = machine_jacobians(inst, Q, [lab for _, lab in mach], state.errors)
+        v = G[:, :3] - np.swapaxes(np.cross((p_b - c)[:, None, :], np.swapaxes(G[:, 3:], 1, 2)), 1, 2)
+        cols = [k for k, _ in mach]
+        D[:, :3, cols] = rotate(v)
+        D[:, 3:, cols] = rotate(G[:, 3:])
+    Rpm = np.matmul(R_MB, T_P[:, :3, :3])
+    pm = np.matmul(R_MB, p_b[..., None])[..., 0]
+    Jf = _left_jacobian(frame_increment[3:]) if frame_increment is not None else np.eye(3)
+    Jp = Rpm @ (_left_jacobian(probe_increment[3:]) if probe_increment is not None else np.eye(3))
+    for k, (a, b) in enumerate(labels):
+        if a == "frame":
+            if b < 3:
+                D[:, b, k] = 1.0
+            else:
+                e = Jf[:, b - 3]
+                D[:, :3, k] = np.cross(e, pm)
+                D[:, 3:, k] = e
+        elif a == "probe":
+            if b < 3:
+                D[:, :3, k] = Rpm[:, :, b]
+            else:
+                D[:, 3:, k] = Jp[:, :, b - 3]
+    return D
+
+
 def least_squares_closure_model(W, Lam) -> np.ndarray:
     """The pose error of the least-squares closure, ``(Wᵀ)⁺ Λ`` (:mod:`symcal.overconstrained`).
 
@@ -478,18 +616,16 @@ class _Problem:
                 fi[lab[1]] += v
             elif lab[0] == "probe":
                 pi[lab[1]] += v
-        blocks = []
-        for k, cfg in enumerate(cfgs):
-            if cfg is None:
-                continue
-            self.starts[k] = list(cfg.q)  # warm start from the last point the Jacobian was taken at
-            blocks.append((k, pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)))
-        if self.rotations is not None and blocks:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
-            es = rotation_vectors([_predicted(cfgs[k], state)[:3, :3] @ self.rotations[k].T for k, _ in blocks])
-            for (k, D), e in zip(blocks, es):
-                D[3:] = np.linalg.solve(_left_jacobian(e), D[3:])
-        for k, D in blocks:
-            J[k * n: (k + 1) * n] = D[self.rows] * self.w[:, None]
+        ok = [k for k, cfg in enumerate(cfgs) if cfg is not None]
+        for k in ok:
+            self.starts[k] = list(cfgs[k].q)  # warm start from the last point the Jacobian was taken at
+        D = pose_jacobians(self.inst, [cfgs[k] for k in ok], state, self.labels, fi, pi)  # all poses at once
+        if self.rotations is not None and ok:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
+            Rp = np.array([_predicted(cfgs[k], state)[:3, :3] for k in ok])
+            es = rotation_vectors(Rp @ np.swapaxes(self.rotations[ok], 1, 2))
+            D[:, 3:] = np.linalg.solve(_left_jacobians(es), D[:, 3:])
+        J3 = J.reshape(len(cfgs), n, len(self.labels))
+        J3[ok] = D[:, self.rows] * self.w[:, None]
         return J
 
 
@@ -556,13 +692,13 @@ def prediction_chi2(J, Jo, ro, rows_per: int) -> list:
     been fitted (``rows_per`` degrees of freedom): below the outlier threshold the pose is
     consistent with the fit.
     """
-    G = np.linalg.pinv(J)  # (JᵀJ)⁻¹ Jᵀ: J_o (JᵀJ)⁻¹ J_oᵀ = (J_o G)(J_o G)ᵀ
-    out = []
-    for t in range(len(ro) // rows_per):
-        Ji, ei = Jo[t * rows_per:(t + 1) * rows_per], ro[t * rows_per:(t + 1) * rows_per]
-        A = Ji @ G
-        out.append(float(ei @ np.linalg.solve(np.eye(rows_per) + A @ A.T, ei)))
-    return out
+    # (JᵀJ)⁺ = R⁺ R⁺ᵀ with J = QR (n × n; a dense pinv(J) made the held-out test quadratic in the poses)
+    Ri = np.linalg.pinv(np.linalg.qr(J, mode="r"))
+    P = len(ro) // rows_per
+    Ji = np.asarray(Jo, dtype=float).reshape(P, rows_per, -1)
+    ei = np.asarray(ro, dtype=float).reshape(P, rows_per)
+    S = np.eye(rows_per) + np.matmul(Ji @ (Ri @ Ri.T), Ji.transpose(0, 2, 1))
+    return [float(x) for x in np.einsum("pi,pi->p", ei, np.linalg.solve(S, ei[..., None])[..., 0])]
 
 
 def prediction_scores(evaluate, idx, J, rows_per: int) -> dict:
@@ -865,6 +1001,16 @@ class ModelSelection:
     rank: int
 
 
+def selection_sample(configs) -> list:
+    """The configurations that decide the minimal set: all of them up to :data:`SELECTION_POSES`, else
+    that many evenly spaced (the set is a property of the model, and the selection's stack and column
+    pivoting would otherwise grow with the data)."""
+    configs = list(configs)
+    if len(configs) <= SELECTION_POSES:
+        return configs
+    return [configs[int(k)] for k in np.linspace(0, len(configs) - 1, SELECTION_POSES).round()]
+
+
 def combined_selection(inst: Instance, configs, state: MachineState, position_only: bool, w,
                        machine=None, select: bool = True) -> ModelSelection:
     """The truly minimal set of machine + frame + probe over ``configs`` (closed
@@ -872,7 +1018,7 @@ def combined_selection(inst: Instance, configs, state: MachineState, position_on
     weighted, column-scaled stack."""
     cand = _labels(inst, position_only, machine)
     rows = _rows(position_only)
-    A = np.vstack([pose_jacobian(inst, c, state, cand)[rows] * w[:, None] for c in configs])
+    A = (pose_jacobians(inst, list(configs), state, cand)[:, rows] * w[:, None]).reshape(-1, len(cand))
     scale = np.linalg.norm(A, axis=0)
     # a column below ZERO_COLUMN of the largest one is unobservable (e.g. a passive joint's offset):
     # zero it rather than scale round-off up to unit norm
@@ -943,7 +1089,7 @@ def refine_selection(inst: Instance, state: MachineState, res, prob, sel: ModelS
         closed = prob.configs(res.x)
         if any(c is None for c in closed):
             break
-        new = combined_selection(inst, closed, state, position_only, w)
+        new = combined_selection(inst, selection_sample(closed), state, position_only, w)
         added = len(new.labels) - len(sel.labels)
         if added <= 0:
             break
@@ -1266,7 +1412,7 @@ def simulate_measurements(
     pool_cfgs = [Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]) for q in confs]
     sel = combined_selection(inst, pool_cfgs[: SELECTION_CONFIGS], nominal, position_only, w)
     rows = _rows(position_only)
-    blocks = [pose_jacobian(inst, c, nominal, sel.labels)[rows] * w[:, None] for c in pool_cfgs]
+    blocks = list(pose_jacobians(inst, pool_cfgs, nominal, sel.labels)[:, rows] * w[:, None])
     scale = np.sqrt(np.sum([np.sum(b * b, axis=0) for b in blocks], axis=0))
     scale[scale == 0] = 1.0
     blocks = [b / scale for b in blocks]
@@ -1495,7 +1641,7 @@ def calibrate_measurements(
                 return ModelSelection(_labels(inst, position_only, mach), [], [], [], {}, 0), False
             return combined_selection(inst, [cfgs[k] for k in fit], state, position_only, w, machine=mach,
                                       select=False), False
-        samp = [cfgs[k] for k in good]
+        samp = selection_sample(cfgs[k] for k in good)
         topped_up = len(samp) < SELECTION_CONFIGS
         if topped_up:  # top up with sampled configurations: the rank of the model, not of few poses
             try:
@@ -1549,7 +1695,7 @@ def calibrate_measurements(
     sel, topped_up = minimal_set(start)
     C = len(sel.labels)
     need = check_count(C)
-    A = np.vstack([pose_jacobian(inst, cfgs[k], start, sel.labels)[rows] * w[:, None] for k in fit])
+    A = (pose_jacobians(inst, [cfgs[k] for k in fit], start, sel.labels)[:, rows] * w[:, None]).reshape(-1, C)
     cs = np.linalg.norm(A, axis=0)
     cs[cs == 0] = 1.0
     s_data = np.linalg.svd(A / cs, compute_uv=False)

@@ -150,3 +150,20 @@ def test_serial_stage_at_its_evaluation_limit_warns(ur5, monkeypatch):
     w = cal.metrics["warnings"]
     assert any(x.startswith("the fine stage did not converge") and "(2 evaluations)" in x for x in w)
     assert all("did not converge" in x for x in w) and "--reject-outliers" not in " ".join(w)
+
+
+def test_more_clean_data_is_at_least_as_good_as_less():
+    """A fit on ten times the clean poses is at least as good against the truth, converges (no stage at its
+    evaluation limit) and flags no outliers (3-RPS, 60 and 600 simulated poses, 20 % held out)."""
+    mech = catalog_mechanism("3-RPS")
+    inst = build_instance(mech, seed=0)
+    err = {}
+    for n in (60, 600):
+        data, truth = C.simulate_measurements(mech, n, seed=0, instance=inst, pose_selection="random")
+        cal = C.calibrate_measurements(mech, data, instance=inst)
+        m = cal.metrics
+        assert m["outliers"] == [] and m["warnings"] == [] and 0.8 < m["chi2_reduced"] < 1.2
+        assert all(c["status"] > 0 for c in cal.convergence if not c["step"].startswith("coarse"))
+        err[n] = _error_vs_truth(inst, truth, cal)
+    print({n: f"{e * 1e6:.2f} um" for n, e in err.items()})
+    assert err[600] <= err[60]
