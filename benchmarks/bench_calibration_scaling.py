@@ -5,8 +5,8 @@ For each mechanism and N, clean data are simulated first (not timed): the true m
 sampled over the workspace (``sample_configurations``, random, not greedy: the greedy D-optimal selection
 of ``simulate`` is itself quadratic), closed under the true machine, 10 µm / 2 µrad Gaussian noise.
 Then ``calibrate_measurements`` runs from the data with its defaults (20 % held out).  Every (mechanism, N)
-runs in its own process, so that the peak resident memory (``resource.getrusage`` maxrss, data included)
-is that run's.  Printed per run: seconds, peak MB, position error against the true machine at 100 fresh
+runs in its own process, so that the peak resident memory (``resource.getrusage`` maxrss) is that run's;
+"(data)" is the peak before the calibration (imports and the simulation of the data).  Printed per run: seconds, peak MB, position error against the true machine at 100 fresh
 configurations, reduced χ², flagged outliers, evaluations per stage, warnings.
 
 The goal (symcal issue 23, C): cost linear in the poses, 10,000 poses of 6-UPS in at most 60 s and 1 GB.
@@ -81,12 +81,13 @@ def one(name: str, n: int) -> dict:
     from symcal import calibration as C
 
     mech, inst, truth, data = clean_data(name, n)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
     cal = C.calibrate_measurements(mech, data, instance=inst)
     seconds = time.perf_counter() - t0
     m = cal.metrics
     return {"mechanism": name, "poses": n, "seconds": seconds,
-            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "peak_mb_before": before,
             "error_vs_truth_um": error_vs_truth(inst, truth, cal) * 1e6, "chi2_reduced": m["chi2_reduced"],
             "outliers": len(m["outliers"]), "warnings": m["warnings"],
             "evaluations": {c["step"]: c["evaluations"] for c in cal.convergence}}
@@ -102,7 +103,7 @@ def main():
     if args.one:
         print(json.dumps(one(args.one[0], int(args.one[1]))))
         return
-    print(f"{'mechanism':10s} {'poses':>6s} {'seconds':>8s} {'peak MB':>8s} {'vs truth':>9s} {'chi2':>6s} "
+    print(f"{'mechanism':10s} {'poses':>6s} {'seconds':>8s} {'peak MB':>8s} {'(data)':>7s} {'vs truth':>9s} {'chi2':>6s} "
           f"{'outl.':>5s}  evaluations / warnings")
     for name in args.mechanisms:
         for n in args.poses:
@@ -116,7 +117,7 @@ def main():
                 print(f"{name:10s} {n:6d}  failed: {p.stderr.strip().splitlines()[-1:]}", flush=True)
                 continue
             r = json.loads(p.stdout.strip().splitlines()[-1])
-            print(f"{name:10s} {n:6d} {r['seconds']:8.1f} {r['peak_mb']:8.0f} {r['error_vs_truth_um']:7.2f}um "
+            print(f"{name:10s} {n:6d} {r['seconds']:8.1f} {r['peak_mb']:8.0f} {r['peak_mb_before']:7.0f} {r['error_vs_truth_um']:7.2f}um "
                   f"{r['chi2_reduced']:6.3f} {r['outliers']:5d}  {r['evaluations']} {r['warnings'] or ''}", flush=True)
 
 
