@@ -31,8 +31,8 @@ Identification (:func:`calibrate_measurements`):
 3. the combined model's truly minimal set: the identification columns of every
    MDH+β parameter of every limb (Eq. 8, :func:`machine_jacobian`) plus 6
    measurement-frame and 3 (position only) or 6 probe columns, stacked over the
-   measured poses (topped up to :data:`SELECTION_CONFIGS` with sampled
-   configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
+   measured poses (at most :data:`SELECTION_POSES` of them, evenly spaced; topped up to
+   :data:`SELECTION_CONFIGS` with sampled configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
    keeps a full-rank set: encoder offsets, frame, probe first, then the other
    parameters in the order of QR with column pivoting (:func:`pivoted_order`), so
    that the kept basis is well conditioned and the dropped parameters regroup with
@@ -42,8 +42,10 @@ Identification (:func:`calibrate_measurements`):
    frame (and between the platform-side errors and the probe) is removed by the
    selection, not by damping;
 4. coarse step: encoder offsets + frame + probe; fine step: the minimal set —
-   both with ``scipy.optimize.least_squares`` (``x_scale="jac"``, optional
-   robust loss), Jacobian from Eq. (8) at the current estimate;
+   both with ``scipy.optimize.least_squares``, Jacobian from Eq. (8) at the current
+   estimate (all poses at once, :func:`pose_jacobians`); an optional robust loss
+   continues from the least-squares fine fit; a stage that ends at its
+   :func:`evaluation_limit` is a warning;
 5. standard deviations from ``(JᵀJ)⁻¹ s²`` (``s²`` the reduced χ²), the
    condition number, strongly correlated pairs, outlier poses (χ² test per pose;
    excluded only with ``reject_outliers``), held-out rms before/after.
