@@ -138,7 +138,7 @@ def main():
                 try:
                     for mode in ("--make", "--one"):
                         p = subprocess.run([sys.executable, __file__, mode, name, str(n), folder], capture_output=True,
-                                           text=True, timeout=args.timeout)
+                                           check=False, text=True, timeout=args.timeout)
                         if p.returncode != 0:
                             break
                 except subprocess.TimeoutExpired:
