@@ -43,14 +43,16 @@ def clean_data(name: str, n: int, seed: int = 0):
     inst = build_instance(mech, seed=seed)
     _, truth = C.simulate_measurements(mech, 10, seed=seed, instance=inst, pose_selection="random")
     ts = C.truth_state(truth, inst)
-    S = sample_configurations(inst, n + n // 10 + 10, seed=seed + 3)
-    pool = [[s[k] for s in S] for k in range(S[0].shape[0])]
-    closed = C.close_many_with_errors(inst, [inst.measured_values(q) for q in pool], pool, ts.names())
     qs, T = [], []
-    for q, c in zip(pool, closed):
-        if c is not None and len(qs) < n:
-            qs.append(q)
-            T.append(C._predicted(c, ts))
+    for chunk in range(0, n, 1000):  # 1,000 at a time: the sampling's memory grows with the count
+        m = min(1000, n - chunk)
+        S = sample_configurations(inst, m + m // 10 + 10, seed=seed + 3 + chunk // 1000)
+        pool = [[s[k] for s in S] for k in range(S[0].shape[0])]
+        closed = C.close_many_with_errors(inst, [inst.measured_values(q) for q in pool], pool, ts.names())
+        for q, c in zip(pool, closed):
+            if c is not None and len(qs) < chunk + m:
+                qs.append(q)
+                T.append(C._predicted(c, ts))
     T = np.array(T)
     rng = np.random.default_rng([seed, 5])
     P = T[:, :3, 3] + rng.normal(scale=1e-5, size=(n, 3))
