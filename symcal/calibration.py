@@ -31,8 +31,8 @@ Identification (:func:`calibrate_measurements`):
 3. the combined model's truly minimal set: the identification columns of every
    MDH+β parameter of every limb (Eq. 8, :func:`machine_jacobian`) plus 6
    measurement-frame and 3 (position only) or 6 probe columns, stacked over the
-   measured poses (topped up to :data:`SELECTION_CONFIGS` with sampled
-   configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
+   measured poses (at most :data:`SELECTION_POSES` of them, evenly spaced; topped up to
+   :data:`SELECTION_CONFIGS` with sampled configurations when there are fewer), column-scaled; :func:`~symcal.identification.minimal_selection`
    keeps a full-rank set: encoder offsets, frame, probe first, then the other
    parameters in the order of QR with column pivoting (:func:`pivoted_order`), so
    that the kept basis is well conditioned and the dropped parameters regroup with
@@ -42,8 +42,10 @@ Identification (:func:`calibrate_measurements`):
    frame (and between the platform-side errors and the probe) is removed by the
    selection, not by damping;
 4. coarse step: encoder offsets + frame + probe; fine step: the minimal set —
-   both with ``scipy.optimize.least_squares`` (``x_scale="jac"``, optional
-   robust loss), Jacobian from Eq. (8) at the current estimate;
+   both with ``scipy.optimize.least_squares``, Jacobian from Eq. (8) at the current
+   estimate (all poses at once, :func:`pose_jacobians`); an optional robust loss
+   continues from the least-squares fine fit; a stage that ends at its
+   :func:`evaluation_limit` is a warning;
 5. standard deviations from ``(JᵀJ)⁻¹ s²`` (``s²`` the reduced χ²), the
    condition number, strongly correlated pairs, outlier poses (χ² test per pose;
    excluded only with ``reject_outliers``), held-out rms before/after.
@@ -75,7 +77,7 @@ import numpy as np
 from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, check_seed, limb_frames, rotation_from_vector
-from .identification import W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
+from .identification import LIMB_RCOND, W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import ALIASES, Mechanism, canonical_name
 from .measurements import Measurements, check_readings, quaternions_from_rotations
@@ -101,6 +103,8 @@ MAX_VALIDATION = 500
 MAX_VALIDATION_FRACTION = 0.5
 #: Configurations sampled to decide the truly minimal set of the combined model.
 SELECTION_CONFIGS = 30
+#: At most this many of the measured poses (evenly spaced in the data) decide it (:func:`selection_sample`).
+SELECTION_POSES = 500
 #: A stacked column whose norm is below this fraction of the largest column norm is treated as zero.
 ZERO_COLUMN = 1e-10
 #: Relative threshold of the minimal selection on the column-scaled stack.
@@ -117,8 +121,11 @@ MAX_ERROR_SCALE = 10.0
 REFINE_PASSES = 3
 #: Tail of the χ² test that accepts a refined fit (:func:`refine_selection`).
 REFINE_TAIL = 1e-3
-#: Robust losses accepted (``scipy.optimize.least_squares``); ``f_scale`` = 3 (weighted units).
+#: Robust losses accepted (``scipy.optimize.least_squares``); ``f_scale`` = :data:`ROBUST_SCALE`.
 LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+#: ``f_scale`` of a robust loss, in weighted units (the residuals are divided by the stated σ): a
+#: residual beyond 3σ of the stated noise is down-weighted, one of clean data mostly not.
+ROBUST_SCALE = 3.0
 MODELS = ("minimal", "eq18")
 SELECTIONS = ("greedy", "random")
 #: Typical sizes of the unknowns (``x_scale`` of ``least_squares``: the first trust region is
@@ -131,7 +138,10 @@ COARSE_TOL = 1e-4
 COARSE_EVALUATIONS = 8
 #: Closure residual at which the forward kinematics of a fit stops (m, rad; far below any measurement noise).
 CLOSURE_TOL = 1e-11
+#: Evaluation limit of a least-squares stage: this many per unknown, at least :data:`MAX_EVALUATIONS`
+#: (:func:`evaluation_limit`); a stage that ends there has not converged (a warning names it).
 MAX_EVALUATIONS = 60
+EVALUATIONS_PER_PARAMETER = 5
 #: Compensation searches actuated values within this distance of home (m or rad, per joint).
 COMPENSATION_RANGE = 1.0
 #: Evaluations of each ``least_squares`` stage of :func:`compensate` (per target).
@@ -358,6 +368,142 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     return np.linalg.solve(W.T, Lam)
 
 
+def _lines(r, s, c) -> np.ndarray:
+    """:func:`~symcal.identification.error_twist`'s unit line twists ``((r−c)×s; s)`` of a stack: r, s, c (B, 3)."""
+    d = r - c
+    return np.concatenate([np.stack([d[:, 1] * s[:, 2] - d[:, 2] * s[:, 1], d[:, 2] * s[:, 0] - d[:, 0] * s[:, 2],
+                                     d[:, 0] * s[:, 1] - d[:, 1] * s[:, 0]], axis=1), s], axis=1)
+
+
+def _frees(s) -> np.ndarray:
+    return np.concatenate([s, s * 0], axis=1)
+
+
+def _deviated_error_twists(F, p: Parameter, c, errors) -> np.ndarray:
+    """:func:`deviated_error_twist` at ``B`` configurations: frames ``F`` (n+3, B, 4, 4), ``c`` (B, 3); (B, 6)."""
+    j = p.index
+    b = errors.get(f"beta{p.index}", 0.0) if p.kind in ("a", "alpha") else 0.0
+    if p.kind == "theta":
+        return _lines(F[j][:, :3, 3], F[j][:, :3, 2], c)
+    if p.kind == "d":
+        return _frees(F[j][:, :3, 2])
+    T = F[j + 1]
+    if p.kind == "beta":
+        return _lines(T[:, :3, 3], T[:, :3, 1], c)
+    x = T[:, :3, 0] if b == 0.0 else math.cos(b) * T[:, :3, 0] + math.sin(b) * T[:, :3, 2]
+    return _frees(x) if p.kind == "a" else _lines(T[:, :3, 3], x, c)
+
+
+def machine_jacobians(inst: Instance, Q, params, errors) -> np.ndarray:
+    """:func:`machine_jacobian` at ``B`` configurations at once: ``Q`` (B, N) their flat joint vectors
+    (all closed under ``errors``); shape (B, 6, len(params)).  The same quantities, batched over the poses
+    (one numpy call per limb and per parameter instead of per pose): a fit's Jacobian costs a small
+    constant per pose.
+
+    Raises
+    ------
+    SingularError
+        If a limb or the wrench system is singular at one of the configurations.
+    """
+    fc = float_closure(inst)
+    Q = np.asarray(Q, dtype=float).reshape(-1, fc.offsets[-1])
+    B = Q.shape[0]
+    frames = [None] * len(inst.limbs)
+    for g, dev in zip(fc.groups, fc.deviations(errors)):
+        F = g.frames_many(Q, dev)  # (n+3, B, L, 4, 4)
+        for gi, i in enumerate(g.limbs):
+            frames[i] = F[:, :, gi]
+    c = frames[0][-1][:, :3, 3]
+    Ws = []
+    for li, F in zip(inst.limbs, frames):
+        k = len(li.passive)
+        if k == 0:
+            Ws.append(np.broadcast_to(np.eye(6), (B, 6, 6)))
+            continue
+        Jp = np.stack([_lines(F[j][:, :3, 3], F[j][:, :3, 2], c) if li.limb.kinds[j - 1] == "R"
+                       else _frees(F[j][:, :3, 2]) for j in li.passive], axis=2)
+        U, sv, _ = np.linalg.svd(Jp, full_matrices=True)
+        bad = sv[:, -1] <= LIMB_RCOND * sv[:, 0]
+        if np.any(bad):
+            t = int(np.argmax(bad))
+            raise SingularError(f"limb {li.limb.name} is singular here: its passive joint twists are dependent "
+                                f"(σ_min/σ_max = {sv[t, -1] / sv[t, 0]:.2e})")
+        Ws.append(U[:, :, k:])
+    W = np.concatenate(Ws, axis=2)
+    cw = np.linalg.cond(W) if W.shape[2] == 6 else np.array([np.linalg.cond(x) for x in W])
+    limit = SINGULAR_W_OVERCONSTRAINED if W.shape[2] > 6 else W_COND_MAX
+    if not np.all(np.isfinite(cw)) or np.any(cw > limit):
+        worst = float(np.max(np.where(np.isfinite(cw), cw, np.inf)))
+        raise SingularError(f"{inst.name}: wrenches of actuation and constraint are dependent (cond {worst:.3g})")
+    off = np.cumsum([0] + [w.shape[2] for w in Ws])
+    Lam = np.zeros((B, W.shape[2], len(params)))
+    for col, (i, p) in enumerate(params):
+        E = _deviated_error_twists(frames[i], p, c, errors[i])
+        Lam[:, off[i]: off[i + 1], col] = np.matmul(np.swapaxes(Ws[i], 1, 2), E[..., None])[..., 0]
+    if W.shape[2] > 6:
+        return np.array([least_squares_closure_model(Wb, Lb) for Wb, Lb in zip(W, Lam)])
+    return np.linalg.solve(np.swapaxes(W, 1, 2), Lam)
+
+
+def _left_jacobians(phi) -> np.ndarray:
+    """:func:`_left_jacobian` of a stack ``(B, 3)``: ``(B, 3, 3)``."""
+    phi = np.asarray(phi, dtype=float).reshape(-1, 3)
+    t = np.linalg.norm(phi, axis=1)
+    K = np.zeros((len(phi), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    small = t < 1e-8
+    ts = np.where(small, 1.0, t)
+    a = np.where(small, 0.5, (1 - np.cos(ts)) / ts ** 2)
+    b = np.where(small, 0.0, (ts - np.sin(ts)) / ts ** 3)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def pose_jacobians(inst: Instance, cfgs, state: MachineState, labels, frame_increment=None,
+                   probe_increment=None) -> np.ndarray:
+    """:func:`pose_jacobian` of many closed configurations ``cfgs`` at once: shape (len(cfgs), 6, len(labels))."""
+    B = len(cfgs)
+    D = np.zeros((B, 6, len(labels)))
+    if B == 0:
+        return D
+    mach = [(k, lab) for k, lab in enumerate(labels) if lab[0] not in ("frame", "probe")]
+    R_MB = state.frame[:3, :3]
+    # the products as pose_jacobian takes them (matrix-vector per column), so the result is bitwise its own
+    T_P = np.array([cfg.platform for cfg in cfgs])
+    p_b = np.matmul(T_P[:, :3, :3], state.probe[:3, 3]) + T_P[:, :3, 3]
+    c = T_P[:, :3, 3]
+
+    def rotate(V):  # R_MB @ V[b][:, col] for every pose b and column col: (B, 3, k)
+        return np.swapaxes(np.matmul(R_MB, np.swapaxes(V, 1, 2)[..., None])[..., 0], 1, 2)
+
+    if mach:
+        fc = float_closure(inst)
+        Q = np.array([fc.flat(cfg.q) for cfg in cfgs])
+        G = machine_jacobians(inst, Q, [lab for _, lab in mach], state.errors)
+        v = G[:, :3] - np.swapaxes(np.cross((p_b - c)[:, None, :], np.swapaxes(G[:, 3:], 1, 2)), 1, 2)
+        cols = [k for k, _ in mach]
+        D[:, :3, cols] = rotate(v)
+        D[:, 3:, cols] = rotate(G[:, 3:])
+    Rpm = np.matmul(R_MB, T_P[:, :3, :3])
+    pm = np.matmul(R_MB, p_b[..., None])[..., 0]
+    Jf = _left_jacobian(frame_increment[3:]) if frame_increment is not None else np.eye(3)
+    Jp = Rpm @ (_left_jacobian(probe_increment[3:]) if probe_increment is not None else np.eye(3))
+    for k, (a, b) in enumerate(labels):
+        if a == "frame":
+            if b < 3:
+                D[:, b, k] = 1.0
+            else:
+                e = Jf[:, b - 3]
+                D[:, :3, k] = np.cross(e, pm)
+                D[:, 3:, k] = e
+        elif a == "probe":
+            if b < 3:
+                D[:, :3, k] = Rpm[:, :, b]
+            else:
+                D[:, 3:, k] = Jp[:, :, b - 3]
+    return D
+
+
 def least_squares_closure_model(W, Lam) -> np.ndarray:
     """The pose error of the least-squares closure, ``(Wᵀ)⁺ Λ`` (:mod:`symcal.overconstrained`).
 
@@ -517,18 +663,16 @@ class _Problem:
                 fi[lab[1]] += v
             elif lab[0] == "probe":
                 pi[lab[1]] += v
-        blocks = []
-        for k, cfg in enumerate(cfgs):
-            if cfg is None:
-                continue
-            self.starts[k] = list(cfg.q)  # warm start from the last point the Jacobian was taken at
-            blocks.append((k, pose_jacobian(self.inst, cfg, state, self.labels, fi, pi)))
-        if self.rotations is not None and blocks:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
-            es = rotation_vectors([_predicted(cfgs[k], state)[:3, :3] @ self.rotations[k].T for k, _ in blocks])
-            for (k, D), e in zip(blocks, es):
-                D[3:] = np.linalg.solve(_left_jacobian(e), D[3:])
-        for k, D in blocks:
-            J[k * n: (k + 1) * n] = D[self.rows] * self.w[:, None]
+        ok = [k for k, cfg in enumerate(cfgs) if cfg is not None]
+        for k in ok:
+            self.starts[k] = list(cfgs[k].q)  # warm start from the last point the Jacobian was taken at
+        D = pose_jacobians(self.inst, [cfgs[k] for k in ok], state, self.labels, fi, pi)  # all poses at once
+        if self.rotations is not None and ok:  # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
+            Rp = np.array([_predicted(cfgs[k], state)[:3, :3] for k in ok])
+            es = rotation_vectors(Rp @ np.swapaxes(self.rotations[ok], 1, 2))
+            D[:, 3:] = np.linalg.solve(_left_jacobians(es), D[:, 3:])
+        J3 = J.reshape(len(cfgs), n, len(self.labels))
+        J3[ok] = D[:, self.rows] * self.w[:, None]
         return J
 
 
@@ -595,13 +739,13 @@ def prediction_chi2(J, Jo, ro, rows_per: int) -> list:
     been fitted (``rows_per`` degrees of freedom): below the outlier threshold the pose is
     consistent with the fit.
     """
-    G = np.linalg.pinv(J)  # (JᵀJ)⁻¹ Jᵀ: J_o (JᵀJ)⁻¹ J_oᵀ = (J_o G)(J_o G)ᵀ
-    out = []
-    for t in range(len(ro) // rows_per):
-        Ji, ei = Jo[t * rows_per:(t + 1) * rows_per], ro[t * rows_per:(t + 1) * rows_per]
-        A = Ji @ G
-        out.append(float(ei @ np.linalg.solve(np.eye(rows_per) + A @ A.T, ei)))
-    return out
+    # (JᵀJ)⁺ = R⁺ R⁺ᵀ with J = QR (n × n; a dense pinv(J) made the held-out test quadratic in the poses)
+    Ri = np.linalg.pinv(np.linalg.qr(J, mode="r"))
+    P = len(ro) // rows_per
+    Ji = np.asarray(Jo, dtype=float).reshape(P, rows_per, -1)
+    ei = np.asarray(ro, dtype=float).reshape(P, rows_per)
+    S = np.eye(rows_per) + np.matmul(Ji @ (Ri @ Ri.T), Ji.transpose(0, 2, 1))
+    return [float(x) for x in np.einsum("pi,pi->p", ei, np.linalg.solve(S, ei[..., None])[..., 0])]
 
 
 def prediction_scores(evaluate, idx, J, rows_per: int) -> dict:
@@ -680,9 +824,14 @@ def flag_outliers(J, r, rows_per: int, need: int, rows) -> tuple:
 CHI2_WARNING = 1e4
 
 
-def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm", seed: int | None = None) -> list:
+def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str = "µm", seed: int | None = None,
+                 not_converged=()) -> list:
     """What a calibration's metrics say against using it (``metrics.warnings`` of calibration.json).
 
+    * A least-squares stage stopped at its evaluation limit (``not_converged``: per stage
+      ``{"step", "evaluations"}``, scipy's status 0): the fit is not a least-squares solution, so its
+      residuals, outlier flags and χ² are those of an unfinished fit; the other warnings name it first
+      among the causes.
     * The calibrated model predicts the held-out poses worse than the nominal one (rms
       ``after > before``, position or orientation): it is not a calibration.
     * The reduced χ² exceeds :data:`CHI2_WARNING`: the residuals are about 100 times the
@@ -701,13 +850,18 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
     hint = ""
     if flagged and not excluded:
         hint = (f"; outlier poses flagged at row{'s' if len(flagged) > 1 else ''} {', '.join(map(str, flagged))}: "
-                "exclude them (--reject-outliers, reject_outliers=True) or correct the data")
+                + ("flagged by a fit that did not converge, they need not be outliers; if they hold gross errors, "
+                   if not_converged else "")
+                + "exclude them (--reject-outliers, reject_outliers=True) or correct the data")
     elif flagged:
         hint = "; the flagged outliers are excluded and it is still so: check the data and the spec"
     if seed is not None:
         hint = (f"; or the data are of another seed (the geometry is drawn from the seed, this is seed {seed}: "
                 "give the seed the data were made with)") + hint
-    out = []
+    unfinished = "the fit did not converge (above), or " if not_converged else ""
+    out = [f"the {c['step']} stage did not converge: it stopped at its evaluation limit ({c['evaluations']} "
+           "evaluations), so the calibration is not a least-squares solution and its residuals, chi-square and "
+           f"outlier flags are those of an unfinished fit; do not use it as it is{hint}" for c in not_converged]
     worse = []
     for key, un in (("position", unit_name), ("orientation", angle)):
         before, after = metrics.get(f"{key}_rms_before"), metrics.get(f"{key}_rms_after")
@@ -719,14 +873,21 @@ def fit_warnings(metrics: dict, excluded=(), unit: float = 1e-6, unit_name: str 
                      f"{'are' if len(inflated) > 1 else 'is'} not predicted by the fit either: a blunder among the "
                      "held-out poses inflates their rms before and after alike" if inflated else "")
         out.append(f"the calibrated model predicts the held-out poses worse than the nominal one "
-                   f"({', '.join(worse)}): do not use it; gross errors in the data spoil a least-squares "
+                   f"({', '.join(worse)}): do not use it; {unfinished}gross errors in the data spoil a least-squares "
                    f"fit{hint}{held_hint}")
     chi2 = metrics.get("chi2_reduced")
     if chi2 is not None and chi2 > CHI2_WARNING:
         out.append(f"the fit's residuals are about {math.sqrt(chi2):.3g} times the stated noise (reduced chi-square "
-                   f"{chi2:.3g}): gross errors in the data, a spec that is not this machine, or a stated noise far "
-                   f"too small; do not use it before you know which{hint}")
+                   f"{chi2:.3g}): {unfinished}gross errors in the data, a spec that is not this machine, or a stated "
+                   f"noise far too small; do not use it before you know which{hint}")
     return out
+
+
+def evaluation_limit(n_parameters: int) -> int:
+    """The evaluation limit of a least-squares stage on ``n_parameters`` unknowns:
+    :data:`EVALUATIONS_PER_PARAMETER` per unknown, at least :data:`MAX_EVALUATIONS` (a fixed 60 stopped the
+    fine stage of the 6-UPS example before it converged).  A converging stage takes a handful."""
+    return max(MAX_EVALUATIONS, EVALUATIONS_PER_PARAMETER * int(n_parameters))
 
 
 def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only, loss="linear", starts=None,
@@ -762,8 +923,8 @@ def _fit(inst, measured, positions, rotations, anchor, labels, w, position_only,
     method = "lm" if loss == "linear" else "trf"
     scale = np.array([PARAMETER_SCALE[lab[0] if lab[0] in ("frame", "probe") else "machine"] for lab in labels])
     res = least_squares(prob.residuals, x0, jac=prob.jacobian, x_scale=scale, loss=loss,
-                        f_scale=1.0 if loss == "linear" else 3.0, method=method, xtol=tol or FIT_TOL,
-                        ftol=tol or FIT_TOL, gtol=tol or FIT_TOL, max_nfev=max_nfev or MAX_EVALUATIONS)
+                        f_scale=1.0 if loss == "linear" else ROBUST_SCALE, method=method, xtol=tol or FIT_TOL,
+                        ftol=tol or FIT_TOL, gtol=tol or FIT_TOL, max_nfev=max_nfev or evaluation_limit(len(labels)))
     state = _apply(anchor, labels, res.x)
     prob.jacobian(res.x)  # refresh warm starts at the solution
     res.initial_cost = float(0.5 * r0 @ r0)
@@ -922,6 +1083,16 @@ class ModelSelection:
     rank: int
 
 
+def selection_sample(configs) -> list:
+    """The configurations that decide the minimal set: all of them up to :data:`SELECTION_POSES`, else
+    that many evenly spaced (the set is a property of the model, and the selection's stack and column
+    pivoting would otherwise grow with the data)."""
+    configs = list(configs)
+    if len(configs) <= SELECTION_POSES:
+        return configs
+    return [configs[int(k)] for k in np.linspace(0, len(configs) - 1, SELECTION_POSES).round()]
+
+
 def combined_selection(inst: Instance, configs, state: MachineState, position_only: bool, w,
                        machine=None, select: bool = True) -> ModelSelection:
     """The truly minimal set of machine + frame + probe over ``configs`` (closed
@@ -929,7 +1100,7 @@ def combined_selection(inst: Instance, configs, state: MachineState, position_on
     weighted, column-scaled stack."""
     cand = _labels(inst, position_only, machine)
     rows = _rows(position_only)
-    A = np.vstack([pose_jacobian(inst, c, state, cand)[rows] * w[:, None] for c in configs])
+    A = (pose_jacobians(inst, list(configs), state, cand)[:, rows] * w[:, None]).reshape(-1, len(cand))
     scale = np.linalg.norm(A, axis=0)
     # a column below ZERO_COLUMN of the largest one is unobservable (e.g. a passive joint's offset):
     # zero it rather than scale round-off up to unit norm
@@ -1000,7 +1171,7 @@ def refine_selection(inst: Instance, state: MachineState, res, prob, sel: ModelS
         closed = prob.configs(res.x)
         if any(c is None for c in closed):
             break
-        new = combined_selection(inst, closed, state, position_only, w)
+        new = combined_selection(inst, selection_sample(closed), state, position_only, w)
         added = len(new.labels) - len(sel.labels)
         if added <= 0:
             break
@@ -1323,7 +1494,7 @@ def simulate_measurements(
     pool_cfgs = [Configuration(tuple(q), limb_frames(inst.limbs[0], q[0], {}, FLOAT)[-1]) for q in confs]
     sel = combined_selection(inst, pool_cfgs[: SELECTION_CONFIGS], nominal, position_only, w)
     rows = _rows(position_only)
-    blocks = [pose_jacobian(inst, c, nominal, sel.labels)[rows] * w[:, None] for c in pool_cfgs]
+    blocks = list(pose_jacobians(inst, pool_cfgs, nominal, sel.labels)[:, rows] * w[:, None])
     scale = np.sqrt(np.sum([np.sum(b * b, axis=0) for b in blocks], axis=0))
     scale[scale == 0] = 1.0
     blocks = [b / scale for b in blocks]
@@ -1558,7 +1729,7 @@ def calibrate_measurements(
                 return ModelSelection(_labels(inst, position_only, mach), [], [], [], {}, 0), False
             return combined_selection(inst, [cfgs[k] for k in fit], state, position_only, w, machine=mach,
                                       select=False), False
-        samp = [cfgs[k] for k in good]
+        samp = selection_sample(cfgs[k] for k in good)
         topped_up = len(samp) < SELECTION_CONFIGS
         if topped_up:  # top up with sampled configurations: the rank of the model, not of few poses
             try:
@@ -1614,7 +1785,7 @@ def calibrate_measurements(
     sel, topped_up = minimal_set(start)
     C = len(sel.labels)
     need = check_count(C)
-    A = np.vstack([pose_jacobian(inst, cfgs[k], start, sel.labels)[rows] * w[:, None] for k in fit])
+    A = (pose_jacobians(inst, [cfgs[k] for k in fit], start, sel.labels)[:, rows] * w[:, None]).reshape(-1, C)
     cs = np.linalg.norm(A, axis=0)
     cs[cs == 0] = 1.0
     s_data = np.linalg.svd(A / cs, compute_uv=False)
@@ -1623,17 +1794,23 @@ def calibrate_measurements(
         raise DataError(f"{src}: the {len(fit)} poses determine only {rank} of the {C} parameters of the minimal set; "
                         f"add poses that move every actuated joint")
 
-    conv = []
+    conv, unconverged = [], []
 
-    def stage(name, anchor, labels, idx, starts=None, tol=None, max_nfev=None):
+    def stage(name, anchor, labels, idx, starts=None, tol=None, max_nfev=None, robust=True, start=False):
+        """One least-squares stage; ``robust``: with the calibration's loss (else linear), ``start``: its
+        result only starts the next stage (stopped early by design; not a convergence failure)."""
         say(f"{name}: least squares on {len(labels)} parameters, {len(idx)} poses")
         st, res, prob = _fit(inst, measured[idx], data.positions[idx], None if rotations is None else rotations[idx],
-                             anchor, labels, w, position_only, loss=loss, starts=starts, tol=tol,
-                             max_nfev=max_nfev, rows=[row_of[k] for k in idx], name=name)
-        conv.append({"step": name, "iteration": len(conv) + 1, "rms_weighted": float(np.sqrt(2 * res.cost / res.fun.size)),
+                             anchor, labels, w, position_only, loss=loss if robust else "linear", starts=starts,
+                             tol=tol, max_nfev=max_nfev, rows=[row_of[k] for k in idx], name=name)
+        # the weighted rms of the residuals (a robust loss's cost is not their sum of squares)
+        after = float(np.sqrt(float(np.dot(res.fun, res.fun)) / res.fun.size))
+        conv.append({"step": name, "iteration": len(conv) + 1, "rms_weighted": after,
                      "parameters": len(labels), "evaluations": int(res.nfev),
                      "rms_weighted_before": float(np.sqrt(2 * res.initial_cost / res.fun.size)),
-                     "rms_weighted_after": float(np.sqrt(2 * res.cost / res.fun.size)), "status": int(res.status)})
+                     "rms_weighted_after": after, "status": int(res.status)})
+        if res.status == 0 and not start:
+            unconverged.append({"step": name, "evaluations": int(res.nfev)})
         return st, res, prob
 
     starts = [list(cfgs[k].q) for k in fit]
@@ -1646,10 +1823,18 @@ def calibrate_measurements(
     def stages(start, sel, fit, starts, tag=""):
         """Registration, coarse and fine least squares (and the refinement on a variety) from ``start``
         on the poses ``fit``: (registered state, fitted state, result, problem, selection, refinement)."""
-        reg, _, pr = stage("registration" + tag, start, frame_probe, fit, starts)
+        unconverged.clear()  # a fit again from the start replaces the previous one (it followed the outliers)
+        # registration, coarse and (before a robust loss) the first fine fit are linear: they start far
+        # from the solution, where every residual is many times the noise and a robust loss would treat
+        # them all as outliers (soft_l1 from the registration took the 60 evaluations of every stage and
+        # ended 0.7 mm off on clean 3-RPS data); the robust loss continues from the least-squares fit
+        reg, _, pr = stage("registration" + tag, start, frame_probe, fit, starts, robust=False)
         coarse, _, pr = stage("coarse" + tag, reg, offsets + frame_probe, fit, pr.starts, tol=COARSE_TOL,
-                              max_nfev=COARSE_EVALUATIONS)
-        fine, res, pr = stage("fine" + tag, coarse, sel.labels, fit, pr.starts)
+                              max_nfev=COARSE_EVALUATIONS, robust=False, start=True)
+        fine, res, pr = stage("fine" + tag, coarse, sel.labels, fit, pr.starts, robust=False,
+                              start=loss != "linear")
+        if loss != "linear":
+            fine, res, pr = stage(f"fine ({loss})" + tag, fine, sel.labels, fit, pr.starts)
         refined = None
         if nominal_is_special(inst):
             fine, res, pr, sel, refined = refine_selection(
@@ -1788,7 +1973,8 @@ def calibrate_measurements(
         "model": model,
         "refinement": refined,
     }
-    metrics["warnings"] = fit_warnings(metrics, excluded, seed=seed if inst.geometry == "random" else None)
+    metrics["warnings"] = fit_warnings(metrics, excluded, seed=seed if inst.geometry == "random" else None,
+                                       not_converged=unconverged)
     poses = {"poses": N, "skipped": skipped, "held_out": [row_of[k] for k in held], "excluded": excluded}
     # everything that, with the spec and the data, reproduces this calibration
     settings = {
