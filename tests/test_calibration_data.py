@@ -742,9 +742,14 @@ def test_cli_noise_out_of_range_is_refused(tmp_path, capsys, command, option, va
     csv = tmp_path / "d.csv"
     csv.write_text("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n")
     args = [a.format(csv=csv, out=tmp_path / "o.csv", truth=tmp_path / "t.json") for a in command]
-    assert main([*args, f"{option}={value}"]) == 2
+    if text is None:  # not a number in the option's range at all: the option's type refuses it (argparse's exit)
+        with pytest.raises(SystemExit) as exc:
+            main([*args, f"{option}={value}"])
+        assert exc.value.code == 2
+    else:
+        assert main([*args, f"{option}={value}"]) == 2
     err = capsys.readouterr().err.strip()
-    if text is None:  # not a number in the option's range at all: argparse names the option
+    if text is None:
         kind = "non-negative" if command[0] == "simulate" else "positive"
         text = f"argument {option}: must be a {kind} length in metres (the per-axis standard deviation), got '{value}'"
         assert err == f"symcal: error: {text}"
