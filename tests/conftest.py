@@ -40,6 +40,26 @@ def numba_pairs(tmp_path_factory):
     return get
 
 
+@pytest.fixture(scope="session")
+def calibrated_3rps_modules(tmp_path_factory):
+    """``(numpy module, numba module)`` of ``emit 3-RPS --calibration`` for one simulated calibration
+    (``calibrate 3-RPS --simulate``), made and compiled once for test_module_numba.py and
+    test_module_numba_fk.py (which skip without numba)."""
+    from generated import load_module
+
+    from symcal.cli import main
+
+    d = tmp_path_factory.mktemp("calibrated")
+    cal = d / "calibration.json"
+    assert main(["calibrate", "3-RPS", "--simulate", "--quiet", "-o", str(cal)]) == 0
+    modules = []
+    for backend in ("numpy", "numba"):
+        out = d / f"machine_{backend}.py"
+        assert main(["emit", "3-RPS", "--calibration", str(cal), "--backend", backend, "-o", str(out)]) == 0
+        modules.append(load_module(out.read_text(encoding="utf-8"), d / f"calibrated_{backend}.py"))
+    return tuple(modules)
+
+
 # pytest-xdist (``-n auto`` in pyproject.toml): each test file goes to one worker whole, as
 # with --dist loadfile, so a module-scoped fixture (a calibration, a derivation) is built once;
 # the two numba test files form one group, so their session fixture compiles each mechanism's

@@ -163,21 +163,10 @@ def test_dependent_wrenches_are_reported_as_by_numpy(tmp_path, name):
         assert text.startswith("identification_matrix: limb L3 is singular at configuration 2")
 
 
-def test_calibration_module(tmp_path):
+def test_calibration_module(calibrated_3rps_modules):
     """emit --calibration --backend numba: the same G as the numpy module (nominal model)."""
-    from symcal import calibration as C
-
-    mech = catalog_mechanism("3-RPS")
-    tr = true_rank(mech, seed=0)
-    data, _ = C.simulate_measurements(mech, 60, seed=0, noise_position=1e-5, noise_orientation=2e-6,
-                                      instance=tr.instance)
-    cal = C.calibrate_measurements(mech, data, 1e-5, 2e-6, instance=tr.instance).to_json()
-    (tmp_path / "calibration.json").write_text(json.dumps(cal), encoding="utf-8")
-    for backend in ("numpy", "numba"):
-        assert main(["emit", "3-RPS", "--calibration", str(tmp_path / "calibration.json"), "--backend", backend,
-                     "-o", str(tmp_path / f"machine_{backend}.py")]) == 0
-    numpy_module = load_module((tmp_path / "machine_numpy.py").read_text(), tmp_path / "calibrated_numpy.py")
-    numba_module = load_module((tmp_path / "machine_numba.py").read_text(), tmp_path / "calibrated_numba.py")
+    numpy_module, numba_module = calibrated_3rps_modules
+    tr = true_rank(catalog_mechanism("3-RPS"), seed=0)
     assert numba_module.BACKEND == "numba" and numba_module.CALIBRATION == numpy_module.CALIBRATION
     joints = np.hstack(sample_configurations(tr.instance, 24, seed=2))
     reference = numpy_module.identification_matrix(joints)

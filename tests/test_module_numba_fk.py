@@ -27,7 +27,6 @@ import pytest
 
 pytest.importorskip("numba", reason="the numba backend needs numba (pip install 'symcal[numba]')")
 
-from symcal.cli import main  # noqa: E402
 from symcal.mechanisms import catalog_mechanism  # noqa: E402
 from symcal.rank import true_rank  # noqa: E402
 from symcal.sampling import sample_configurations  # noqa: E402
@@ -169,17 +168,10 @@ def test_bad_arguments_same_error(pairs, kwargs):
     assert str(numba_error.value) == str(numpy_error.value)
 
 
-def test_calibrated_forward_kinematics(tmp_path):
+def test_calibrated_forward_kinematics(calibrated_3rps_modules):
     """A calibration module (emit --calibration --backend numba): calibrated_forward_kinematics
     equals the numpy module's."""
-    cal = tmp_path / "calibration.json"
-    assert main(["calibrate", "3-RPS", "--simulate", "--quiet", "-o", str(cal)]) == 0
-    modules = []
-    for backend in ("numpy", "numba"):
-        out = tmp_path / f"machine_{backend}.py"
-        assert main(["emit", "3-RPS", "--calibration", str(cal), "--backend", backend, "-o", str(out)]) == 0
-        modules.append(load_module(out.read_text(encoding="utf-8"), tmp_path / f"loaded_{backend}.py"))
-    numpy_module, numba_module = modules
+    numpy_module, numba_module = calibrated_3rps_modules
     joints = np.hstack(sample_configurations(true_rank(catalog_mechanism("3-RPS"), seed=0).instance, 12, seed=4))
     readings = joints[:, numpy_module._ACTUATED_COLUMNS] - numpy_module.HOME_ACTUATED + numpy_module.HOME_READING
     p0, j0, ok0 = numpy_module.calibrated_forward_kinematics(readings, return_ok=True)
