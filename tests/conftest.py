@@ -63,7 +63,7 @@ def calibrated_3rps_modules(tmp_path_factory):
 # pytest-xdist (``-n auto`` in pyproject.toml): each test file goes to one worker whole, as
 # with --dist loadfile, so a module-scoped fixture (a calibration, a derivation) is built once;
 # the two numba test files form one group, so their session fixture compiles each mechanism's
-# generated module once per run instead of once per worker.
+# generated module once per run instead of once per worker; that group, the longest, is handed out first.
 _GROUPS = {"tests/test_module_numba.py": "numba", "tests/test_module_numba_fk.py": "numba"}
 
 if importlib.util.find_spec("xdist") is not None:
@@ -74,5 +74,11 @@ if importlib.util.find_spec("xdist") is not None:
             def _split_scope(self, nodeid):
                 path = nodeid.split("::", 1)[0]
                 return _GROUPS.get(path, path)
+
+            def _assign_work_unit(self, node):
+                # the numba group is the longest unit (its compilations): first, not left to the end
+                if "numba" in self.workqueue:
+                    self.workqueue.move_to_end("numba", last=False)
+                super()._assign_work_unit(node)
 
         return FileGroups(config, log)
