@@ -77,7 +77,7 @@ import numpy as np
 from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, check_seed, limb_frames, rotation_from_vector
-from .identification import LIMB_RCOND, W_COND_MAX, error_twist, joint_twist, minimal_selection, wrench_complement
+from .identification import LIMB_RCOND, W_COND_MAX, error_twist, minimal_selection
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import ALIASES, Mechanism, canonical_name
 from .measurements import Measurements, check_readings, quaternions_from_rotations
@@ -346,26 +346,7 @@ def machine_jacobian(inst: Instance, qs, params, errors) -> np.ndarray:
     overconstrained mechanism (more than 6 unit wrenches) the least-squares closure's
     ``(Wᵀ)⁺ Λ`` (:func:`least_squares_closure_model`, :mod:`symcal.overconstrained`).
     """
-    frames = float_closure(inst).limb_frames(qs, errors)  # bitwise limb_frames of every limb, all at once
-    c = frames[0][-1][:3, 3]
-    Ws = []
-    for li, F in zip(inst.limbs, frames):
-        Jp = np.array([joint_twist(F, li.limb.kinds[j - 1], j, c) for j in li.passive], dtype=float)
-        Jp = Jp.T if Jp.size else np.zeros((6, 0))
-        Ws.append(wrench_complement(Jp, li.limb.name, FLOAT))
-    W = np.hstack(Ws)
-    cw = np.linalg.cond(W)
-    # overconstrained: the Moore-Penrose solution exists up to a numerically singular W (a fit's trial
-    # machine can come near a singularity; the Jacobian is then only a search direction)
-    if not np.isfinite(cw) or cw > (SINGULAR_W_OVERCONSTRAINED if W.shape[1] > 6 else W_COND_MAX):
-        raise SingularError(f"{inst.name}: wrenches of actuation and constraint are dependent (cond {cw:.3g})")
-    off = np.cumsum([0] + [w.shape[1] for w in Ws])
-    Lam = np.zeros((W.shape[1], len(params)))
-    for k, (i, p) in enumerate(params):
-        Lam[off[i]: off[i + 1], k] = Ws[i].T @ deviated_error_twist(frames[i], p, c, errors[i])
-    if W.shape[1] > 6:  # redundant constraints: the least-squares closure (Wᵀ)⁺ Λ (symcal.overconstrained)
-        return least_squares_closure_model(W, Lam)
-    return np.linalg.solve(W.T, Lam)
+    return machine_jacobians(inst, float_closure(inst).flat(qs)[None], params, errors)[0]
 
 
 def _lines(r, s, c) -> np.ndarray:
@@ -468,7 +449,7 @@ def pose_jacobians(inst: Instance, cfgs, state: MachineState, labels, frame_incr
         return D
     mach = [(k, lab) for k, lab in enumerate(labels) if lab[0] not in ("frame", "probe")]
     R_MB = state.frame[:3, :3]
-    # the products as pose_jacobian takes them (matrix-vector per column), so the result is bitwise its own
+    # matrix-vector products per column: one pose gives what the per-pose arithmetic gives
     T_P = np.array([cfg.platform for cfg in cfgs])
     p_b = np.matmul(T_P[:, :3, :3], state.probe[:3, 3]) + T_P[:, :3, 3]
     c = T_P[:, :3, 3]
@@ -546,36 +527,7 @@ def pose_jacobian(inst: Instance, cfg, state: MachineState, labels, frame_increm
     and ``probe_increment`` (6,) are the current increments from the anchor (their
     rotation parts enter through the left Jacobian of SO(3)).
     """
-    mach = [(k, lab) for k, lab in enumerate(labels) if lab[0] not in ("frame", "probe")]
-    D = np.zeros((6, len(labels)))
-    R_MB = state.frame[:3, :3]
-    T_P = cfg.platform
-    p_b = T_P[:3, :3] @ state.probe[:3, 3] + T_P[:3, 3]
-    c = T_P[:3, 3]
-    if mach:
-        G = machine_jacobian(inst, list(cfg.q), [lab for _, lab in mach], state.errors)
-        v = G[:3] - np.cross(p_b - c, G[3:].T).T
-        for col, (k, _) in enumerate(mach):
-            D[:3, k] = R_MB @ v[:, col]
-            D[3:, k] = R_MB @ G[3:, col]
-    Rpm = R_MB @ T_P[:3, :3]
-    pm = R_MB @ p_b
-    Jf = _left_jacobian(frame_increment[3:]) if frame_increment is not None else np.eye(3)
-    Jp = Rpm @ (_left_jacobian(probe_increment[3:]) if probe_increment is not None else np.eye(3))
-    for k, (a, b) in enumerate(labels):
-        if a == "frame":
-            if b < 3:
-                D[b, k] = 1.0
-            else:
-                e = Jf[:, b - 3]
-                D[:3, k] = np.cross(e, pm)
-                D[3:, k] = e
-        elif a == "probe":
-            if b < 3:
-                D[:3, k] = Rpm[:, b]
-            else:
-                D[3:, k] = Jp[:, b - 3]
-    return D
+    return pose_jacobians(inst, [cfg], state, labels, frame_increment, probe_increment)[0]
 
 
 def _rows(position_only: bool) -> slice:
