@@ -77,7 +77,7 @@ import numpy as np
 from .closure import float_closure
 from .errors import DataError, SingularError, SpecError, SymcalError
 from .geometry import FLOAT, Instance, build_instance, check_seed, limb_frames, rotation_from_vector
-from .identification import LIMB_RCOND, W_COND_MAX, error_twist, minimal_selection
+from .identification import LIMB_RCOND, W_COND_MAX, minimal_selection
 from .kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from .mechanisms import ALIASES, Mechanism, canonical_name
 from .measurements import Measurements, check_readings, quaternions_from_rotations
@@ -361,7 +361,10 @@ def _frees(s) -> np.ndarray:
 
 
 def _deviated_error_twists(F, p: Parameter, c, errors) -> np.ndarray:
-    """:func:`deviated_error_twist` at ``B`` configurations: frames ``F`` (n+3, B, 4, 4), ``c`` (B, 3); (B, 6)."""
+    """Unit error twists of Eq. (2) at ``B`` configurations of a geometry with β deviations: frames
+    ``F`` (n+3, B, 4, 4), ``c`` (B, 3); shape (B, 6).  ``a_j`` translates and ``α_j`` rotates along
+    ``x'`` — the x axis *before* ``Rot(y, β_j)`` — ``x' = cos β x_{j+1} + sin β z_{j+1}`` (the
+    twists of :func:`~symcal.identification.error_twist` at β = 0)."""
     j = p.index
     b = errors.get(f"beta{p.index}", 0.0) if p.kind in ("a", "alpha") else 0.0
     if p.kind == "theta":
@@ -503,20 +506,6 @@ def least_squares_closure_model(W, Lam) -> np.ndarray:
         closed in the least-squares sense), where it is exact to first order.
     """
     return np.linalg.lstsq(W.T, Lam, rcond=None)[0]
-
-
-def deviated_error_twist(F, p: Parameter, c, errors) -> np.ndarray:
-    """Unit error twist of Eq. (2) at a geometry with β deviations: ``a_j`` translates
-    and ``α_j`` rotates along ``x'`` — the x axis *before* ``Rot(y, β_j)`` —
-    ``x' = cos β x_{j+1} + sin β z_{j+1}`` (equal to :func:`error_twist` at β = 0)."""
-    b = errors.get(f"beta{p.index}", 0.0) if p.kind in ("a", "alpha") else 0.0
-    if b == 0.0:
-        return error_twist(F, p, c)
-    T = F[p.index + 1]
-    x = math.cos(b) * T[:3, 0] + math.sin(b) * T[:3, 2]
-    if p.kind == "a":
-        return np.r_[x, 0.0, 0.0, 0.0]
-    return np.r_[np.cross(T[:3, 3] - c, x), x]
 
 
 def pose_jacobian(inst: Instance, cfg, state: MachineState, labels, frame_increment=None,
