@@ -14,9 +14,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from symcal.identifiability import analyze_mechanism
-from symcal.rank import true_rank
-from symcal.specs import load_spec
+from symcal.derive.identifiability import analyze_mechanism
+from symcal.rank.true_rank import true_rank
+from symcal.model.specs import load_spec
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SPECS = ["tsai_3upu.toml", "delta_3ruu.toml", "planar_3rrr.toml", "exechon.toml"]

@@ -33,11 +33,11 @@ def clean_data(name: str, n: int, seed: int = 0):
     """(mechanism, instance, truth, Measurements): ``n`` clean simulated poses of the true machine."""
     import numpy as np
 
-    from symcal import calibration as C
-    from symcal.geometry import build_instance, rotation_from_vector
-    from symcal.mechanisms import catalog_mechanism
-    from symcal.measurements import Measurements, quaternions_from_rotations
-    from symcal.sampling import sample_configurations
+    import symcal.calibration.core as C
+    from symcal.numeric.instance import build_instance, rotation_from_vector
+    from symcal.model.mechanisms import catalog_mechanism
+    from symcal.calibration.measurements import Measurements, quaternions_from_rotations
+    from symcal.numeric.sampling import sample_configurations
 
     mech = catalog_mechanism(name)
     inst = build_instance(mech, seed=seed)
@@ -66,8 +66,8 @@ def error_vs_truth(inst, truth, cal, n: int = 100) -> float:
     """Position rms (m) of the calibrated model against the true machine at ``n`` fresh configurations."""
     import numpy as np
 
-    from symcal import calibration as C
-    from symcal.sampling import sample_configurations
+    import symcal.calibration.core as C
+    from symcal.numeric.sampling import sample_configurations
 
     S = sample_configurations(inst, n, seed=99)
     qs = [[s[k] for s in S] for k in range(n)]
@@ -81,7 +81,7 @@ def error_vs_truth(inst, truth, cal, n: int = 100) -> float:
 def make(name: str, n: int, folder: str) -> None:
     """Simulate the data of one run into ``folder`` (data.csv, truth.json): in its own process, so that
     the peak memory of the sampling is not the calibration's."""
-    from symcal.measurements import format_measurements
+    from symcal.calibration.measurements import format_measurements
 
     _, _, truth, data = clean_data(name, n)
     with open(os.path.join(folder, "data.csv"), "w", encoding="utf-8") as f:
@@ -94,10 +94,10 @@ def one(name: str, n: int, folder: str) -> dict:
     """Read the data of ``folder`` and calibrate: time, peak memory of this process, error against the truth."""
     import resource
 
-    from symcal import calibration as C
-    from symcal.geometry import build_instance
-    from symcal.mechanisms import catalog_mechanism
-    from symcal.measurements import read_measurements
+    import symcal.calibration.core as C
+    from symcal.numeric.instance import build_instance
+    from symcal.model.mechanisms import catalog_mechanism
+    from symcal.calibration.measurements import read_measurements
 
     mech = catalog_mechanism(name)
     inst = build_instance(mech, seed=0)

@@ -7,7 +7,7 @@ process tree (proportional set size from ``/proc/<pid>/smaps_rollup``, every
 * ``limb``: the exact analysis of one limb through the API, cold: the minimal
   model (§2.2) with its serial certification, the wrenches (Eq. 7), the Eq. 13
   zero test of every parameter, and the exact limb dependencies of
-  :func:`symcal.rank.limb_dependencies` (everything symbolic that
+  :func:`symcal.rank.true_rank.limb_dependencies` (everything symbolic that
   ``symcal analyze`` derives for a limb of a mechanism);
 * ``cli``: ``symcal analyze TARGET --json`` end to end (for a mechanism this
   includes the numeric true rank), without the CLI's budget.
@@ -59,9 +59,9 @@ CLI = ["RRRRR", "6-UPS-generic", "3-RPS-generic", "6-RRRRRR", "6-UPS", "3-RPS"]
 
 
 def _child_limb(joints: str, actuated):
-    from symcal.identifiability import analyze_limb
-    from symcal.limbs import Limb
-    from symcal.rank import limb_dependencies
+    from symcal.derive.identifiability import analyze_limb
+    from symcal.model.limbs import Limb
+    from symcal.rank.true_rank import limb_dependencies
 
     limb = Limb.define(joints, actuated, name=joints)
     t0 = time.perf_counter()

@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 
 from symcal.errors import GeometryError
-from symcal.geometry import build_instance
-from symcal.identifiability import analyze_mechanism
-from symcal.kinematics import closure_residual
-from symcal.mechanisms import Mechanism
-from symcal.rank import true_rank
-from symcal.specs import load_spec
+from symcal.numeric.instance import build_instance
+from symcal.derive.identifiability import analyze_mechanism
+from symcal.numeric.kinematics import closure_residual
+from symcal.model.mechanisms import Mechanism
+from symcal.rank.true_rank import true_rank
+from symcal.model.specs import load_spec
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

@@ -7,7 +7,7 @@ whether the documented maximum runs within it:
 * ``symcal simulate 6-UPS --poses 1000`` (the largest ``--poses``);
 * ``symcal calibrate 6-UPS --simulate --poses 500 --validation 500`` (the largest of each);
 * ``symcal analyze chainN.urdf --tip tip`` for generic URDF chains of N = 9 .. 12
-  revolute joints (``symcal.limbs.MAX_SERIAL_JOINTS`` = 12): generic origins, no two
+  revolute joints (``symcal.model.limbs.MAX_SERIAL_JOINTS`` = 12): generic origins, no two
   axes parallel or meeting, so every dimension stays symbolic in the exact analysis;
 * the exact analysis of the generic RPPPRR limb (the slow case of the README's limits:
   ``analyze_limb`` and ``limb_dependencies``, as ``benchmarks/bench_generic.py``).
@@ -47,9 +47,9 @@ print(json.dumps({"rc": p.returncode, "seconds": dt, "cpu": ru.ru_utime + ru.ru_
 
 _LIMB = r"""
 import sys
-from symcal.identifiability import analyze_limb
-from symcal.limbs import Limb
-from symcal.rank import limb_dependencies
+from symcal.derive.identifiability import analyze_limb
+from symcal.model.limbs import Limb
+from symcal.rank.true_rank import limb_dependencies
 limb = Limb.define(sys.argv[1], int(sys.argv[2]), name=sys.argv[1])
 a = analyze_limb(limb)
 cols, basis, rank = limb_dependencies(limb)

@@ -2,7 +2,7 @@
 
 For each mechanism (instance seed 0):
 
-* code generation: the rank measurement (:func:`~symcal.rank.true_rank`), the
+* code generation: the rank measurement (:func:`~symcal.rank.true_rank.true_rank`), the
   derivation + CSE + printing (:func:`~symcal.emit.module.module_record`), the
   template rendering, and the end-to-end :func:`~symcal.emit.module.render_module`;
 * op counts (``sympy.count_ops``) per limb kernel, with and without CSE;
@@ -17,8 +17,8 @@ For each mechanism (instance seed 0):
   noise on every reading, in random order), with the number of failed rows, and
   ``inverse_kinematics`` throughput on the poses it returned, with the round-trip
   error max |IK(FK(r)) − r| on the home branch; plus the library's
-  :func:`~symcal.kinematics.inverse_kinematics` and
-  :func:`~symcal.kinematics.forward_kinematics` for comparison.
+  :func:`~symcal.numeric.kinematics.inverse_kinematics` and
+  :func:`~symcal.numeric.kinematics.forward_kinematics` for comparison.
 
 Batches are closed configurations from ``sample_configurations`` tiled to the
 batch size (the throughput does not depend on the values).
@@ -47,12 +47,12 @@ import sympy as sp
 
 from symcal.emit.environment import python_environment
 from symcal.emit.module import TEMPLATE, limb_twists, module_record, render_module
-from symcal.kinematics import forward_kinematics as library_fk
-from symcal.kinematics import inverse_kinematics as library_ik
-from symcal.sampling import sample_configurations
-from symcal.mechanisms import catalog_mechanism
-from symcal.parameters import Parameter
-from symcal.rank import true_rank
+from symcal.numeric.kinematics import forward_kinematics as library_fk
+from symcal.numeric.kinematics import inverse_kinematics as library_ik
+from symcal.numeric.sampling import sample_configurations
+from symcal.model.mechanisms import catalog_mechanism
+from symcal.model.parameters import Parameter
+from symcal.rank.true_rank import true_rank
 
 MECHANISMS = ["3-RPS", "3-UPS&UP"]
 BATCHES = [10_000, 100_000, 1_000_000]

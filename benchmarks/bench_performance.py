@@ -63,9 +63,9 @@ for _var in BLAS_VARIABLES:
 import numpy as np  # noqa: E402
 
 from symcal.emit.module import render_module  # noqa: E402
-from symcal.mechanisms import catalog_mechanism  # noqa: E402
-from symcal.rank import true_rank  # noqa: E402
-from symcal.sampling import sample_configurations  # noqa: E402
+from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
+from symcal.rank.true_rank import true_rank  # noqa: E402
+from symcal.numeric.sampling import sample_configurations  # noqa: E402
 
 import symcal  # noqa: E402
 

@@ -24,10 +24,10 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from symcal.identification import minimal_selection, preference_order, stacked_matrix, stacked_rank
-from symcal.geometry import build_instance
-from symcal.sampling import sample_configurations
-from symcal.mechanisms import catalog_mechanism
+from symcal.rank.identification import minimal_selection, preference_order, stacked_matrix, stacked_rank
+from symcal.numeric.instance import build_instance
+from symcal.numeric.sampling import sample_configurations
+from symcal.model.mechanisms import catalog_mechanism
 
 MECHANISMS = ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS"]
 

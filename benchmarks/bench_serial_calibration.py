@@ -16,9 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from symcal.measurements import format_measurements, read_measurements
-from symcal.serial_calibration import calibrate_serial, simulate_serial
-from symcal.urdf import example_robot_data_path, load_urdf
+from symcal.calibration.measurements import format_measurements, read_measurements
+from symcal.calibration.serial import calibrate_serial, simulate_serial
+from symcal.serial.urdf import example_robot_data_path, load_urdf
 
 ROBOTS = {
     "UR5": ("ur_description/urdf/ur5_robot.urdf", "tool0", None),

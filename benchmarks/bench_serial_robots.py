@@ -2,8 +2,8 @@
 
 For UR5, Panda, TIAGo (torso + arm) and SO-101 prints the certified exact count, the
 numeric rank of symcal's model on the URDF geometry and the independent referee's
-rank (:mod:`symcal.serial_referee`), full pose and position only (the tool-frame
-origin and the off-axis target :data:`symcal.serial.OFF_AXIS_TARGET`), the referee
+rank (:mod:`symcal.serial.referee`), full pose and position only (the tool-frame
+origin and the off-axis target :data:`symcal.serial.analysis.OFF_AXIS_TARGET`), the referee
 without tool errors (the model of a joint-placement kinematic regressor, FIGAROH's),
 and the wall time of the URDF import and of the whole analysis.  Then the exact
 serial analysis time of generic 6- to 8- and 12-joint chains (every dimension symbolic).
@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import time
 
-from symcal.error_model import minimal_model, serial_check
-from symcal.limbs import Limb
-from symcal.serial import OFF_AXIS_TARGET, analyze_robot
-from symcal.serial_referee import referee_rank
-from symcal.urdf import example_robot_data_path, load_urdf
+from symcal.derive.error_model import minimal_model, serial_check
+from symcal.model.limbs import Limb
+from symcal.serial.analysis import OFF_AXIS_TARGET, analyze_robot
+from symcal.serial.referee import referee_rank
+from symcal.serial.urdf import example_robot_data_path, load_urdf
 
 ROBOTS = [
     ("UR5", "ur_description/urdf/ur5_robot.urdf", "tool0", None),

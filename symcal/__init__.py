@@ -23,16 +23,16 @@ import gc as _gc
 _gc_was_enabled = _gc.isenabled()
 _gc.disable()
 try:
-    from .errors import (BudgetError, ContradictionError, GeometryError, NotSupportedError, SingularError, SpecError,
+    from symcal.errors import (BudgetError, ContradictionError, GeometryError, NotSupportedError, SingularError, SpecError,
                          SymcalError)
-    from .error_model import MinimalModel, minimal_model, serial_check
-    from .identifiability import analyze_limb, analyze_mechanism
-    from .limbs import Condition, Limb, catalog_limb
-    from .mechanisms import Mechanism, catalog_mechanism
-    from .parameters import Parameter, all_parameters
-    from .screws import Twist, Wrench
-    from .specs import load_spec, parse_spec, resolve
-    from .wrenches import limb_wrenches
+    from symcal.derive.error_model import MinimalModel, minimal_model, serial_check
+    from symcal.derive.identifiability import analyze_limb, analyze_mechanism
+    from symcal.model.limbs import Condition, Limb, catalog_limb
+    from symcal.model.mechanisms import Mechanism, catalog_mechanism
+    from symcal.model.parameters import Parameter, all_parameters
+    from symcal.model.screws import Twist, Wrench
+    from symcal.model.specs import load_spec, parse_spec, resolve
+    from symcal.derive.wrenches import limb_wrenches
 finally:
     if _gc_was_enabled:
         _gc.enable()
@@ -40,29 +40,29 @@ finally:
 
 
 def true_rank(*args, **kwargs):
-    """See :func:`symcal.rank.true_rank` (imported lazily: it pulls in numpy work)."""
-    from .rank import true_rank as _tr
+    """See :func:`symcal.rank.true_rank.true_rank` (imported lazily: it pulls in numpy work)."""
+    from symcal.rank.true_rank import true_rank as _tr
 
     return _tr(*args, **kwargs)
 
 
 def build_report(*args, **kwargs):
-    """See :func:`symcal.report.build_report`."""
-    from .report import build_report as _br
+    """See :func:`symcal.rank.report.build_report`."""
+    from symcal.rank.report import build_report as _br
 
     return _br(*args, **kwargs)
 
 
 def load_urdf(*args, **kwargs):
-    """See :func:`symcal.urdf.load_urdf` (imported lazily: it needs the ``urdf`` extra)."""
-    from .urdf import load_urdf as _lu
+    """See :func:`symcal.serial.urdf.load_urdf` (imported lazily: it needs the ``urdf`` extra)."""
+    from symcal.serial.urdf import load_urdf as _lu
 
     return _lu(*args, **kwargs)
 
 
 def analyze_robot(*args, **kwargs):
-    """See :func:`symcal.serial.analyze_robot`."""
-    from .serial import analyze_robot as _ar
+    """See :func:`symcal.serial.analysis.analyze_robot`."""
+    from symcal.serial.analysis import analyze_robot as _ar
 
     return _ar(*args, **kwargs)
 

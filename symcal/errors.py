@@ -33,7 +33,7 @@ class SingularError(GeometryError):
 
 class SampleSizeError(SymcalError):
     """Too few sampled configurations: the sample size, not the mechanism, would
-    cap the rank (:func:`symcal.rank.true_rank`)."""
+    cap the rank (:func:`symcal.rank.true_rank.true_rank`)."""
 
 
 def escape_text(text: str) -> str:

@@ -40,7 +40,7 @@ import threading
 import time
 from contextlib import contextmanager
 
-from .errors import BudgetError
+from symcal.errors import BudgetError
 
 GRACE = 0.5  # seconds the main thread gets to stop by itself
 POLL = 0.1  # watchdog polling interval

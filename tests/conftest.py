@@ -47,7 +47,7 @@ def calibrated_3rps_modules(tmp_path_factory):
     test_module_numba_fk.py (which skip without numba)."""
     from generated import load_module
 
-    from symcal.cli import main
+    from symcal.cli.app import main
 
     d = tmp_path_factory.mktemp("calibrated")
     cal = d / "calibration.json"
@@ -64,7 +64,7 @@ def calibrated_3rps_modules(tmp_path_factory):
 # with --dist loadfile, so a module-scoped fixture (a calibration, a derivation) is built once;
 # the two numba test files form one group, so their session fixture compiles each mechanism's
 # generated module once per run instead of once per worker; that group, the longest, is handed out first.
-_GROUPS = {"tests/test_module_numba.py": "numba", "tests/test_module_numba_fk.py": "numba"}
+_GROUPS = {"tests/emit/test_module_numba.py": "numba", "tests/emit/test_module_numba_fk.py": "numba"}
 
 if importlib.util.find_spec("xdist") is not None:
     def pytest_xdist_make_scheduler(config, log):

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from symcal.geometry import FLOAT, Instance, LimbInstance, build_instance, inverse_transform, limb_frames
-from symcal.kinematics import closure_condition
-from symcal.limbs import Limb, catalog_limb
-from symcal.mechanisms import Mechanism, catalog_mechanism
-from symcal.parameters import Parameter
+from symcal.numeric.instance import FLOAT, Instance, LimbInstance, build_instance, inverse_transform, limb_frames
+from symcal.numeric.kinematics import closure_condition
+from symcal.model.limbs import Limb, catalog_limb
+from symcal.model.mechanisms import Mechanism, catalog_mechanism
+from symcal.model.parameters import Parameter
 
 
 def mechanism(name: str) -> Mechanism:

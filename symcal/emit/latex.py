@@ -3,7 +3,7 @@
 :func:`table_record` turns derivation results into a small typed record
 (:class:`TableRecord`); :func:`render_table` hands it to
 ``templates/table.tex.jinja``.  All math comes from the symbol registry
-(:attr:`~symcal.parameters.Parameter.latex`) or ``sympy.latex``; every piece of
+(:attr:`~symcal.model.parameters.Parameter.latex`) or ``sympy.latex``; every piece of
 user text (mechanism, limb names, a title) stays plain text in the record and is
 escaped by the template's ``latex_escape`` filter.
 
@@ -11,13 +11,13 @@ Marks, as in the paper and beyond it:
 
 * red — unidentifiable by the exact zero-virtual-work test of Eq. (13);
 * blue with † — passes Eq. (13) but is linearly dependent over the mechanism's
-  motion (:func:`symcal.rank.true_rank`, ``LimbRank.dependent``);
+  motion (:func:`symcal.rank.true_rank.true_rank`, ``LimbRank.dependent``);
 * ‡ — a §2.2 column that symcal's exact rank certificate of the serial chain
   finds dependent (``SerialCheck.removed``), + — the column added in its place
   (``SerialCheck.added``).
 
->>> from symcal.mechanisms import catalog_mechanism
->>> from symcal.identifiability import analyze_mechanism
+>>> from symcal.model.mechanisms import catalog_mechanism
+>>> from symcal.derive.identifiability import analyze_mechanism
 >>> rec = table_record(analyze_mechanism(catalog_mechanism("3-RPS")))
 >>> limb = rec.limbs[0]
 >>> limb.copies, len(limb.structural), [e.name for e in limb.structural if e.status == "unidentifiable"]
@@ -33,11 +33,11 @@ from typing import Sequence
 
 import sympy as sp
 
-from ..identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb
-from ..limbs import JOINT_LETTERS, Limb
-from ..parameters import Parameter
-from ..report import parameter_verdicts
-from .environment import Latex, latex_environment, symcal_version
+from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb
+from symcal.model.limbs import JOINT_LETTERS, Limb
+from symcal.model.parameters import Parameter
+from symcal.rank.report import parameter_verdicts
+from symcal.emit.environment import Latex, latex_environment, symcal_version
 
 __all__ = ["render_table", "table_record", "TableRecord", "LimbRecord", "ErrorEntry", "TEMPLATE"]
 
@@ -149,7 +149,7 @@ class RelationEntry:
 
 @dataclass(frozen=True)
 class VarietyEntry:
-    """A relation of the limb's variety (:mod:`symcal.motion`): ``q_dependent = offset
+    """A relation of the limb's variety (:mod:`symcal.derive.variety`): ``q_dependent = offset
     + Σ sign q_index``; ``offset`` is ``κ°`` (a held condition fixes it) or ``\\kappa_{b}``."""
 
     dependent: int
@@ -164,7 +164,7 @@ class LimbRecord:
     ``names`` are the user's limb names (plain text); ``show_names`` is False
     when the only name is the joint string itself.  ``structural`` is the
     paper's §2.2 set (as its Table 1 lists it); the table shows ``lines``: the
-    certified set (:func:`symcal.report.parameter_verdicts`, the same set and
+    certified set (:func:`symcal.rank.report.parameter_verdicts`, the same set and
     verdicts as the readable report and the JSON), where a ``removed`` §2.2
     column appears only in the note below the row and an ``added`` one carries +.
     ``shown`` holds the offset and every entry of ``lines``."""
@@ -198,7 +198,7 @@ class LimbRecord:
 
 @dataclass(frozen=True)
 class RankRecord:
-    """The true rank of the assembled mechanism (:class:`~symcal.rank.TrueRank`)."""
+    """The true rank of the assembled mechanism (:class:`~symcal.rank.true_rank.TrueRank`)."""
 
     rank: int
     referee_rank: int
@@ -268,7 +268,7 @@ def _wrenches(a: LimbAnalysis) -> tuple:
     return tuple(out)
 
 
-#: Verdict status (:func:`symcal.report.parameter_verdicts`) -> table status.
+#: Verdict status (:func:`symcal.rank.report.parameter_verdicts`) -> table status.
 _TABLE_STATUS = {"unidentifiable": "unidentifiable", "dependent": "dependent", "identifiable": "identifiable",
                  "not_minimal": "identifiable", "passes": "identifiable"}
 
@@ -328,10 +328,10 @@ def _relations(limb: Limb, lr) -> tuple:
     if lr is None:
         return ()
     names = {nm: sp.Symbol(nm) for nm in limb.free_nominal}
-    # the variety's free angles (symcal.motion: k5 for q5 = k5 - q1) print as in its relations, \kappa_{5}
+    # the variety's free angles (symcal.derive.variety: k5 for q5 = k5 - q1) print as in its relations, \kappa_{5}
     kappas = {}
     if limb.has_variety:
-        from ..motion import limb_variety
+        from symcal.derive.variety import limb_variety
 
         for r in limb_variety(limb).relations:
             if r.offset_name is not None:
@@ -359,7 +359,7 @@ def _relations(limb: Limb, lr) -> tuple:
 def _variety(limb) -> tuple:
     if not limb.has_variety:
         return ()
-    from ..motion import limb_variety
+    from symcal.derive.variety import limb_variety
 
     out = []
     for r in limb_variety(limb).relations:
@@ -506,13 +506,13 @@ def render_table(analysis, true_rank=None, body_only: bool = False, title: str |
     Parameters
     ----------
     analysis : MechanismAnalysis, or LimbAnalysis / Limb or a list of them
-        From :func:`~symcal.identifiability.analyze_mechanism` /
-        :func:`~symcal.identifiability.analyze_limb`; a :class:`~symcal.limbs.Limb`
+        From :func:`~symcal.derive.identifiability.analyze_mechanism` /
+        :func:`~symcal.derive.identifiability.analyze_limb`; a :class:`~symcal.model.limbs.Limb`
         is analysed here and keeps its own name (a cached ``LimbAnalysis`` carries
         the name of the first limb analysed with its definition).  Identical limb
         definitions share one row, with their number of copies.
     true_rank : TrueRank, optional
-        From :func:`symcal.rank.true_rank` on the same mechanism: marks the
+        From :func:`symcal.rank.true_rank.true_rank` on the same mechanism: marks the
         parameters that pass Eq. (13) but are dependent, lists their regroupings
         and adds the true rank to the summary.
     body_only : bool

@@ -1,7 +1,7 @@
 """Generated Python modules: a mechanism's identification model as standalone numpy code.
 
 :func:`render_module` writes one module (numpy only) for the numeric instance
-of a mechanism that :func:`~symcal.rank.true_rank` measures at ``seed``:
+of a mechanism that :func:`~symcal.rank.true_rank.true_rank` measures at ``seed``:
 
 * ``PARAMETERS`` — the truly minimal identifiable parameters, qualified by limb
   (``"L1.dd2"``: limb 1 of the mechanism, parameter ``δd_2``), the column order
@@ -11,7 +11,7 @@ of a mechanism that :func:`~symcal.rank.true_rank` measures at ``seed``:
   vectorized over blocks of a batch, failures as NaN rows (``return_ok=True``
   adds the mask);
 * ``inverse_kinematics(poses, errors=None)`` — closed form for limbs ending in an
-  S joint and Gauss–Newton (:mod:`symcal.subproblems`, embedded verbatim);
+  S joint and Gauss–Newton (:mod:`symcal.runtime.subproblems`, embedded verbatim);
 * ``identification_matrix(joints)`` — ``ξ = G η`` (Eq. 6–8) per configuration,
   from closed-form kernels printed from sympy.
 
@@ -39,14 +39,14 @@ import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
-from ..errors import SpecError
-from ..frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
-from ..geometry import Instance
-from ..kinematics import CLOSED_FORM_PATTERNS, ik_pattern
-from ..mechanisms import Mechanism
-from ..parameters import KINDS, Parameter, all_parameters
-from ..rank import TrueRank, true_rank
-from .environment import python_environment, symcal_version
+from symcal.errors import SpecError
+from symcal.derive.frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
+from symcal.numeric.instance import Instance
+from symcal.numeric.kinematics import CLOSED_FORM_PATTERNS, ik_pattern
+from symcal.model.mechanisms import Mechanism
+from symcal.model.parameters import KINDS, Parameter, all_parameters
+from symcal.rank.true_rank import TrueRank, true_rank
+from symcal.emit.environment import python_environment, symcal_version
 
 __all__ = [
     "BACKENDS",
@@ -95,7 +95,7 @@ class LimbTwists:
 
     The reference point is the origin ``A_{n+2}`` of the limb's end frame, which is
     the platform reference point ``P`` at every closed configuration; twists are
-    ``(linear; angular)`` in base coordinates (:mod:`symcal.screws`).
+    ``(linear; angular)`` in base coordinates (:mod:`symcal.model.screws`).
 
     Attributes
     ----------
@@ -182,7 +182,7 @@ def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
     Parameters
     ----------
     instance : Instance
-        Numeric instance (:func:`~symcal.geometry.build_instance`); its nominal
+        Numeric instance (:func:`~symcal.numeric.instance.build_instance`); its nominal
         values and mounting transform are substituted as floats.
     i : int
         Limb index (0-based).
@@ -374,12 +374,12 @@ class ModuleRecord:
     numpy_functions: tuple
     ops: int
     ops_unsimplified: int
-    runtime_source: str  # symcal/subproblems.py, embedded verbatim
+    runtime_source: str  # symcal/runtime/subproblems.py, embedded verbatim
     calibration: "CalibrationData | None" = None  # emit --calibration: the calibrated machine, baked as data
     #: Limbs whose kernels are the same code (copies of a limb type): per group the
     #: 0-based limb indices, the first one's kernel is emitted and evaluated for all.
     groups: tuple = ()
-    #: Overconstrained (symcal.overconstrained): more than 6 unit wrenches; the module's
+    #: Overconstrained (symcal.rank.overconstrained): more than 6 unit wrenches; the module's
     #: identification matrix is (Wᵀ)⁺ Λ and its forward kinematics the least-squares closure.
     overconstrained: bool = False
     #: Number of unit wrenches of actuation and constraint, Σ (6 − #passive).
@@ -554,11 +554,11 @@ def rigid_transform(M, where: str) -> np.ndarray:
 
 def calibration_header(calibration, where: str) -> tuple:
     """``(spec, position_only, noise)`` of a ``calibration.json`` dict, checked: a JSON
-    object of :data:`symcal.calibration.CALIBRATION_FORMAT` with ``kind`` absent,
+    object of :data:`symcal.calibration.core.CALIBRATION_FORMAT` with ``kind`` absent,
     ``"mechanism"`` or ``"serial"``, ``spec.name`` and ``spec.hash`` strings, a boolean
     ``position_only`` and finite noise values >= 0.
     ``where`` (e.g. ``"file.json: "``) starts every message (one line, :class:`SpecError`)."""
-    from ..calibration import CALIBRATION_FORMAT
+    from symcal.calibration.core import CALIBRATION_FORMAT
 
     if not isinstance(calibration, dict):
         raise SpecError(f"{where}expected a JSON object (a calibration.json written by symcal calibrate)")
@@ -623,13 +623,13 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     Parameters
     ----------
     calibration : dict
-        The parsed ``calibration.json`` (:meth:`symcal.calibration.Calibration.to_json`).
+        The parsed ``calibration.json`` (:meth:`symcal.calibration.core.Calibration.to_json`).
     mechanism : Mechanism
         The mechanism the module is generated for; its name must be the calibrated spec's.
     instance : Instance
         The numeric instance emitted (limb count, joint counts).
     spec_hash : str, optional
-        The hash of the spec given to ``emit`` (:func:`symcal.calibration.spec_fingerprint`);
+        The hash of the spec given to ``emit`` (:func:`symcal.calibration.core.spec_fingerprint`);
         when given it must equal the calibration's ``spec.hash``.
     source : str, optional
         The calibration file's name, prefixed to every error message.
@@ -642,7 +642,7 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
         large deviations (> :data:`MAX_DEVIATION`), a measurement frame or probe that is
         not a rigid 4x4 transform.
     """
-    from ..calibration import calibration_seed
+    from symcal.calibration.core import calibration_seed
 
     where = (source or "calibration") + ": "
     spec, position_only, noise = calibration_header(calibration, where)
@@ -691,7 +691,7 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
                   calibration_source: str | None = None, backend: str = "numpy") -> ModuleRecord:
     """The typed record of a generated module (see :func:`render_module`).
 
-    ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank` result for the
+    ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank.true_rank` result for the
     same mechanism and seed; ``calibration``, ``spec_hash`` and
     ``calibration_source`` go to :func:`calibration_data`.
     """
@@ -705,7 +705,7 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         raise SpecError(f"source must be a string or None, got {type(source).__name__}")
     spec = calibration.get("spec") if isinstance(calibration, dict) else None
     if isinstance(spec, dict) and spec.get("name") == mechanism.name:  # its seed; another refused before the rank
-        from ..calibration import calibration_seed
+        from symcal.calibration.core import calibration_seed
 
         seed = calibration_seed(calibration, seed, mechanism.geometry is None, mechanism.name,
                                 (calibration_source or "calibration") + ": ")
@@ -816,9 +816,9 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
 
 
 def runtime_source() -> str:
-    """The text of :mod:`symcal.subproblems` (numpy-only inverse kinematics), which
+    """The text of :mod:`symcal.runtime.subproblems` (numpy-only inverse kinematics), which
     every generated module embeds verbatim."""
-    return resources.files("symcal").joinpath("subproblems.py").read_text(encoding="utf-8")
+    return resources.files("symcal.runtime").joinpath("subproblems.py").read_text(encoding="utf-8")
 
 
 def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
@@ -831,19 +831,19 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
     mechanism : Mechanism
     seed : int, optional
         Seed of the numeric instance and of the rank measurement
-        (:func:`~symcal.rank.true_rank`).  Default: the ``calibration``'s seed, else 0.  A
+        (:func:`~symcal.rank.true_rank.true_rank`).  Default: the ``calibration``'s seed, else 0.  A
         drawn geometry (no given geometry) at another seed than the calibration's is another
-        machine: refused (:func:`symcal.calibration.calibration_seed`).
+        machine: refused (:func:`symcal.calibration.core.calibration_seed`).
     cse : bool
         Run ``sympy.cse`` on each limb's twists (the expressions are otherwise
         printed as derived).
     source : str, optional
         Where the mechanism came from (catalog name, spec path), for the preamble.
     rank : TrueRank, optional
-        A precomputed :func:`~symcal.rank.true_rank` result for the same
+        A precomputed :func:`~symcal.rank.true_rank.true_rank` result for the same
         mechanism and seed (its ``instance`` is the one emitted).
     calibration : dict, optional
-        A ``calibration.json`` dict (:func:`symcal.calibration.calibrate_measurements`):
+        A ``calibration.json`` dict (:func:`symcal.calibration.core.calibrate_measurements`):
         the module then also holds the calibrated machine (``CALIBRATION``,
         ``calibrated_forward_kinematics``, ``calibrated_inverse_kinematics``,
         ``compensate``, and ``errors="calibrated"`` in the nominal functions).

@@ -1,16 +1,16 @@
 """Generated Python modules of serial robots (URDF or a serial TOML spec), numpy only.
 
-:func:`render_serial_module` writes one module for a :class:`symcal.urdf.SerialRobot`
+:func:`render_serial_module` writes one module for a :class:`symcal.serial.urdf.SerialRobot`
 from the template ``serial_module.py.jinja``:
 
 * ``NOMINAL`` — the fitted MDH+β instance of the robot (:meth:`SerialRobot.instance`):
   every nominal value of Eq. (1), the mounting of ``K_0`` in the base link, the MDH
   joint values at home, the fixed offset of the measured frame in the tool frame
-  (:data:`symcal.urdf.TOOL_OFFSET`) and the readings' limits from the URDF;
-* ``PARAMETERS`` — the certified minimal set (:func:`symcal.error_model.serial_check`);
+  (:data:`symcal.serial.urdf.TOOL_OFFSET`) and the readings' limits from the URDF;
+* ``PARAMETERS`` — the certified minimal set (:func:`symcal.derive.error_model.serial_check`);
 * ``forward_kinematics``, ``identification_matrix`` (Eq. 2, about the tool origin),
   ``inverse_kinematics`` (damped Newton within the joint limits, failure flags) and,
-  with a calibration of :func:`symcal.serial_calibration.calibrate_serial`,
+  with a calibration of :func:`symcal.calibration.serial.calibrate_serial`,
   ``CALIBRATION``, ``calibrated_forward_kinematics``, ``calibrated_inverse_kinematics``
   and ``compensate``.
 
@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SpecError
-from ..parameters import KINDS, Parameter, all_parameters
-from .environment import python_environment, symcal_version
-from .module import (
+from symcal.errors import SpecError
+from symcal.model.parameters import KINDS, Parameter, all_parameters
+from symcal.emit.environment import python_environment, symcal_version
+from symcal.emit.module import (
     calibration_deviations, calibration_header, calibration_transforms, matrix_literal, python_literal,
 )
 
@@ -134,16 +134,16 @@ def independent_parameters(robot, params) -> tuple:
     """``(kept, dependent, added)``: the certified set ``params`` repaired on this robot's geometry.
 
     Where the robot's numbers have a coincidence the detected conditions do not express (see
-    :func:`symcal.serial.analyze_robot`'s warning), a certified column can be dependent on the others
+    :func:`symcal.serial.analysis.analyze_robot`'s warning), a certified column can be dependent on the others
     here.  A greedy selection in the order certified set, then the other MDH+β parameters of Eq. (1),
     on the unit-scaled stack over :data:`RANK_CONFIGS` readings (rotations per size, as the analysis)
     drops it (``dependent``) and adds the parameters that restore the rank (``added``, a numeric
     decision).  ``kept`` is in model order; for the robots of the README ``dependent == added == ()``.
     """
-    from ..identification import minimal_selection
-    from ..serial import RTOL
-    from ..serial_model import identification_matrix
-    from ..serial_referee import referee_samples
+    from symcal.rank.identification import minimal_selection
+    from symcal.serial.analysis import RTOL
+    from symcal.serial.model import identification_matrix
+    from symcal.serial.referee import referee_samples
 
     params = tuple(params)
     others = tuple(p for p in all_parameters(robot.n) if p not in set(params))
@@ -161,8 +161,8 @@ def independent_parameters(robot, params) -> tuple:
 def serial_module_record(robot, source: str | None = None, calibration=None, spec_hash: str | None = None,
                          calibration_source: str | None = None, algorithm: str = "forward") -> SerialModuleRecord:
     """The typed record of a generated serial module (see :func:`render_serial_module`)."""
-    from ..serial_model import certified_parameters
-    from ..urdf import SerialRobot
+    from symcal.serial.model import certified_parameters
+    from symcal.serial.urdf import SerialRobot
 
     if not isinstance(robot, SerialRobot):
         raise SpecError(f"a generated serial module needs a SerialRobot, got {type(robot).__name__}")
@@ -203,14 +203,14 @@ def render_serial_module(robot, source: str | None = None, calibration=None, spe
     Parameters
     ----------
     robot : SerialRobot
-        From :func:`symcal.urdf.load_urdf` or a serial TOML spec.
+        From :func:`symcal.serial.urdf.load_urdf` or a serial TOML spec.
     source : str, optional
         Where the robot came from (for the preamble).
     calibration : dict, optional
-        A serial ``calibration.json`` (:func:`symcal.serial_calibration.calibrate_serial`):
+        A serial ``calibration.json`` (:func:`symcal.calibration.serial.calibrate_serial`):
         the module then also holds the calibrated robot.
     spec_hash : str, optional
-        The hash of the robot file emitted (:func:`symcal.serial_calibration.robot_fingerprint`);
+        The hash of the robot file emitted (:func:`symcal.calibration.serial.robot_fingerprint`);
         must match the calibration's.
     calibration_source : str, optional
         The calibration file's name (preamble, error messages).

@@ -1,6 +1,6 @@
 """A serial robot's parameters and verdicts as a LaTeX table (``symcal table robot.urdf --tip LINK``).
 
-:func:`render_serial_table` takes the report of :func:`symcal.serial.analyze_robot`
+:func:`render_serial_table` takes the report of :func:`symcal.serial.analysis.analyze_robot`
 (a JSON-ready dict) and renders ``templates/serial_table.tex.jinja``: one row per
 transform of Eq. (1) (the base ``K_0 -> K_1``, one per joint, the tool), with the
 joint (URDF name, type), the exact conditions detected in the URDF's numbers, the
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..parameters import Parameter
-from .environment import Latex, latex_environment, symcal_version
+from symcal.model.parameters import Parameter
+from symcal.emit.environment import Latex, latex_environment, symcal_version
 
 __all__ = ["SERIAL_TABLE_TEMPLATE", "render_serial_table", "serial_table_record"]
 
@@ -62,7 +62,7 @@ def _axes_condition(i: int, k: int, kind: str) -> Latex:
 
 
 def serial_table_record(rep: dict) -> dict:
-    """The template's context from an :func:`~symcal.serial.analyze_robot` report."""
+    """The template's context from an :func:`~symcal.serial.analysis.analyze_robot` report."""
     n = rep["n"]
     sc = rep["serial_check"]
     removed, added = set(sc["removed"]), set(sc["added"])
@@ -94,7 +94,7 @@ def serial_table_record(rep: dict) -> dict:
         rows.append(SerialRow(label, jn, kind, tuple(conds.get(j, ())) if 1 <= j <= n else (), offset, tuple(structural)))
     c = rep["counts"]
     po = rep.get("position_only")
-    # a lower bound only is not a certified count (symcal.error_model.SerialCheck.certified_rank)
+    # a lower bound only is not a certified count (symcal.derive.error_model.SerialCheck.certified_rank)
     exact = c["exact"] if c["exact"] is not None else Latex(rf"\geq {c['exact_lower_bound']}\text{{ (not certified)}}")
     return {
         "version": symcal_version(), "template": SERIAL_TABLE_TEMPLATE, "name": rep["name"], "base": rep["base"],

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from symcal.emit.module import render_module
-from symcal.mechanisms import catalog_mechanism
-from symcal.sampling import sample_configurations
-from symcal.rank import true_rank
+from symcal.model.mechanisms import catalog_mechanism
+from symcal.numeric.sampling import sample_configurations
+from symcal.rank.true_rank import true_rank
 
 MECHANISMS = ("3-RPS", "6-UPS", "3-UPS&UP", "3-PRS")
 

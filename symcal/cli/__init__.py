@@ -1,0 +1,5 @@
+"""The ``symcal`` command line."""
+
+from symcal.cli.app import main
+
+__all__ = ["main"]

@@ -1,0 +1,3 @@
+"""Serial robots: URDF import, the serial MDH+β model, the independent product-of-exponentials
+referee, and the analysis of a serial chain.
+"""
