@@ -104,7 +104,8 @@ def run(out: pathlib.Path, python: str) -> None:
         shutil.rmtree(out)
     out.mkdir(parents=True)
     robot = _robot()
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONHASHSEED="0")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONHASHSEED="0",
+               SYMCAL_PROGRESS_AFTER="3600")  # no progress lines: their presence depends on the machine's load
     for name, argv in commands(robot):
         argv = [a.replace("{out}", str(out)) for a in argv]
         p = subprocess.run([python, "-m", "symcal", *argv], check=False, capture_output=True, text=True, env=env, cwd=out)
@@ -126,6 +127,19 @@ def probe_api(out: pathlib.Path, python: str, env: dict | None = None) -> None:
         (out / f"{f.stem}.api.txt").write_text(f"exit {p.returncode}\n{p.stdout}{p.stderr[-3000:]}")
 
 
+_TIMINGS = [  # wall-clock figures: the only printed values that may differ between two runs
+    (re.compile(r'("[a-z_]*seconds[a-z_]*": )[0-9.eE+-]+'), r"\1T"),
+    (re.compile(r"\b\d+(\.\d+)? s\b"), "T s"),
+    (re.compile(r"(?m)^\s*\[ *\d+(\.\d+)?s\].*\n"), ""),  # progress lines
+]
+
+
+def _untimed(text: str) -> str:
+    for pattern, repl in _TIMINGS:
+        text = pattern.sub(repl, text)
+    return text
+
+
 def compare(a: pathlib.Path, b: pathlib.Path) -> int:
     bad = 0
     names = sorted({p.name for p in a.iterdir()} | {p.name for p in b.iterdir()})
@@ -138,6 +152,8 @@ def compare(a: pathlib.Path, b: pathlib.Path) -> int:
         if n.endswith(".html"):
             ta = re.sub(r"base64,[A-Za-z0-9+/=]+", "base64,…", pa.read_text())
             tb = re.sub(r"base64,[A-Za-z0-9+/=]+", "base64,…", pb.read_text())
+        elif n.endswith((".txt", ".json")):
+            ta, tb = _untimed(pa.read_text()), _untimed(pb.read_text())
         else:
             ta, tb = pa.read_bytes(), pb.read_bytes()
         if ta != tb:
