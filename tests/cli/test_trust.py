@@ -670,21 +670,30 @@ def test_cli_config_bounds_match_the_library():
 # ---- 8. README ------------------------------------------------------------------------
 
 def test_readme_shell_examples_and_documentation():
+    """The README (the front page) and docs/ (the manual): shell examples quote 3-UPS&UP, the two set-up
+    commands stand in the README and the CI runs the test command verbatim, and the documented features
+    are documented somewhere.  tests/test_docs.py runs the README's walkthrough and checks every option."""
     import re
     import tomllib
 
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    text = "\n".join([readme, *(p.read_text(encoding="utf-8") for p in sorted((ROOT / "docs").rglob("*.md")))])
     shell = [l for l in text.splitlines() if l.lstrip().startswith(("$ symcal", "symcal ", "pip install"))]
     for line in shell:
         assert not re.search(r"(?<!')3-UPS&UP(?!')", line), line  # an unquoted & backgrounds the command
-    assert "    pip install . && symcal analyze 3-RPS" in text  # the two set-up commands, unchanged
-    assert "    pip install -e '.[test]' && pytest" in text
+    assert "    pip install . && symcal analyze 3-RPS" in readme  # the two set-up commands, unchanged
+    assert "    pip install -e '.[test]' && pytest" in readme
+    assert "\npip install -e '.[test]' && pytest\n" in (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     for needed in ("symcal calibrate", "--simulate", "3-UPU", "tricept", "gough-stewart", "hexapod",
-                   "jupyter nbconvert --to notebook --execute", "--body-only", "--layout", "--quiet"):
+                   "jupyter nbconvert --to notebook --execute", "--body-only", "--layout", "--quiet",
+                   "--reject-outliers", "--backend numba", "--calibration", "--budget-seconds", "--position-only"):
         assert needed in text, needed
+    for notebook in (ROOT / "notebooks").glob("*.ipynb"):  # every notebook is listed
+        assert f"notebooks/{notebook.name}" in text, notebook.name
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["optional-dependencies"]
     names = {re.split(r"[<>=\[ ]", d)[0] for d in extras["notebooks"]}
     assert {"nbconvert", "ipykernel", "matplotlib", "nbclient"} <= names
+    assert "mkdocs" in {re.split(r"[<>=\[ ]", d)[0] for d in extras["docs"] + extras["test"]}
 
 
 def test_notebooks_are_stored_without_outputs():
