@@ -44,6 +44,8 @@ _TWIST = {
     "beta": ("line", "v", 1),
 }
 
+_COLUMN = {"u": 0, "v": 1, "w": 2}  # axis name -> column of the frame's rotation (x, y, z)
+
 _NAME_RE = re.compile(r"d(theta|d|a|alpha|beta)(0|[1-9][0-9]?)")
 #: Names already parsed by :meth:`Parameter.parse` (the validation of every deviation
 #: dict of every forward kinematics call parses the same few names).
@@ -136,3 +138,36 @@ def all_parameters(n: int) -> list[Parameter]:
     params = [Parameter(k, j) for j in range(n + 1) for k in KINDS]
     params += [Parameter("theta", n + 1), Parameter("d", n + 1)]
     return params
+
+
+def twist_axis(p: Parameter) -> tuple[str, int, int]:
+    """Where the unit twist of Eq. (2) of ``p`` lies, from the table of this module:
+    ``(screw type, k, c)`` — a ``"line"`` through the origin ``A_k`` of ``K_k`` along the
+    axis in column ``c`` of its rotation (0 = u/x, 1 = v/y, 2 = w/z), or a ``"free"``
+    vector (a translation) along that axis.
+
+    >>> twist_axis(Parameter("theta", 2)), twist_axis(Parameter("d", 2))
+    (('line', 2, 2), ('free', 2, 2))
+    >>> twist_axis(Parameter("a", 2)), twist_axis(Parameter("alpha", 2)), twist_axis(Parameter("beta", 2))
+    (('free', 3, 0), ('line', 3, 0), ('line', 3, 1))
+    """
+    kind, axis, off = _TWIST[p.kind]
+    return kind, p.index + off, _COLUMN[axis]
+
+
+def unit_twist(p: Parameter, origin, axis, line, free):
+    """The unit twist of Eq. (2) of ``p`` in any representation of the frames:
+    ``origin(k)`` gives ``A_k``, ``axis(k, c)`` the axis in column ``c`` of ``K_k``
+    (see :func:`twist_axis`), ``line(r, s)`` the twist ``(r × s; s)`` and ``free(s)``
+    the twist ``(s; 0)``.  The origin is asked for first, then the axis.
+
+    >>> frames = {3: ((1, 0, 0), ((1, 0, 0), (0, 1, 0), (0, 0, 1)))}  # K_3: A_3 and u, v, w
+    >>> unit_twist(Parameter("alpha", 2), lambda k: frames[k][0], lambda k, c: frames[k][1][c],
+    ...            lambda r, s: ("line", r, s), lambda s: ("free", s))
+    ('line', (1, 0, 0), (1, 0, 0))
+    """
+    kind, k, c = twist_axis(p)
+    if kind == "line":
+        r = origin(k)
+        return line(r, axis(k, c))
+    return free(axis(k, c))
