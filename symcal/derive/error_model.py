@@ -31,6 +31,8 @@ from functools import lru_cache
 import sympy as sp
 
 from symcal.errors import GeometryError, SpecError
+from symcal.exact.modular import PRIME, modular_point, nullspace_mod, pivots_mod, rational_reconstruct
+from symcal.exact.ring import TrigRing
 from symcal.derive.frames import frame_variables, local_frames, modular_error_twists
 from symcal.model.limbs import Limb
 from symcal.model.parameters import Parameter, all_parameters
@@ -252,8 +254,6 @@ def _stacked_values(limb: Limb, params, rng, configs: int):
     of a generic chain grow exponentially with its length, and a change of reference
     frame multiplies each configuration's six rows by one invertible matrix, which
     changes neither the pivots nor the null space."""
-    from symcal.exact.ring import TrigRing, modular_point
-
     R = TrigRing(*frame_variables(limb))
     base = modular_point(R, rng)
     dims = {x: (base[2 * i + 1], base[2 * i]) for i, x in enumerate(R.angles) if not x.startswith("q")}
@@ -275,8 +275,6 @@ def serial_check(limb: Limb, algorithm: str = "forward", seed: int = 0) -> Seria
     certified lower bound of the generic rank, and the larger one is used.
     """
     import numpy as np
-
-    from symcal.exact.ring import PRIME, nullspace_mod, pivots_mod, rational_reconstruct
 
     model = minimal_model(limb, algorithm)
     stage(f"limb {limb.name}: serial certification")

@@ -25,6 +25,7 @@ from functools import lru_cache
 
 import sympy as sp
 
+from symcal.exact.modular import PRIME
 from symcal.exact.ring import TrigRing
 from symcal.model.limbs import Limb
 from symcal.model.parameters import Parameter
@@ -253,8 +254,6 @@ class LocalFrames:
 def _mod_rational(value) -> int:
     """An exact rational constant as an element of GF(PRIME) (what
     :meth:`~symcal.exact.ring.TrigRing.fconst` accepts: floats are not)."""
-    from symcal.exact.ring import PRIME
-
     v = sp.sympify(value)
     if not v.is_Rational:  # e.g. cos(pi/2)
         v = sp.nsimplify(v) if not v.has(sp.Float) else v
@@ -264,14 +263,10 @@ def _mod_rational(value) -> int:
 
 
 def _mod_matmul(A, B) -> list:
-    from symcal.exact.ring import PRIME
-
     return [[sum(A[r][k] * B[k][c] for k in range(4)) % PRIME for c in range(4)] for r in range(4)]
 
 
 def _mod_cross(u, v) -> list:
-    from symcal.exact.ring import PRIME
-
     return [(u[1] * v[2] - u[2] * v[1]) % PRIME, (u[2] * v[0] - u[0] * v[2]) % PRIME,
             (u[0] * v[1] - u[1] * v[0]) % PRIME]
 

@@ -29,7 +29,9 @@ from functools import lru_cache
 import sympy as sp
 
 from symcal.errors import SingularError
-from symcal.exact.ring import PRIME, TrigRing, fnullspace, in_span
+from symcal.exact.linalg import fnullspace, in_span
+from symcal.exact.modular import PRIME
+from symcal.exact.ring import TrigRing
 from symcal.derive.frames import LocalFrames, exact_frames
 from symcal.model.limbs import Limb
 from symcal.resources import stage

@@ -36,6 +36,7 @@ from typing import Iterable, Mapping
 import sympy as sp
 
 from symcal.errors import ContradictionError, SpecError
+from symcal.exact.ring import TrigRing
 from symcal.model.parameters import KINDS, Parameter
 
 JOINT_LETTERS = {"R": ("R",), "P": ("P",), "U": ("R", "R"), "S": ("R", "R", "R")}
@@ -500,8 +501,6 @@ def _direction_dot(kinds, i: int, k: int, values: Mapping[str, sp.Expr]):
 
     w_k in K_i is ``Rx(α_i) Rz(θ_{i+1}) Rx(α_{i+1}) ... Rz(θ_{k-1}) Rx(α_{k-1}) e_z``;
     θ_m is a joint variable for a revolute joint m, otherwise a constant."""
-    from symcal.exact.ring import TrigRing
-
     n = len(kinds)
     var_angles = [f"q{m}" for m in range(i + 1, k) if 1 <= m <= n and kinds[m - 1] == "R"]
     R = TrigRing(angles=var_angles, lengths=[])

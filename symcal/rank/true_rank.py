@@ -38,7 +38,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from symcal.exact.ring import fnullspace, product_relations, ratio, readable
+from symcal.exact.linalg import fnullspace
+from symcal.exact.relations import product_relations, ratio, readable
 from symcal.derive.frames import exact_frames
 from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from symcal.rank.identification import minimal_selection, stacked_matrix, stacked_rank

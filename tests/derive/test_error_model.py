@@ -179,7 +179,8 @@ def test_modular_error_twists_are_the_ring_elements_at_the_point(name):
     every error twist (LocalFrames about K_0) at the same point of the variety."""
     import numpy as np
 
-    from symcal.exact.ring import TrigRing, evaluate_mod, flint_point, modular_point
+    from symcal.exact.modular import evaluate_mod, flint_point, modular_point
+    from symcal.exact.ring import TrigRing
     from symcal.derive.frames import LocalFrames, frame_variables, modular_error_twists
     from symcal.model.parameters import all_parameters
 

@@ -272,7 +272,7 @@ def test_exact_limb_dependencies_agree_with_the_numeric_rank(generic):
 def test_generic_results_do_not_depend_on_the_order_of_rows():
     """The null spaces are reduced-row-echelon bases of the row space: shuffling
     the joint twists gives the same wrench vectors."""
-    from symcal.exact.ring import fnullspace
+    from symcal.exact.linalg import fnullspace
 
     limb = Limb.define("RRRRR")
     L = local_frames(limb)

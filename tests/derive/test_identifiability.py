@@ -3,7 +3,7 @@
 import pytest
 
 from symcal.errors import SingularError
-from symcal.exact.ring import in_span
+from symcal.exact.linalg import in_span
 from symcal.derive.frames import local_frames
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
 from symcal.model.limbs import Limb, catalog_limb

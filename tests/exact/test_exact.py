@@ -9,8 +9,10 @@ import flint
 import pytest
 import sympy as sp
 
-from symcal.exact.ring import (PRIME, TrigRing, _echelon_mod, _mod_value, _variety_point, fnullspace, in_span, nullspace,
-                          product_relations, rank, ratio, readable, split_by_monomials, trigsimp_keeps)
+from symcal.exact.linalg import fnullspace, in_span, nullspace, rank
+from symcal.exact.modular import PRIME, _echelon_mod, _mod_value, _variety_point
+from symcal.exact.relations import product_relations, ratio, readable, split_by_monomials, trigsimp_keeps
+from symcal.exact.ring import TrigRing
 
 
 def _random_poly(R: TrigRing, rng: random.Random, terms: int = 12, deg: int = 3):
