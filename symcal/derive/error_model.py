@@ -109,7 +109,7 @@ class MinimalModel:
         cols = []
         for col in self.twist_columns(params):
             v, w = col[:3], col[3:]
-            if about_tcp:
+            if about_tcp:  # Twist.about(tcp) (symcal.model.screws) in the ring's normal forms
                 v = [R.reduce(a + b) for a, b in zip(v, R.cross(w, tcp))]
             cols.append([R.to_expr(e) for e in v + w])
         return sp.Matrix(cols).T if cols else sp.zeros(6, 0)

@@ -28,7 +28,7 @@ import sympy as sp
 from symcal.exact.modular import PRIME
 from symcal.exact.ring import TrigRing
 from symcal.model.limbs import Limb
-from symcal.model.parameters import Parameter
+from symcal.model.parameters import Parameter, unit_twist
 
 
 def rot_z(t):
@@ -194,36 +194,36 @@ class LocalFrames:
         c = {"u": 0, "v": 1, "w": 2}[which]
         return [self.fposes[k][r][c] for r in range(3)]
 
+    def _fcolumn(self, k: int, c: int) -> list:
+        """Column ``c`` of the rotation of ``K_k`` in ``K_m`` (0 = u, 1 = v, 2 = w; flint)."""
+        return [self.fposes[k][r][c] for r in range(3)]
+
     def fline_twist(self, point: list, direction: list) -> list:
+        """``(r × s; s)`` about the origin of ``K_m`` (flint): :meth:`~symcal.model.screws.Twist.line`
+        in the ring's normal forms."""
         return self.ring.fcross(point, direction) + list(direction)
 
+    def _ffree_twist(self, direction: list) -> list:
+        """``(s; 0)`` (flint): :meth:`~symcal.model.screws.Twist.free` in the ring."""
+        return list(direction) + [self.ring.fzero] * 3
+
+    def _funit_twist(self, p: Parameter) -> list:
+        return unit_twist(p, self.forigin, self._fcolumn, self.fline_twist, self._ffree_twist)
+
     def fjoint_twist(self, j: int) -> list:
-        """Unit twist of joint ``j`` about the origin of ``K_m`` (flint)."""
+        """Unit twist of joint ``j`` about the origin of ``K_m`` (flint): the twist of Eq. (2)
+        of its joint variable ``θ_j`` (R) or ``d_j`` (P)."""
         key = ("joint", j)
         if key not in self._cache:
-            w = self.faxis(j, "w")
-            if self.limb.kinds[j - 1] == "R":
-                self._cache[key] = self.fline_twist(self.forigin(j), w)
-            else:
-                self._cache[key] = list(w) + [self.ring.fzero] * 3
+            self._cache[key] = self._funit_twist(self.limb.joint_variable(j))
         return list(self._cache[key])
 
     def ferror_twist(self, p: Parameter) -> list:
-        """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m`` (flint)."""
+        """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m`` (flint;
+        the table of :func:`~symcal.model.parameters.twist_axis`)."""
         key = ("error", p)
         if key not in self._cache:
-            kind, j = p.kind, p.index
-            z = [self.ring.fzero] * 3
-            if kind == "theta":
-                tw = self.fline_twist(self.forigin(j), self.faxis(j, "w"))
-            elif kind == "d":
-                tw = self.faxis(j, "w") + z
-            elif kind == "a":
-                tw = self.faxis(j + 1, "u") + z
-            else:
-                which = "u" if kind == "alpha" else "v"
-                tw = self.fline_twist(self.forigin(j + 1), self.faxis(j + 1, which))
-            self._cache[key] = tw
+            self._cache[key] = self._funit_twist(p)
         return list(self._cache[key])
 
     # -- frame features (sympy) -------------------------------------------------------
@@ -239,7 +239,8 @@ class LocalFrames:
         return self._sym(self.faxis(k, which))
 
     def line_twist(self, point: list, direction: list) -> list:
-        """``(r × s; s)`` about the origin of ``K_m``."""
+        """``(r × s; s)`` about the origin of ``K_m``: :meth:`~symcal.model.screws.Twist.line` in the
+        ring's normal forms."""
         return self.ring.cross(point, direction) + list(direction)
 
     def joint_twist(self, j: int) -> list:
@@ -314,21 +315,16 @@ def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> lis
     def column(k, c):
         return [poses[k][r][c] for r in range(3)]
 
-    def line(k, c):
-        return _mod_cross(column(k, 3), column(k, c)) + column(k, c)
+    def origin(k):
+        return column(k, 3)
 
-    out = []
-    for p in params:  # as LocalFrames.ferror_twist
-        j = p.index
-        if p.kind == "theta":
-            out.append(line(j, 2))
-        elif p.kind == "d":
-            out.append(column(j, 2) + [0, 0, 0])
-        elif p.kind == "a":
-            out.append(column(j + 1, 0) + [0, 0, 0])
-        else:
-            out.append(line(j + 1, 0 if p.kind == "alpha" else 1))
-    return out
+    def line(r, s):
+        return _mod_cross(r, s) + s
+
+    def free(s):
+        return s + [0, 0, 0]
+
+    return [unit_twist(p, origin, column, line, free) for p in params]  # as LocalFrames.ferror_twist
 
 
 def frame_variables(limb: Limb, relations=()) -> tuple[list, list]:
