@@ -27,7 +27,8 @@ try:
                          SymcalError)
     from symcal.derive.error_model import MinimalModel, minimal_model, serial_check
     from symcal.derive.identifiability import analyze_limb, analyze_mechanism
-    from symcal.model.limbs import Condition, Limb, catalog_limb
+    from symcal.model.catalog import catalog_limb
+    from symcal.model.limbs import Condition, Limb
     from symcal.model.mechanisms import Mechanism, catalog_mechanism
     from symcal.model.parameters import Parameter, all_parameters
     from symcal.model.screws import Twist, Wrench

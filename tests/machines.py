@@ -13,7 +13,8 @@ import numpy as np
 
 from symcal.numeric.instance import FLOAT, Instance, LimbInstance, build_instance, inverse_transform, limb_frames
 from symcal.numeric.kinematics import closure_condition
-from symcal.model.limbs import Limb, catalog_limb
+from symcal.model.catalog import catalog_limb
+from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.model.parameters import Parameter
 

@@ -93,7 +93,8 @@ def audit_limb(args):
     from symcal.errors import GeometryError, SpecError
     from symcal.derive.frames import local_frames
     from symcal.derive.identifiability import analyze_limb
-    from symcal.model.limbs import Limb, catalog_limb
+    from symcal.model.catalog import catalog_limb
+    from symcal.model.limbs import Limb
     from symcal.rank.true_rank import limb_dependencies
 
     counts = collections.Counter()
@@ -204,7 +205,7 @@ def main(argv=None):
     ap.add_argument("--no-generic", action="store_true", help="skip the fully generic limbs")
     args = ap.parse_args(argv)
 
-    from symcal.model.limbs import CATALOG
+    from symcal.model.catalog import CATALOG
 
     rng = random.Random(args.seed)
     jobs = [(f"catalog {k}", k, args.points, args.box, args.seed * 1000 + i) for i, k in enumerate(CATALOG)]

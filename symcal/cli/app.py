@@ -767,7 +767,7 @@ def _cmd_simulate(args, say):
 
 
 def _cmd_list(args, say):
-    from symcal.model.limbs import CATALOG
+    from symcal.model.catalog import CATALOG
     from symcal.model.mechanisms import ALIASES, MECHANISMS
 
     lines = ["limbs:"]

@@ -15,7 +15,7 @@ while keeping **every** encoder offset, prismatic ones included:
 What remains is the minimal model of Eq. (5): encoder offsets ``T_a`` (one per
 joint) and ``N = 4 n_r + 2 n_p + 6 − n`` structural errors ``T_s``.
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> m = minimal_model(catalog_limb("UP"))
 >>> [p.name for p in m.structural]
 ['dtheta0', 'dd0', 'da0', 'dalpha0', 'dd1', 'da1', 'dalpha1', 'dd2', 'dalpha2', 'dtheta3', 'dalpha3', 'dtheta4', 'dd4']

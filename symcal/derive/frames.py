@@ -11,7 +11,7 @@ Two views of the same transforms:
   frame in the middle of the chain keeps the polynomials small (no full forward
   kinematics from the base is ever formed).
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> T = link_transforms(catalog_limb("UP"))
 >>> len(T)          # K0->K1, ..., K3->K4, K4->K5 (tool)
 5

@@ -18,7 +18,7 @@ Counts: ``N_i = 4 n_r + 2 n_p + 6 − n_i`` structural errors per limb, Eq. (9)
 Note: the test is necessary, not sufficient — parameters that pass it can still
 be linearly dependent over the mechanism's motion (see :mod:`symcal.rank.true_rank`).
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> r = analyze_limb(catalog_limb("RPS"))
 >>> [p.name for p in r.unidentifiable]
 ['dtheta2', 'dalpha2', 'dbeta2', 'dalpha3', 'dalpha4']

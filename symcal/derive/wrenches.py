@@ -13,7 +13,7 @@ about its origin.  Wrenches are reported up to a positive scale: common
 polynomial factors are removed, and a vector whose force (or couple) has a
 constant squared norm is normalised to unit length.
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> ws = limb_wrenches(catalog_limb("RPS"))
 >>> [(w.kind, w.screw_type) for w in ws.all]
 [('actuation', 'force'), ('constraint', 'force')]

@@ -1,4 +1,5 @@
-"""Limbs: joint strings, geometric conditions, nominal values, and the catalog.
+"""Limbs: joint strings, geometric conditions and nominal values (the built-in limbs of the
+paper are :mod:`symcal.model.catalog`).
 
 A limb is a serial chain of 1-DOF joints written as a string of ``R``
 (revolute), ``P`` (prismatic), ``U`` (two intersecting orthogonal R) and ``S``
@@ -18,8 +19,6 @@ rationals.
 (('R', 'P', 'R', 'R', 'R'), 5, 4, 1)
 >>> limb.fixed["alpha1"], limb.fixed["a3"]
 (pi/2, 0)
->>> catalog_limb("RPS").actuated
-2
 """
 
 from __future__ import annotations
@@ -180,7 +179,7 @@ def _length(value, name: str) -> sp.Rational:
 class Limb:
     """An immutable limb definition with its resolved nominal geometry.
 
-    Build it with :meth:`Limb.define` or :func:`catalog_limb`.
+    Build it with :meth:`Limb.define` or :func:`~symcal.model.catalog.catalog_limb`.
 
     Attributes
     ----------
@@ -276,105 +275,19 @@ class Limb:
         kinds = expand_joints(joints, MAX_SERIAL_JOINTS if serial else MAX_JOINTS)
         n = len(kinds)
         if actuated is not None:
-            if isinstance(actuated, bool) or not isinstance(actuated, int):
-                raise SpecError(f"actuated must be a joint index (integer), got {actuated!r}")
-            if not 1 <= actuated <= n:
-                raise SpecError(f"actuated joint {actuated} is out of range 1..{n} for {joints!r}")
-            inside = spherical_joint_of(joints, actuated)
-            if inside is not None:
-                raise SpecError(
-                    f"actuated joint {actuated} is one of the axes {inside[0]}-{inside[1]} of the S joint of {joints!r}; "
-                    f"a spherical joint is passive: actuate an R, P or U axis"
-                )
-        conds: dict[Condition, str] = {}
-        for c in conditions:
-            cond = c if isinstance(c, Condition) else Condition.parse(c)
-            if cond.k > n + 1:
-                raise SpecError(
-                    f"condition '{cond.ascii}' refers to w{cond.k}, but {joints!r} has axes w0..w{n + 1} only"
-                )
-            conds.setdefault(cond, "given")
-        held_conds: list[Condition] = []
-        for c in held:
-            cond = c if isinstance(c, Condition) else Condition.parse(c)
-            if cond.k > n + 1:
-                raise SpecError(f"held condition '{cond.ascii}' refers to w{cond.k}, but {joints!r} has axes w0..w{n + 1} only")
-            if cond in conds:
-                raise SpecError(f"held condition '{cond.ascii}' is also a condition of the limb; give it once")
-            if cond.k == cond.i + 1:
-                raise SpecError(
-                    f"held condition '{cond.ascii}' relates adjacent axes, whose angle no joint changes; "
-                    f"make it a condition of the limb"
-                )
-            if cond not in held_conds:
-                held_conds.append(cond)
+            _check_actuated(joints, n, actuated)
+        conds = _given_conditions(joints, n, conditions)
+        held_conds = _held_conditions(joints, n, held, conds)
         if motion not in ("", "translational", "planar"):
             raise SpecError(f"motion must be 'translational' or 'planar', got {motion!r}")
         if serial and (held_conds or motion):
             raise SpecError("a serial robot has no closure: held conditions and motion apply to limbs of a mechanism")
         fixed: dict[str, sp.Expr] = {}
         fixed_by: dict[str, str] = {}
-
-        def fix(pname: str, value, why: str):
-            if pname in fixed and sp.simplify(fixed[pname] - value) != 0:
-                raise ContradictionError(
-                    f"{pname} = {show_value(value)} ({why}) contradicts {pname} = {show_value(fixed[pname])} ({fixed_by[pname]})"
-                )
-            if pname not in fixed:
-                fixed[pname], fixed_by[pname] = value, why
-
-        # joint-type implications (U, S): orthogonal, intersecting / concurrent axes
-        j = 1
-        for letter in joints:
-            if letter == "U":
-                conds.setdefault(Condition(j, j + 1, "perp"), "U joint")
-                fix(f"a{j}", sp.Integer(0), f"U joint {j}-{j + 1}: axes intersect")
-            elif letter == "S":
-                conds.setdefault(Condition(j, j + 1, "perp"), "S joint")
-                conds.setdefault(Condition(j + 1, j + 2, "perp"), "S joint")
-                fix(f"a{j}", sp.Integer(0), f"S joint {j}-{j + 2}: axes concurrent")
-                fix(f"a{j + 1}", sp.Integer(0), f"S joint {j}-{j + 2}: axes concurrent")
-                fix(f"d{j + 1}", sp.Integer(0), f"S joint {j}-{j + 2}: axes concurrent")
-            j += len(JOINT_LETTERS[letter])
-
-        # user / catalog nominal values
-        given: set[str] = set()
-        for key, value in (nominal or {}).items():
-            if not isinstance(key, str):
-                raise SpecError(f"nominal keys must be names like 'a1', got {key!r}")
-            p = Parameter.parse_nominal(key)
-            top = n + 1 if p.kind in ("theta", "d") else n
-            if p.index > top:
-                raise SpecError(f"nominal {key}: index out of range 0..{top} for {joints!r}")
-            if 1 <= p.index <= n and (
-                (p.kind == "theta" and kinds[p.index - 1] == "R") or (p.kind == "d" and kinds[p.index - 1] == "P")
-            ):
-                raise SpecError(f"nominal {key} is the variable of joint {p.index} ({kinds[p.index - 1]}); it cannot be fixed")
-            if p.kind == "beta":
-                if _length(value, key) != 0:
-                    raise SpecError(f"nominal {key} must be 0: Hayati's beta is zero nominally (Eq. 1)")
-                continue
-            v = _quarter_turns(value, key) if p.kind in ("alpha", "theta") else _length(value, key)
-            fix(key, v, (nominal_by or {}).get(key, "given"))
-            given.add(key)
-
-        # adjacent direction conditions fix alpha
-        by_alpha: dict[int, Condition] = {}
-        for cond in sorted(conds):
-            if cond.k == cond.i + 1:
-                v = sp.pi / 2 if cond.kind == "perp" else sp.Integer(0)
-                if cond.i in by_alpha and by_alpha[cond.i].kind != cond.kind:
-                    raise ContradictionError(f"conditions '{by_alpha[cond.i]}' and '{cond}' contradict each other")
-                by_alpha[cond.i] = cond
-                if f"alpha{cond.i}" in given:
-                    ok = sp.cos(fixed[f"alpha{cond.i}"]) == 0 if cond.kind == "perp" else sp.cos(fixed[f"alpha{cond.i}"]) == 1
-                    if not ok:
-                        raise ContradictionError(
-                            f"nominal alpha{cond.i} = {show_value(fixed[f'alpha{cond.i}'])} contradicts '{cond}'"
-                        )
-                    continue
-                fix(f"alpha{cond.i}", v, str(cond))
-
+        fix = _Fixer(fixed, fixed_by)
+        _joint_type_implications(joints, conds, fix)
+        given = _fix_nominal(joints, kinds, nominal or {}, nominal_by or {}, fix)
+        _fix_adjacent_alphas(conds, given, fixed, fix)
         # non-adjacent conditions: solve for the free constant angles in between
         far = [c for c in sorted(conds) if c.k > c.i + 1]
         if far:
@@ -383,19 +296,9 @@ class Limb:
         order = {p.nominal_name: p.sort_key for p in _nominal_parameters(n)}
         fixed_items = tuple(sorted(fixed.items(), key=lambda kv: order[kv[0]]))
         fixed_by_items = tuple((k, fixed_by[k]) for k, _ in fixed_items)
-        return cls(
-            joints=joints,
-            kinds=kinds,
-            actuated=actuated,
-            conditions=tuple(sorted(conds)),
-            fixed_items=fixed_items,
-            fixed_by_items=fixed_by_items,
-            name=name or joints,
-            origin=origin,
-            notes=tuple(notes),
-            held=tuple(sorted(held_conds)),
-            motion=motion,
-        )
+        return cls(joints=joints, kinds=kinds, actuated=actuated, conditions=tuple(sorted(conds)),
+                   fixed_items=fixed_items, fixed_by_items=fixed_by_items, name=name or joints, origin=origin,
+                   notes=tuple(notes), held=tuple(sorted(held_conds)), motion=motion)
 
     def renamed(self, name: str) -> "Limb":
         return Limb(self.joints, self.kinds, self.actuated, self.conditions, self.fixed_items, self.fixed_by_items, name,
@@ -479,6 +382,129 @@ class Limb:
     def describe(self) -> str:
         act = f", actuated joint {self.actuated}" if self.actuated else ", passive"
         return f"{self.name}: {self.joints} ({self.n} joints{act})"
+
+
+# -- the steps of Limb.define ---------------------------------------------------------------
+
+def _check_actuated(joints: str, n: int, actuated) -> None:
+    if isinstance(actuated, bool) or not isinstance(actuated, int):
+        raise SpecError(f"actuated must be a joint index (integer), got {actuated!r}")
+    if not 1 <= actuated <= n:
+        raise SpecError(f"actuated joint {actuated} is out of range 1..{n} for {joints!r}")
+    inside = spherical_joint_of(joints, actuated)
+    if inside is not None:
+        raise SpecError(
+            f"actuated joint {actuated} is one of the axes {inside[0]}-{inside[1]} of the S joint of {joints!r}; "
+            f"a spherical joint is passive: actuate an R, P or U axis"
+        )
+
+
+def _given_conditions(joints: str, n: int, conditions) -> dict:
+    """The written conditions, ``{Condition: "given"}`` in the order given."""
+    conds: dict[Condition, str] = {}
+    for c in conditions:
+        cond = c if isinstance(c, Condition) else Condition.parse(c)
+        if cond.k > n + 1:
+            raise SpecError(
+                f"condition '{cond.ascii}' refers to w{cond.k}, but {joints!r} has axes w0..w{n + 1} only"
+            )
+        conds.setdefault(cond, "given")
+    return conds
+
+
+def _held_conditions(joints: str, n: int, held, conds: dict) -> list:
+    held_conds: list[Condition] = []
+    for c in held:
+        cond = c if isinstance(c, Condition) else Condition.parse(c)
+        if cond.k > n + 1:
+            raise SpecError(f"held condition '{cond.ascii}' refers to w{cond.k}, but {joints!r} has axes w0..w{n + 1} only")
+        if cond in conds:
+            raise SpecError(f"held condition '{cond.ascii}' is also a condition of the limb; give it once")
+        if cond.k == cond.i + 1:
+            raise SpecError(
+                f"held condition '{cond.ascii}' relates adjacent axes, whose angle no joint changes; "
+                f"make it a condition of the limb"
+            )
+        if cond not in held_conds:
+            held_conds.append(cond)
+    return held_conds
+
+
+class _Fixer:
+    """``fix(name, value, why)``: record a nominal value and what fixed it; a second,
+    different value for the same name is a contradiction."""
+
+    def __init__(self, fixed: dict, fixed_by: dict):
+        self.fixed, self.fixed_by = fixed, fixed_by
+
+    def __call__(self, pname: str, value, why: str) -> None:
+        fixed, fixed_by = self.fixed, self.fixed_by
+        if pname in fixed and sp.simplify(fixed[pname] - value) != 0:
+            raise ContradictionError(
+                f"{pname} = {show_value(value)} ({why}) contradicts {pname} = {show_value(fixed[pname])} ({fixed_by[pname]})"
+            )
+        if pname not in fixed:
+            fixed[pname], fixed_by[pname] = value, why
+
+
+def _joint_type_implications(joints: str, conds: dict, fix: _Fixer) -> None:
+    """U and S joints: orthogonal, intersecting / concurrent axes."""
+    j = 1
+    for letter in joints:
+        if letter == "U":
+            conds.setdefault(Condition(j, j + 1, "perp"), "U joint")
+            fix(f"a{j}", sp.Integer(0), f"U joint {j}-{j + 1}: axes intersect")
+        elif letter == "S":
+            conds.setdefault(Condition(j, j + 1, "perp"), "S joint")
+            conds.setdefault(Condition(j + 1, j + 2, "perp"), "S joint")
+            fix(f"a{j}", sp.Integer(0), f"S joint {j}-{j + 2}: axes concurrent")
+            fix(f"a{j + 1}", sp.Integer(0), f"S joint {j}-{j + 2}: axes concurrent")
+            fix(f"d{j + 1}", sp.Integer(0), f"S joint {j}-{j + 2}: axes concurrent")
+        j += len(JOINT_LETTERS[letter])
+
+
+def _fix_nominal(joints: str, kinds: tuple, nominal: Mapping, nominal_by: Mapping, fix: _Fixer) -> set:
+    """The user's / catalog's nominal values; returns the names given."""
+    n = len(kinds)
+    given: set[str] = set()
+    for key, value in nominal.items():
+        if not isinstance(key, str):
+            raise SpecError(f"nominal keys must be names like 'a1', got {key!r}")
+        p = Parameter.parse_nominal(key)
+        top = n + 1 if p.kind in ("theta", "d") else n
+        if p.index > top:
+            raise SpecError(f"nominal {key}: index out of range 0..{top} for {joints!r}")
+        if 1 <= p.index <= n and (
+            (p.kind == "theta" and kinds[p.index - 1] == "R") or (p.kind == "d" and kinds[p.index - 1] == "P")
+        ):
+            raise SpecError(f"nominal {key} is the variable of joint {p.index} ({kinds[p.index - 1]}); it cannot be fixed")
+        if p.kind == "beta":
+            if _length(value, key) != 0:
+                raise SpecError(f"nominal {key} must be 0: Hayati's beta is zero nominally (Eq. 1)")
+            continue
+        v = _quarter_turns(value, key) if p.kind in ("alpha", "theta") else _length(value, key)
+        fix(key, v, nominal_by.get(key, "given"))
+        given.add(key)
+    return given
+
+
+def _fix_adjacent_alphas(conds: dict, given: set, fixed: dict, fix: _Fixer) -> None:
+    """Adjacent direction conditions fix alpha (a given alpha must agree)."""
+    by_alpha: dict[int, Condition] = {}
+    for cond in sorted(conds):
+        if cond.k == cond.i + 1:
+            v = sp.pi / 2 if cond.kind == "perp" else sp.Integer(0)
+            if cond.i in by_alpha and by_alpha[cond.i].kind != cond.kind:
+                raise ContradictionError(f"conditions '{by_alpha[cond.i]}' and '{cond}' contradict each other")
+            by_alpha[cond.i] = cond
+            if f"alpha{cond.i}" in given:
+                ok = sp.cos(fixed[f"alpha{cond.i}"]) == 0 if cond.kind == "perp" else sp.cos(fixed[f"alpha{cond.i}"]) == 1
+                if not ok:
+                    raise ContradictionError(
+                        f"nominal alpha{cond.i} = {show_value(fixed[f'alpha{cond.i}'])} contradicts '{cond}'"
+                    )
+                continue
+            fix(f"alpha{cond.i}", v, str(cond))
 
 
 def _nominal_parameters(n: int) -> list[Parameter]:
@@ -567,96 +593,3 @@ def _solve_far_conditions(kinds, far: list[Condition], fixed: dict, fixed_by: di
             f"{', '.join(map(str, between))} turn(s) w{c.k} relative to w{c.i}"
         )
     raise ContradictionError(f"condition '{c}' contradicts the other conditions")
-
-
-# ---------------------------------------------------------------------------------------
-# Catalog.  Conditions as written in the paper (UPS with its Eq. 24 typo corrected:
-# the S's first axis lies along the leg, w3 = w4).  The nominal coincidences are the
-# paper's as its twists show them (Eqs. 21, 26, 28): e.g. in RPS the P axis meets the
-# R axis (a1 = 0) and is coaxial with the S's first axis through the S centre
-# (a2 = 0, d3 = 0).
-# ---------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class CatalogEntry:
-    joints: str
-    actuated: int | None
-    conditions: tuple
-    nominal: tuple
-    source: str
-    notes: str
-
-
-CATALOG: dict[str, CatalogEntry] = {
-    "RPS": CatalogEntry(
-        "RPS", 2, ("w1 perp w2", "w2 = w3", "w3 perp w4", "w4 perp w5"),
-        (("a1", 0), ("a2", 0), ("d3", 0)),
-        "Eq. (19), twists Eq. (21), wrenches Eq. (22)",
-        "P axis meets the R axis and is coaxial with the S's first axis through the S centre",
-    ),
-    "UPS": CatalogEntry(
-        "UPS", 3, ("w1 perp w2", "w2 perp w3", "w3 = w4", "w4 perp w5", "w5 perp w6"),
-        (("a2", 0), ("d2", 0), ("a3", 0), ("d4", 0)),
-        "Eq. (24) (typo 'w2 = w3' read as w3 = w4), twists Eq. (26), wrench Eq. (27)",
-        "leg passes through the U centre and is coaxial with the S's first axis through the S centre",
-    ),
-    "UP": CatalogEntry(
-        "UP", None, ("w1 perp w2", "w2 perp w3"),
-        (("a2", 0), ("d2", 0)),
-        "Eq. (25), twists Eq. (28), wrenches Eq. (29)",
-        "passive; leg passes through the U centre and is rigid with the platform",
-    ),
-    "SPR": CatalogEntry(
-        "SPR", 4, ("w1 perp w2", "w2 perp w3", "w3 = w4", "w4 perp w5"),
-        (("a3", 0), ("d3", 0), ("a4", 0)),
-        "Table 1",
-        "leg coaxial with the S's last axis through the S centre; the R axis meets the leg",
-    ),
-    "PRS": CatalogEntry(
-        "PRS", 1, ("w1 perp w2", "w2 = w3", "w3 perp w4", "w4 perp w5"),
-        (("a1", 0), ("d2", 0), ("d3", 0)),
-        "one-prismatic-joint limb of 3-PRS machines",
-        "actuated slider; R axis normal to it; rod of length a2 normal to the R axis to the S centre",
-    ),
-    "PUS": CatalogEntry(
-        "PUS", 1, ("w1 perp w2", "w2 perp w3", "w3 = w4", "w4 perp w5", "w5 perp w6"),
-        (("a1", 0), ("d3", 0), ("d4", 0)),
-        "one-prismatic-joint limb of linear-delta / hexaglide machines",
-        "actuated slider; U; rod of length a3 normal to the U's second axis to the S centre",
-    ),
-    "UPR": CatalogEntry(
-        "UPR", 3, ("w1 perp w2", "w2 perp w3", "w3 perp w4", "w4 = w2"),
-        (("a2", 0), ("d2", 0), ("a3", 0)),
-        "Table 1 style limb (3-UPR machines)",
-        "leg through the U centre; R axis meets the leg and is parallel to the U's second axis",
-    ),
-    "RUS": CatalogEntry(
-        "RUS", 1, ("w1 = w2", "w2 perp w3", "w3 = w4", "w4 perp w5", "w5 perp w6"),
-        (("d2", 0), ("d3", 0), ("d4", 0)),
-        "rotary-actuated limb of 6-RUS hexapods",
-        "actuated crank (length a1) normal to the motor axis; U first axis parallel to the motor axis at the "
-        "crank's end; rod of length a3 normal to the U's second axis to the S centre",
-    ),
-    "UPU": CatalogEntry(
-        "UPU", 3, ("w1 perp w2", "w2 perp w3", "w3 perp w4", "w4 = w2", "w4 perp w5"),
-        (("a2", 0), ("d2", 0), ("a3", 0), ("d4", 0)),
-        "limb of 3-UPU machines",
-        "leg through both U centres; the distal U's first axis parallel to the proximal U's second axis",
-    ),
-}
-
-
-def catalog_limb(name: str, actuated: int | None | str = "default") -> Limb:
-    """A limb from the built-in catalog (``RPS``, ``UPS``, ``UP``, ``SPR``, ``PRS``,
-    ``PUS``, ``RUS``, ``UPR``, ``UPU``), optionally with another actuated joint."""
-    key = name.upper()
-    if key not in CATALOG:
-        raise SpecError(f"unknown limb {name!r}; catalog limbs: {', '.join(CATALOG)}")
-    e = CATALOG[key]
-    act = e.actuated if actuated == "default" else actuated
-    return Limb.define(e.joints, act, e.conditions, dict(e.nominal), name=key, nominal_by=catalog_nominal_by(key))
-
-
-def catalog_nominal_by(key: str) -> dict:
-    """``fixed_by`` of a catalog limb's nominal coincidences: ``{"a1": "catalog RPS coincidence", ...}``."""
-    return {k: f"catalog {key} coincidence" for k, _ in CATALOG[key].nominal}

@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from symcal.errors import SpecError
-from symcal.model.limbs import CATALOG, MAX_JOINTS, Limb, catalog_limb
+from symcal.model.catalog import CATALOG, catalog_limb
+from symcal.model.limbs import MAX_JOINTS, Limb
 
 
 @dataclass(frozen=True)

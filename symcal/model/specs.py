@@ -68,8 +68,9 @@ from pathlib import Path
 
 from symcal.errors import SpecError
 from symcal.errors import escape_text
-from symcal.model.limbs import (CATALOG, MAX_JOINTS, MAX_SERIAL_JOINTS, Condition, Limb, catalog_limb, catalog_nominal_by,
-                    exact_number, expand_joints, implied_conditions, spherical_joint_of)
+from symcal.model.catalog import CATALOG, catalog_limb, catalog_nominal_by
+from symcal.model.limbs import (MAX_JOINTS, MAX_SERIAL_JOINTS, Condition, Limb, exact_number, expand_joints, implied_conditions,
+                                spherical_joint_of)
 from symcal.model.mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catalog_names
 
 __all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]

@@ -2,7 +2,7 @@
 
 Keys are stable once released; new information is only ever added.
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> rep = build_report(catalog_limb("RPS"), rank=False)
 >>> rep["limbs"][0]["encoder_offset"], len(rep["limbs"][0]["structural"])
 ('dd2', 19)

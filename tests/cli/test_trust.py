@@ -547,7 +547,7 @@ def test_actuated_joint_inside_an_s_is_refused():
 
 
 def test_passive_six_joint_limb_is_explained():
-    from symcal.model.limbs import catalog_limb
+    from symcal.model.catalog import catalog_limb
     from symcal.model.mechanisms import Mechanism
 
     limbs = [catalog_limb("UPS").renamed(f"L{k}:UPS") for k in range(1, 7)] + [Limb.define("UPS", name="L7:UPS")]
@@ -580,7 +580,7 @@ def test_non_regular_spec_files_are_refused_without_blocking(tmp_path):
 
 
 def test_reasons_are_not_duplicated():
-    from symcal.model.limbs import catalog_limb
+    from symcal.model.catalog import catalog_limb
     from symcal.rank.report import build_report
 
     for name in ("RPS", "UPS", "UPU", "PRS"):

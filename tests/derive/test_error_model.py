@@ -5,7 +5,8 @@ import pytest
 
 from symcal.derive.error_model import minimal_model, serial_check
 from symcal.derive.frames import local_frames
-from symcal.model.limbs import Limb, catalog_limb
+from symcal.model.catalog import catalog_limb
+from symcal.model.limbs import Limb
 from symcal.model.parameters import Parameter
 
 P = Parameter.parse

@@ -6,7 +6,8 @@ from symcal.errors import SingularError
 from symcal.exact.linalg import in_span
 from symcal.derive.frames import local_frames
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
-from symcal.model.limbs import Limb, catalog_limb
+from symcal.model.catalog import catalog_limb
+from symcal.model.limbs import Limb
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.derive.wrenches import limb_wrenches
 

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from symcal.emit.environment import Latex, latex_environment, latex_escape, python_environment, template_root
 from symcal.emit.latex import render_table, table_record
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
-from symcal.model.limbs import catalog_limb
+from symcal.model.catalog import catalog_limb
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.rank.true_rank import true_rank
 from symcal.model.specs import parse_spec

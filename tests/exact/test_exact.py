@@ -121,7 +121,7 @@ def test_product_relations_fast_path_equals_the_full_split():
     give the same reduced-row-echelon basis."""
     from symcal.derive.frames import local_frames
     from symcal.derive.identifiability import analyze_limb
-    from symcal.model.limbs import catalog_limb
+    from symcal.model.catalog import catalog_limb
     from symcal.rank.true_rank import model_columns
 
     limb = catalog_limb("UPS")

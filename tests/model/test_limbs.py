@@ -4,7 +4,8 @@ import pytest
 import sympy as sp
 
 from symcal.errors import ContradictionError, SpecError
-from symcal.model.limbs import CATALOG, Condition, Limb, catalog_limb, expand_joints
+from symcal.model.catalog import CATALOG, catalog_limb
+from symcal.model.limbs import Condition, Limb, expand_joints
 
 
 def test_expansion_numbers_joints_as_the_paper():

@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from symcal.errors import ContradictionError, SpecError
-from symcal.model.limbs import Limb, catalog_limb
+from symcal.model.catalog import catalog_limb
+from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.model.specs import LIMB_KEYS, load_spec, parse_spec, resolve
 

@@ -23,7 +23,8 @@ from symcal.errors import ContradictionError, GeometryError, NotSupportedError, 
 from symcal.numeric.instance import FLOAT, build_instance, limb_frames
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
 from symcal.rank.identification import stacked_matrix
-from symcal.model.limbs import CATALOG, Limb
+from symcal.model.catalog import CATALOG
+from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.derive.variety import check_motion, limb_variety
 from symcal.rank.overconstrained import redundant_constraints

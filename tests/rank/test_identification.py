@@ -18,7 +18,8 @@ from symcal.rank.identification import (
 from symcal.numeric.instance import build_instance
 from symcal.numeric.kinematics import limb_fk, parallel_fk
 from symcal.numeric.sampling import configuration, sample_configurations
-from symcal.model.limbs import Limb, catalog_limb
+from symcal.model.catalog import catalog_limb
+from symcal.model.limbs import Limb
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.parameters import Parameter, all_parameters
 
