@@ -324,24 +324,62 @@ def _with_target(mech: Mechanism, data: dict, source: str) -> Mechanism:
 
 
 def _limb(table, source: str, where: str) -> tuple[Limb, int]:
+    """One ``[[limbs]]`` table: the limb and its number of copies (checked key by key, in the
+    order the steps below take them, so the first problem reported is the same)."""
     if not isinstance(table, dict):
         raise _error(source, where, f"expected a table ([[limbs]]), got {_describe(table)}")
     for key in table:
         if key not in LIMB_KEYS:
             raise _unknown_key(source, where, key, LIMB_KEYS)
+    entry, entry_key = _limb_catalog_entry(table, source, where)
+    joints = _limb_joints(table, source, where, entry, entry_key)
+    try:
+        kinds = expand_joints(joints)
+    except SpecError as e:
+        raise _error(source, f"{where}.joints", str(e), type(e)) from e
+    if entry is None and joints in CATALOG:
+        entry, entry_key = CATALOG[joints], joints
+    actuated = _limb_actuated(table, source, where, joints, kinds, entry)
+    conditions = _limb_conditions(table, source, where, joints, len(kinds), entry)
+    # the catalog's conditions (written, or omitted) -> the catalog's coincidences too
+    conditions_given = "conditions" in table
+    matches_catalog = entry is not None and (
+        not conditions_given or _same_conditions(joints, conditions, entry.conditions)
+    )
+    user_nominal = _limb_user_nominal(table, source, where, joints)
+    nominal, nominal_by, notes = _limb_nominal(table, entry, entry_key, matches_catalog, user_nominal)
+    copies = 1
+    if "copies" in table:
+        copies = _check_int(source, f"{where}.copies", table["copies"], "a positive integer")
+        if not 1 <= copies <= MAX_COPIES:
+            raise _error(source, f"{where}.copies", f"expected 1..{MAX_COPIES}, got {copies}")
+    if "name" in table:
+        name = _check_name(source, f"{where}.name", table["name"])
+    else:
+        name = entry_key if "catalog" in table else joints
+    held = _limb_held(table, source, where)
+    try:
+        limb = Limb.define(joints, actuated, conditions, nominal, name=name, nominal_by=nominal_by,
+                           origin=f"{source}: {where}", notes=notes, held=held)
+    except SpecError as e:
+        raise _error(source, where, str(e), type(e)) from e
+    return limb, copies
 
-    # catalog reference
-    entry = None
-    if "catalog" in table:
-        ref = table["catalog"]
-        if not isinstance(ref, str):
-            raise _error(source, f"{where}.catalog", f"expected a catalog limb name, got {_describe(ref)}")
-        if ref.upper() not in CATALOG:
-            raise _error(source, f"{where}.catalog", f"unknown catalog limb {_quote(ref)}; catalog limbs: {', '.join(CATALOG)}")
-        entry_key = ref.upper()
-        entry = CATALOG[entry_key]
 
-    # joints
+def _limb_catalog_entry(table: dict, source: str, where: str):
+    """``(entry, key)`` of the ``catalog`` reference, ``(None, None)`` without one."""
+    if "catalog" not in table:
+        return None, None
+    ref = table["catalog"]
+    if not isinstance(ref, str):
+        raise _error(source, f"{where}.catalog", f"expected a catalog limb name, got {_describe(ref)}")
+    if ref.upper() not in CATALOG:
+        raise _error(source, f"{where}.catalog", f"unknown catalog limb {_quote(ref)}; catalog limbs: {', '.join(CATALOG)}")
+    entry_key = ref.upper()
+    return CATALOG[entry_key], entry_key
+
+
+def _limb_joints(table: dict, source: str, where: str, entry, entry_key) -> str:
     if "joints" in table:
         joints = table["joints"]
         if not isinstance(joints, str):
@@ -356,88 +394,87 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
                 source, f"{where}.joints",
                 f"{_quote(joints)} differs from catalog limb {entry_key} ({entry.joints}); give one of joints or catalog",
             )
-    elif entry is not None:
-        joints = entry.joints
-    else:
-        raise _error(source, where, 'missing required key "joints" (e.g. joints = "UPS"), or give catalog = "UPS"')
-    try:
-        kinds = expand_joints(joints)
-    except SpecError as e:
-        raise _error(source, f"{where}.joints", str(e), type(e)) from e
+        return joints
+    if entry is not None:
+        return entry.joints
+    raise _error(source, where, 'missing required key "joints" (e.g. joints = "UPS"), or give catalog = "UPS"')
+
+
+def _limb_actuated(table: dict, source: str, where: str, joints: str, kinds: tuple, entry) -> int | None:
+    if "actuated" not in table:
+        return entry.actuated if "catalog" in table else None
     n = len(kinds)
-    if entry is None and joints in CATALOG:
-        entry, entry_key = CATALOG[joints], joints
+    actuated = _check_int(source, f"{where}.actuated", table["actuated"], "an integer joint index")
+    if not 1 <= actuated <= n:
+        raise _error(
+            source, f"{where}.actuated",
+            f"joint {actuated} is out of range 1..{n} for {_quote(joints)} ({' '.join(kinds)})",
+        )
+    inside = spherical_joint_of(joints, actuated)
+    if inside is not None:
+        raise _error(
+            source, f"{where}.actuated",
+            f"joint {actuated} is one of the axes {inside[0]}-{inside[1]} of the S joint of {_quote(joints)}; "
+            f"a spherical joint is passive: actuate an R, P or U axis",
+        )
+    return actuated
 
-    # actuated joint
-    if "actuated" in table:
-        actuated = _check_int(source, f"{where}.actuated", table["actuated"], "an integer joint index")
-        if not 1 <= actuated <= n:
-            raise _error(
-                source, f"{where}.actuated",
-                f"joint {actuated} is out of range 1..{n} for {_quote(joints)} ({' '.join(kinds)})",
-            )
-        inside = spherical_joint_of(joints, actuated)
-        if inside is not None:
-            raise _error(
-                source, f"{where}.actuated",
-                f"joint {actuated} is one of the axes {inside[0]}-{inside[1]} of the S joint of {_quote(joints)}; "
-                f"a spherical joint is passive: actuate an R, P or U axis",
-            )
-    else:
-        actuated = entry.actuated if "catalog" in table else None
 
-    # conditions; catalog defaults
-    base_nominal: dict = {}
-    conditions_given = "conditions" in table
-    if conditions_given:
-        raw = table["conditions"]
-        if not isinstance(raw, list):
-            raise _error(source, f"{where}.conditions", f"expected an array of strings such as [\"w1 perp w2\"], got {_describe(raw)}")
-        conditions = []
-        for j, text in enumerate(raw, 1):
-            w = f"{where}.conditions[{j}]"
-            if not isinstance(text, str):
-                raise _error(source, w, f"expected a string such as \"w1 perp w2\", got {_describe(text)}")
-            if len(text) > 100:
-                raise _error(source, w, f"condition {_quote(text)} is too long; expected 'wI perp wK' or 'wI = wK'")
-            try:
-                cond = Condition.parse(text)
-            except SpecError as e:
-                raise _error(source, w, str(e), type(e)) from e
-            if cond.k > n + 1:
-                raise _error(source, w, f"'{cond.ascii}' refers to w{cond.k}, but {_quote(joints)} has axes w0..w{n + 1} only")
-            conditions.append(cond)
-    elif entry is not None:
-        conditions = list(entry.conditions)
-    else:
-        conditions = []
-    # the catalog's conditions (written, or omitted) -> the catalog's coincidences too
-    matches_catalog = entry is not None and (
-        not conditions_given or _same_conditions(joints, conditions, entry.conditions)
-    )
+def _limb_conditions(table: dict, source: str, where: str, joints: str, n: int, entry) -> list:
+    """The written conditions, else the catalog entry's."""
+    if "conditions" not in table:
+        return list(entry.conditions) if entry is not None else []
+    raw = table["conditions"]
+    if not isinstance(raw, list):
+        raise _error(source, f"{where}.conditions", f"expected an array of strings such as [\"w1 perp w2\"], got {_describe(raw)}")
+    conditions = []
+    for j, text in enumerate(raw, 1):
+        w = f"{where}.conditions[{j}]"
+        if not isinstance(text, str):
+            raise _error(source, w, f"expected a string such as \"w1 perp w2\", got {_describe(text)}")
+        if len(text) > 100:
+            raise _error(source, w, f"condition {_quote(text)} is too long; expected 'wI perp wK' or 'wI = wK'")
+        try:
+            cond = Condition.parse(text)
+        except SpecError as e:
+            raise _error(source, w, str(e), type(e)) from e
+        if cond.k > n + 1:
+            raise _error(source, w, f"'{cond.ascii}' refers to w{cond.k}, but {_quote(joints)} has axes w0..w{n + 1} only")
+        conditions.append(cond)
+    return conditions
 
-    # nominal values: each key checked on its own first, for a precise location
+
+def _limb_user_nominal(table: dict, source: str, where: str, joints: str) -> dict:
+    """The ``nominal`` table, each key checked on its own first, for a precise location."""
     user_nominal: dict = {}
-    if "nominal" in table:
-        raw = table["nominal"]
-        if not isinstance(raw, dict):
-            raise _error(source, f"{where}.nominal", f"expected a table of numbers such as {{ a1 = 0 }}, got {_describe(raw)}")
-        for key, value in raw.items():
-            if not _NOMINAL_KEY_RE.fullmatch(key):
-                raise _error(
-                    source, f"{where}.nominal",
-                    f"unknown nominal parameter {_quote(key)} (expected a_j, d_j, alpha_j, theta_j or beta_j, e.g. a1)",
-                )
-            w = f"{where}.nominal.{key}"
-            _check_number(source, w, value)
-            try:
-                Limb.define(joints, None, (), {key: value})
-            except SpecError as e:
-                raise _error(source, w, str(e), type(e)) from e
-            user_nominal[key] = value
+    if "nominal" not in table:
+        return user_nominal
+    raw = table["nominal"]
+    if not isinstance(raw, dict):
+        raise _error(source, f"{where}.nominal", f"expected a table of numbers such as {{ a1 = 0 }}, got {_describe(raw)}")
+    for key, value in raw.items():
+        if not _NOMINAL_KEY_RE.fullmatch(key):
+            raise _error(
+                source, f"{where}.nominal",
+                f"unknown nominal parameter {_quote(key)} (expected a_j, d_j, alpha_j, theta_j or beta_j, e.g. a1)",
+            )
+        w = f"{where}.nominal.{key}"
+        _check_number(source, w, value)
+        try:
+            Limb.define(joints, None, (), {key: value})
+        except SpecError as e:
+            raise _error(source, w, str(e), type(e)) from e
+        user_nominal[key] = value
+    return user_nominal
+
+
+def _limb_nominal(table: dict, entry, entry_key, matches_catalog: bool, user_nominal: dict):
+    """``(nominal, nominal_by, notes)``: the catalog's coincidences when the conditions are
+    the catalog's, with the user's values merged on top, and the notes that say so."""
+    conditions_given = "conditions" in table
+    base_nominal: dict = {}
     notes: list[str] = []
     if matches_catalog and (not conditions_given or "nominal" not in table):
-        # the catalog's coincidences, with the user's values merged on top
         base_nominal = dict(entry.nominal)
         if conditions_given:
             notes.append(
@@ -456,37 +493,25 @@ def _limb(table, source: str, where: str) -> tuple[Limb, int]:
             )
     nominal = {**base_nominal, **user_nominal}
     nominal_by = {**(catalog_nominal_by(entry_key) if base_nominal else {}), **{k: "given" for k in user_nominal}}
+    return nominal, nominal_by, notes
 
-    # copies and name
-    copies = 1
-    if "copies" in table:
-        copies = _check_int(source, f"{where}.copies", table["copies"], "a positive integer")
-        if not 1 <= copies <= MAX_COPIES:
-            raise _error(source, f"{where}.copies", f"expected 1..{MAX_COPIES}, got {copies}")
-    if "name" in table:
-        name = _check_name(source, f"{where}.name", table["name"])
-    else:
-        name = entry_key if "catalog" in table else joints
 
+def _limb_held(table: dict, source: str, where: str) -> list:
     held = []
-    if "held" in table:
-        raw = table["held"]
-        if not isinstance(raw, list):
-            raise _error(source, f"{where}.held", f"expected an array of strings such as [\"w1 = w5\"], got {_describe(raw)}")
-        for j, text in enumerate(raw, 1):
-            w = f"{where}.held[{j}]"
-            if not isinstance(text, str) or len(text) > 100:
-                raise _error(source, w, f"expected a condition string such as \"w1 = w5\", got {_describe(text)}")
-            try:
-                held.append(Condition.parse(text))
-            except SpecError as e:
-                raise _error(source, w, str(e), type(e)) from e
-    try:
-        limb = Limb.define(joints, actuated, conditions, nominal, name=name, nominal_by=nominal_by,
-                           origin=f"{source}: {where}", notes=notes, held=held)
-    except SpecError as e:
-        raise _error(source, where, str(e), type(e)) from e
-    return limb, copies
+    if "held" not in table:
+        return held
+    raw = table["held"]
+    if not isinstance(raw, list):
+        raise _error(source, f"{where}.held", f"expected an array of strings such as [\"w1 = w5\"], got {_describe(raw)}")
+    for j, text in enumerate(raw, 1):
+        w = f"{where}.held[{j}]"
+        if not isinstance(text, str) or len(text) > 100:
+            raise _error(source, w, f"expected a condition string such as \"w1 = w5\", got {_describe(text)}")
+        try:
+            held.append(Condition.parse(text))
+        except SpecError as e:
+            raise _error(source, w, str(e), type(e)) from e
+    return held
 
 
 def _same_conditions(joints: str, given, catalog) -> bool:
