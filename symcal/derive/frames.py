@@ -274,7 +274,7 @@ def _mod_cross(u, v) -> list:
 
 def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> list[list[int]]:
     """Unit error twists (Eq. 2) of ``params`` at a point of
-    :func:`~symcal.exact.ring.modular_point` of ``ring`` (the ring of
+    :func:`~symcal.exact.modular.modular_point` of ``ring`` (the ring of
     :func:`frame_variables`), about the origin of ``K_0`` in ``K_0``: the values of
     ``LocalFrames(limb, 0, ring).ferror_twist(p)`` there, element of GF(PRIME) each.
 
@@ -283,7 +283,7 @@ def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> lis
     :class:`LocalFrames` grow exponentially (a generic 9R chain: 39 s and 0.7 GB,
     every reference frame tried, against milliseconds here).  Evaluation is a ring
     homomorphism, and ``s² + c² = 1`` holds at the point, so the values are exactly
-    those of the normal forms (``tests/test_error_model.py`` checks it)."""
+    those of the normal forms (``tests/derive/test_error_model.py`` checks it)."""
     vals = dict(zip(ring.names, point))
 
     def cs(p: Parameter):

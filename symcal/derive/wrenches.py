@@ -165,7 +165,7 @@ def _purify(R: TrigRing, basis):
 def limb_wrenches(limb: Limb) -> WrenchSystem:
     """Derive the wrench system of Eq. (7) for a limb, exactly.
 
-    The null spaces are computed by :func:`~symcal.exact.ring.fnullspace`
+    The null spaces are computed by :func:`~symcal.exact.linalg.fnullspace`
     (fraction-free elimination on half-angle numerators, pivot rows chosen
     modulo a prime, every other row verified exactly), so each wrench is the
     canonical representative of its direction: the result does not depend on

@@ -158,7 +158,7 @@ def evaluate_mod(p, point: list[int], fpoint: list | None = None) -> int:
 def _echelon_mod(rows: list[list[int]]):
     """The reduced row echelon form over GF(PRIME) of ``rows`` and its pivot columns
     (python-flint's ``nmod_mat.rref``; the form is unique: the same as Gauss–Jordan
-    elimination by hand, which ``tests/test_exact.py`` keeps as the oracle).  Returns
+    elimination by hand, which ``tests/exact/test_exact.py`` keeps as the oracle).  Returns
     ``(M, pivots)``: ``M`` the rows of the form (lists of ints in ``[0, PRIME)``, the
     zero rows last) and ``pivots`` the column of each non-zero row's leading 1."""
     ncols = len(rows[0]) if rows else 0

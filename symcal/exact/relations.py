@@ -46,7 +46,7 @@ def trigsimp_keeps(expr) -> bool:
     symbols, ``kᵢ`` integers, ``f`` a sine or cosine, at most one such factor and to
     the first power?  ``sympy.trigsimp`` returns such a product unchanged: its
     ``futrig`` splits off the factor free of trigonometric functions and no rule
-    shortens a lone ``sin(x)`` or ``cos(x)`` of a symbol (``tests/test_exact.py``
+    shortens a lone ``sin(x)`` or ``cos(x)`` of a symbol (``tests/exact/test_exact.py``
     compares with trigsimp).  Most printed dependency coefficients are of this form;
     trigsimp costs milliseconds on each."""
     trig = 0
