@@ -35,7 +35,7 @@ from symcal.derive.error_model import MinimalModel, SerialCheck, minimal_model, 
 from symcal.derive.frames import exact_frames
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism
-from symcal.model.parameters import Parameter
+from symcal.model.parameters import Parameter, all_parameters
 from symcal.resources import stage
 from symcal.derive.wrenches import WrenchSystem, limb_wrenches
 
@@ -118,8 +118,6 @@ def analyze_limb(limb: Limb, algorithm: str = "forward") -> LimbAnalysis:
     L = exact_frames(limb)
     R = L.ring
     products, reasons = {}, {}
-    from symcal.model.parameters import all_parameters
-
     wvecs = [w.flint_vector() for w in ws.all]
     wvals = [R.values(v) for v in wvecs]
     params = all_parameters(limb.n)
