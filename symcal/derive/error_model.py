@@ -15,7 +15,7 @@ while keeping **every** encoder offset, prismatic ones included:
 What remains is the minimal model of Eq. (5): encoder offsets ``T_a`` (one per
 joint) and ``N = 4 n_r + 2 n_p + 6 − n`` structural errors ``T_s``.
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> m = minimal_model(catalog_limb("UP"))
 >>> [p.name for p in m.structural]
 ['dtheta0', 'dd0', 'da0', 'dalpha0', 'dd1', 'da1', 'dalpha1', 'dd2', 'dalpha2', 'dtheta3', 'dalpha3', 'dtheta4', 'dd4']
@@ -31,6 +31,8 @@ from functools import lru_cache
 import sympy as sp
 
 from symcal.errors import GeometryError, SpecError
+from symcal.exact.modular import PRIME, modular_point, nullspace_mod, pivots_mod, rational_reconstruct
+from symcal.exact.ring import TrigRing
 from symcal.derive.frames import frame_variables, local_frames, modular_error_twists
 from symcal.model.limbs import Limb
 from symcal.model.parameters import Parameter, all_parameters
@@ -107,7 +109,7 @@ class MinimalModel:
         cols = []
         for col in self.twist_columns(params):
             v, w = col[:3], col[3:]
-            if about_tcp:
+            if about_tcp:  # Twist.about(tcp) (symcal.model.screws) in the ring's normal forms
                 v = [R.reduce(a + b) for a, b in zip(v, R.cross(w, tcp))]
             cols.append([R.to_expr(e) for e in v + w])
         return sp.Matrix(cols).T if cols else sp.zeros(6, 0)
@@ -252,8 +254,6 @@ def _stacked_values(limb: Limb, params, rng, configs: int):
     of a generic chain grow exponentially with its length, and a change of reference
     frame multiplies each configuration's six rows by one invertible matrix, which
     changes neither the pivots nor the null space."""
-    from symcal.exact.ring import TrigRing, modular_point
-
     R = TrigRing(*frame_variables(limb))
     base = modular_point(R, rng)
     dims = {x: (base[2 * i + 1], base[2 * i]) for i, x in enumerate(R.angles) if not x.startswith("q")}
@@ -275,8 +275,6 @@ def serial_check(limb: Limb, algorithm: str = "forward", seed: int = 0) -> Seria
     certified lower bound of the generic rank, and the larger one is used.
     """
     import numpy as np
-
-    from symcal.exact.ring import PRIME, nullspace_mod, pivots_mod, rational_reconstruct
 
     model = minimal_model(limb, algorithm)
     stage(f"limb {limb.name}: serial certification")

@@ -11,7 +11,7 @@ Two views of the same transforms:
   frame in the middle of the chain keeps the polynomials small (no full forward
   kinematics from the base is ever formed).
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> T = link_transforms(catalog_limb("UP"))
 >>> len(T)          # K0->K1, ..., K3->K4, K4->K5 (tool)
 5
@@ -25,9 +25,10 @@ from functools import lru_cache
 
 import sympy as sp
 
+from symcal.exact.modular import PRIME
 from symcal.exact.ring import TrigRing
 from symcal.model.limbs import Limb
-from symcal.model.parameters import Parameter
+from symcal.model.parameters import Parameter, unit_twist
 
 
 def rot_z(t):
@@ -193,36 +194,36 @@ class LocalFrames:
         c = {"u": 0, "v": 1, "w": 2}[which]
         return [self.fposes[k][r][c] for r in range(3)]
 
+    def _fcolumn(self, k: int, c: int) -> list:
+        """Column ``c`` of the rotation of ``K_k`` in ``K_m`` (0 = u, 1 = v, 2 = w; flint)."""
+        return [self.fposes[k][r][c] for r in range(3)]
+
     def fline_twist(self, point: list, direction: list) -> list:
+        """``(r × s; s)`` about the origin of ``K_m`` (flint): :meth:`~symcal.model.screws.Twist.line`
+        in the ring's normal forms."""
         return self.ring.fcross(point, direction) + list(direction)
 
+    def _ffree_twist(self, direction: list) -> list:
+        """``(s; 0)`` (flint): :meth:`~symcal.model.screws.Twist.free` in the ring."""
+        return list(direction) + [self.ring.fzero] * 3
+
+    def _funit_twist(self, p: Parameter) -> list:
+        return unit_twist(p, self.forigin, self._fcolumn, self.fline_twist, self._ffree_twist)
+
     def fjoint_twist(self, j: int) -> list:
-        """Unit twist of joint ``j`` about the origin of ``K_m`` (flint)."""
+        """Unit twist of joint ``j`` about the origin of ``K_m`` (flint): the twist of Eq. (2)
+        of its joint variable ``θ_j`` (R) or ``d_j`` (P)."""
         key = ("joint", j)
         if key not in self._cache:
-            w = self.faxis(j, "w")
-            if self.limb.kinds[j - 1] == "R":
-                self._cache[key] = self.fline_twist(self.forigin(j), w)
-            else:
-                self._cache[key] = list(w) + [self.ring.fzero] * 3
+            self._cache[key] = self._funit_twist(self.limb.joint_variable(j))
         return list(self._cache[key])
 
     def ferror_twist(self, p: Parameter) -> list:
-        """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m`` (flint)."""
+        """Unit error twist of Eq. (2) for parameter ``p``, about the origin of ``K_m`` (flint;
+        the table of :func:`~symcal.model.parameters.twist_axis`)."""
         key = ("error", p)
         if key not in self._cache:
-            kind, j = p.kind, p.index
-            z = [self.ring.fzero] * 3
-            if kind == "theta":
-                tw = self.fline_twist(self.forigin(j), self.faxis(j, "w"))
-            elif kind == "d":
-                tw = self.faxis(j, "w") + z
-            elif kind == "a":
-                tw = self.faxis(j + 1, "u") + z
-            else:
-                which = "u" if kind == "alpha" else "v"
-                tw = self.fline_twist(self.forigin(j + 1), self.faxis(j + 1, which))
-            self._cache[key] = tw
+            self._cache[key] = self._funit_twist(p)
         return list(self._cache[key])
 
     # -- frame features (sympy) -------------------------------------------------------
@@ -238,7 +239,8 @@ class LocalFrames:
         return self._sym(self.faxis(k, which))
 
     def line_twist(self, point: list, direction: list) -> list:
-        """``(r × s; s)`` about the origin of ``K_m``."""
+        """``(r × s; s)`` about the origin of ``K_m``: :meth:`~symcal.model.screws.Twist.line` in the
+        ring's normal forms."""
         return self.ring.cross(point, direction) + list(direction)
 
     def joint_twist(self, j: int) -> list:
@@ -253,8 +255,6 @@ class LocalFrames:
 def _mod_rational(value) -> int:
     """An exact rational constant as an element of GF(PRIME) (what
     :meth:`~symcal.exact.ring.TrigRing.fconst` accepts: floats are not)."""
-    from symcal.exact.ring import PRIME
-
     v = sp.sympify(value)
     if not v.is_Rational:  # e.g. cos(pi/2)
         v = sp.nsimplify(v) if not v.has(sp.Float) else v
@@ -264,21 +264,17 @@ def _mod_rational(value) -> int:
 
 
 def _mod_matmul(A, B) -> list:
-    from symcal.exact.ring import PRIME
-
     return [[sum(A[r][k] * B[k][c] for k in range(4)) % PRIME for c in range(4)] for r in range(4)]
 
 
 def _mod_cross(u, v) -> list:
-    from symcal.exact.ring import PRIME
-
     return [(u[1] * v[2] - u[2] * v[1]) % PRIME, (u[2] * v[0] - u[0] * v[2]) % PRIME,
             (u[0] * v[1] - u[1] * v[0]) % PRIME]
 
 
 def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> list[list[int]]:
     """Unit error twists (Eq. 2) of ``params`` at a point of
-    :func:`~symcal.exact.ring.modular_point` of ``ring`` (the ring of
+    :func:`~symcal.exact.modular.modular_point` of ``ring`` (the ring of
     :func:`frame_variables`), about the origin of ``K_0`` in ``K_0``: the values of
     ``LocalFrames(limb, 0, ring).ferror_twist(p)`` there, element of GF(PRIME) each.
 
@@ -287,7 +283,7 @@ def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> lis
     :class:`LocalFrames` grow exponentially (a generic 9R chain: 39 s and 0.7 GB,
     every reference frame tried, against milliseconds here).  Evaluation is a ring
     homomorphism, and ``s² + c² = 1`` holds at the point, so the values are exactly
-    those of the normal forms (``tests/test_error_model.py`` checks it)."""
+    those of the normal forms (``tests/derive/test_error_model.py`` checks it)."""
     vals = dict(zip(ring.names, point))
 
     def cs(p: Parameter):
@@ -319,21 +315,16 @@ def modular_error_twists(limb: Limb, ring: TrigRing, point: list, params) -> lis
     def column(k, c):
         return [poses[k][r][c] for r in range(3)]
 
-    def line(k, c):
-        return _mod_cross(column(k, 3), column(k, c)) + column(k, c)
+    def origin(k):
+        return column(k, 3)
 
-    out = []
-    for p in params:  # as LocalFrames.ferror_twist
-        j = p.index
-        if p.kind == "theta":
-            out.append(line(j, 2))
-        elif p.kind == "d":
-            out.append(column(j, 2) + [0, 0, 0])
-        elif p.kind == "a":
-            out.append(column(j + 1, 0) + [0, 0, 0])
-        else:
-            out.append(line(j + 1, 0 if p.kind == "alpha" else 1))
-    return out
+    def line(r, s):
+        return _mod_cross(r, s) + s
+
+    def free(s):
+        return s + [0, 0, 0]
+
+    return [unit_twist(p, origin, column, line, free) for p in params]  # as LocalFrames.ferror_twist
 
 
 def frame_variables(limb: Limb, relations=()) -> tuple[list, list]:

@@ -18,7 +18,7 @@ Counts: ``N_i = 4 n_r + 2 n_p + 6 − n_i`` structural errors per limb, Eq. (9)
 Note: the test is necessary, not sufficient — parameters that pass it can still
 be linearly dependent over the mechanism's motion (see :mod:`symcal.rank.true_rank`).
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> r = analyze_limb(catalog_limb("RPS"))
 >>> [p.name for p in r.unidentifiable]
 ['dtheta2', 'dalpha2', 'dbeta2', 'dalpha3', 'dalpha4']
@@ -35,7 +35,7 @@ from symcal.derive.error_model import MinimalModel, SerialCheck, minimal_model, 
 from symcal.derive.frames import exact_frames
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism
-from symcal.model.parameters import Parameter
+from symcal.model.parameters import Parameter, all_parameters
 from symcal.resources import stage
 from symcal.derive.wrenches import WrenchSystem, limb_wrenches
 
@@ -118,8 +118,6 @@ def analyze_limb(limb: Limb, algorithm: str = "forward") -> LimbAnalysis:
     L = exact_frames(limb)
     R = L.ring
     products, reasons = {}, {}
-    from symcal.model.parameters import all_parameters
-
     wvecs = [w.flint_vector() for w in ws.all]
     wvals = [R.values(v) for v in wvecs]
     params = all_parameters(limb.n)

@@ -13,7 +13,7 @@ about its origin.  Wrenches are reported up to a positive scale: common
 polynomial factors are removed, and a vector whose force (or couple) has a
 constant squared norm is normalised to unit length.
 
->>> from symcal.model.limbs import catalog_limb
+>>> from symcal.model.catalog import catalog_limb
 >>> ws = limb_wrenches(catalog_limb("RPS"))
 >>> [(w.kind, w.screw_type) for w in ws.all]
 [('actuation', 'force'), ('constraint', 'force')]
@@ -29,7 +29,9 @@ from functools import lru_cache
 import sympy as sp
 
 from symcal.errors import SingularError
-from symcal.exact.ring import PRIME, TrigRing, fnullspace, in_span
+from symcal.exact.linalg import fnullspace, in_span
+from symcal.exact.modular import PRIME
+from symcal.exact.ring import TrigRing
 from symcal.derive.frames import LocalFrames, exact_frames
 from symcal.model.limbs import Limb
 from symcal.resources import stage
@@ -163,7 +165,7 @@ def _purify(R: TrigRing, basis):
 def limb_wrenches(limb: Limb) -> WrenchSystem:
     """Derive the wrench system of Eq. (7) for a limb, exactly.
 
-    The null spaces are computed by :func:`~symcal.exact.ring.fnullspace`
+    The null spaces are computed by :func:`~symcal.exact.linalg.fnullspace`
     (fraction-free elimination on half-angle numerators, pivot rows chosen
     modulo a prime, every other row verified exactly), so each wrench is the
     canonical representative of its direction: the result does not depend on
