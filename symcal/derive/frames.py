@@ -378,18 +378,6 @@ def best_reference(limb: Limb) -> int:
     return min(range(1, n + 2), key=lambda m: (cost(m), m))
 
 
-def exact_frames(limb: Limb) -> LocalFrames:
-    """The frames on which the exact wrench and Eq. (13) decisions are made: the
-    free limb's (:func:`local_frames`), or, for a limb whose conditions are held
-    by the mechanism (``limb.has_variety``), the frames on that variety
-    (:func:`symcal.derive.variety.variety_frames`)."""
-    if not limb.has_variety:
-        return local_frames(limb)
-    from symcal.derive.variety import variety_frames  # deferred: motion builds on this module
-
-    return variety_frames(limb)
-
-
 @lru_cache(maxsize=256)
 def local_frames(limb: Limb) -> LocalFrames:
     """Cached :class:`LocalFrames` in the reference frame where the joint twists

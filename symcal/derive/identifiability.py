@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 from symcal.derive.error_model import MinimalModel, SerialCheck, minimal_model, serial_check
-from symcal.derive.frames import exact_frames
+from symcal.derive.variety import exact_frames
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism
 from symcal.model.parameters import Parameter

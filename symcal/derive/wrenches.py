@@ -30,7 +30,8 @@ import sympy as sp
 
 from symcal.errors import SingularError
 from symcal.exact.ring import PRIME, TrigRing, fnullspace, in_span
-from symcal.derive.frames import LocalFrames, exact_frames
+from symcal.derive.frames import LocalFrames
+from symcal.derive.variety import exact_frames
 from symcal.model.limbs import Limb
 from symcal.resources import stage
 

@@ -26,6 +26,7 @@ import sympy as sp
 
 from symcal.errors import SymcalError
 from symcal.derive.identifiability import analyze_limb
+from symcal.derive.variety import offset_values
 from symcal.numeric.instance import Instance, build_instance
 from symcal.numeric.kinematics import limb_fk
 
@@ -77,8 +78,6 @@ def home_wrenches(instance: Instance, i: int) -> list:
     values = {f"q{j}": float(li.home[j - 1]) for j in range(1, li.n + 1)}
     values.update({k: float(v) for k, v in li.nominal.items()})
     if li.limb.has_variety:  # the constants of the relations of a held condition / translational platform
-        from symcal.derive.variety import offset_values
-
         values.update(offset_values(li.limb, li.home))
     _, frames = limb_fk(instance, i, li.home, frames=True)
     out = []

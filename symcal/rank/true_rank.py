@@ -39,7 +39,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from symcal.exact.ring import fnullspace, product_relations, ratio, readable
-from symcal.derive.frames import exact_frames
+from symcal.derive.variety import exact_frames
 from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from symcal.rank.identification import minimal_selection, stacked_matrix, stacked_rank
 from symcal.errors import GeometryError, SampleSizeError, SpecError
@@ -504,16 +504,16 @@ def _true_rank(mechanism, seed, configs, precision, analysis, exact_dependencies
     motion_check = held_check = None
     if any(l.held for l in mechanism.limbs):
         say("checking the held conditions on the instance")
-        from symcal.derive.variety import check_held
+        from symcal.numeric.motion import check_held
 
         held_check = check_held(inst, samples, where=mechanism.origin or mechanism.name)
     if mechanism.motion:
         say(f"checking the claimed motion '{mechanism.motion}' on the instance")
-        from symcal.derive.variety import check_motion
+        from symcal.numeric.motion import check_motion
 
         motion_check = check_motion(inst, mechanism.motion, samples, where=mechanism.origin or mechanism.name)
         if mechanism.motion == "planar":  # the same two paths, analysed in the plane (3-component twists)
-            from symcal.derive.variety import in_plane_rank
+            from symcal.numeric.motion import in_plane_rank
 
             a_all, b_all, _ = stack.prefix(used)
             motion_check = dict(motion_check, in_plane=in_plane_rank(

@@ -25,7 +25,8 @@ from symcal.derive.identifiability import analyze_limb, analyze_mechanism
 from symcal.rank.identification import stacked_matrix
 from symcal.model.limbs import CATALOG, Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
-from symcal.derive.variety import check_motion, limb_variety
+from symcal.derive.variety import limb_variety
+from symcal.numeric.motion import check_motion
 from symcal.rank.overconstrained import redundant_constraints
 from symcal.rank.true_rank import true_rank
 from symcal.numeric.sampling import sample_configurations
@@ -322,7 +323,7 @@ def test_variety_module_matches_symcal(tmp_path, name):
 
 def test_held_condition_is_checked_on_the_instance():
     """A held condition without a motion claim: the closure of Tsai's geometry keeps w1 = w5 ..."""
-    from symcal.derive.variety import check_held
+    from symcal.numeric.motion import check_held
 
     limbs = [_upu(held=["w1 = w5"]).renamed(f"L{k}:UPU") for k in (1, 2, 3)]
     mech = Mechanism.define("held only", limbs)
