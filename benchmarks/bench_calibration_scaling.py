@@ -34,7 +34,8 @@ def clean_data(name: str, n: int, seed: int = 0):
     import numpy as np
 
     import symcal.calibration.core as C
-    from symcal.numeric.instance import build_instance, rotation_from_vector
+    from symcal.numeric.instance import build_instance
+    from symcal.runtime.so3 import rotation_from_vector
     from symcal.model.mechanisms import catalog_mechanism
     from symcal.calibration.measurements import Measurements, quaternions_from_rotations
     from symcal.numeric.sampling import sample_configurations

@@ -52,7 +52,8 @@ from symcal.calibration.core import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE
                           VALIDATION_SEED, VALIDATION_SPLIT, ROBUST_SCALE, check_error_scale, check_noise,
                           draw_true_errors, errors_by_limb, evaluation_limit, fit_warnings, greedy_selection, register)
 from symcal.errors import DataError, SpecError
-from symcal.numeric.instance import FLOAT, inverse_transform, limb_frames, rotation_from_vector
+from symcal.numeric.instance import FLOAT, inverse_transform, limb_frames
+from symcal.runtime.so3 import rotation_from_vector
 from symcal.rank.identification import error_twist, minimal_selection
 from symcal.calibration.measurements import Measurements, quaternions_from_rotations
 from symcal.model.parameters import Parameter, all_parameters

@@ -26,6 +26,7 @@ from collections import OrderedDict
 import numpy as np
 
 from symcal.numeric.instance import Instance, float_slots
+from symcal.runtime.so3 import skew_stacked, vee_skew_part_stacked
 
 _CACHE: "weakref.WeakKeyDictionary[Instance, FloatClosure]" = weakref.WeakKeyDictionary()
 #: Deviation sets whose fixed part :meth:`FloatClosure.deviations` keeps (least recently used beyond).
@@ -282,20 +283,6 @@ class Evaluation:
         self.r, self.frames, self.E, self.J = r, frames, E, None
 
 
-def _vee_of(X) -> tuple:
-    """``vee((X − Xᵀ)/2)`` of stacked 3×3 blocks, as ``kinematics._vee_skew`` (three arrays)."""
-    return (X[..., 2, 1] - X[..., 1, 2]) / 2, (X[..., 0, 2] - X[..., 2, 0]) / 2, (X[..., 1, 0] - X[..., 0, 1]) / 2
-
-
-def _skew_of(W) -> np.ndarray:
-    """Stacked ``[w]×`` of rows ``W`` (m, 3), as ``kinematics._skew``."""
-    K = np.zeros((W.shape[0], 3, 3))
-    K[:, 0, 1], K[:, 0, 2] = -W[:, 2], W[:, 1]
-    K[:, 1, 0], K[:, 1, 2] = W[:, 2], -W[:, 0]
-    K[:, 2, 0], K[:, 2, 1] = -W[:, 1], W[:, 0]
-    return K
-
-
 #: Platform-rotation block of the closure Jacobian (``kinematics._system``, float):
 #: entry (row r0 + rr, column 3 + cc) is ``-((x - y) / 2)``, in the order (cc, rr) of
 #: :data:`_ROT_ORDER`; x and y index ``[E.flat (9), -E.flat (9), 0.0]``.
@@ -409,7 +396,7 @@ class FloatClosure:
             T = F[-1]
             E = np.matmul(T[:, :3, :3], RPt)
             r[g.limbs, :3] = T[:, :3, 3] - P[:3, 3]
-            v0, v1, v2 = _vee_of(E)
+            v0, v1, v2 = vee_skew_part_stacked(E)
             r[g.limbs, 3], r[g.limbs, 4], r[g.limbs, 5] = v0, v1, v2
             frames.append(F)
             Es.append(E)
@@ -427,7 +414,7 @@ class FloatClosure:
             T = F[-1]
             E = np.matmul(T[..., :3, :3], RPt[:, None])
             r[:, g.limbs, :3] = T[..., :3, 3] - Ps[:, None, :3, 3]
-            v0, v1, v2 = _vee_of(E)
+            v0, v1, v2 = vee_skew_part_stacked(E)
             r[:, g.limbs, 3], r[:, g.limbs, 4], r[:, g.limbs, 5] = v0, v1, v2
             per_group.append((F, E))
         rf = r.reshape(B, -1)
@@ -459,8 +446,8 @@ class FloatClosure:
         if rev.any():
             Wr = W[:, rev]
             mr = Wr.shape[1]
-            X = np.matmul(_skew_of(Wr.reshape(B * mr, 3)), E[:, rows[rev]].reshape(B * mr, 3, 3))
-            v0, v1, v2 = _vee_of(X.reshape(B, mr, 3, 3))
+            X = np.matmul(skew_stacked(Wr.reshape(B * mr, 3)), E[:, rows[rev]].reshape(B * mr, 3, 3))
+            v0, v1, v2 = vee_skew_part_stacked(X.reshape(B, mr, 3, 3))
             bottom[:, rev, 0], bottom[:, rev, 1], bottom[:, rev, 2] = v0, v1, v2
         top[:, ~rev] = W[:, ~rev]
         return top, bottom, rev
@@ -525,8 +512,8 @@ class FloatClosure:
         top[:, 2] = W[:, 0] * B[:, 1] - W[:, 1] * B[:, 0]
         bottom = np.zeros((len(rows), 3))
         if rev.any():
-            X = np.matmul(_skew_of(W[rev]), E[rows[rev]])
-            v0, v1, v2 = _vee_of(X)
+            X = np.matmul(skew_stacked(W[rev]), E[rows[rev]])
+            v0, v1, v2 = vee_skew_part_stacked(X)
             bottom[rev, 0], bottom[rev, 1], bottom[rev, 2] = v0, v1, v2
         top[~rev] = W[~rev]
         return top, bottom, rev

@@ -39,6 +39,7 @@ from symcal.errors import SingularError, SpecError
 from symcal.model.limbs import Limb, show_value
 from symcal.model.mechanisms import Mechanism
 from symcal.model.parameters import Parameter
+from symcal.runtime.so3 import rotation_from_vector
 
 #: Free lengths (a_j, d_j) are drawn with magnitude uniform in this range and a random sign.
 LENGTH_RANGE = (0.2, 0.8)
@@ -467,39 +468,6 @@ def _draw_angle(rng) -> float:
 
 def _draw_length(rng) -> float:
     return float(rng.uniform(*LENGTH_RANGE) * rng.choice((-1.0, 1.0)))
-
-
-def rotation_from_vector(axis_angle) -> np.ndarray:
-    v = np.asarray(axis_angle, dtype=float)
-    t = np.linalg.norm(v)
-    if t < 1e-300:
-        return np.eye(3)
-    k = v / t
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(t) * K + (1 - math.cos(t)) * (K @ K)
-
-
-def rotations_from_vectors(axis_angles) -> np.ndarray:
-    """:func:`rotation_from_vector` of every row of ``axis_angles`` (B, 3): (B, 3, 3),
-    bitwise the same numbers (each row's norm by the same dot product, ``math``
-    sine and cosine, the same elementwise sums and stacked 3×3 products)."""
-    V = np.asarray(axis_angles, dtype=float).reshape(-1, 3)
-    B = V.shape[0]
-    t = np.sqrt(np.array([v.dot(v) for v in V]))  # np.linalg.norm of a vector: sqrt(x.dot(x))
-    out = np.empty((B, 3, 3))
-    out[:] = np.eye(3)
-    live = np.flatnonzero(~(t < 1e-300))
-    if live.size:
-        tl = t[live]
-        k = V[live] / tl[:, None]
-        K = np.zeros((live.size, 3, 3))
-        K[:, 0, 1], K[:, 0, 2] = -k[:, 2], k[:, 1]
-        K[:, 1, 0], K[:, 1, 2] = k[:, 2], -k[:, 0]
-        K[:, 2, 0], K[:, 2, 1] = -k[:, 1], k[:, 0]
-        s = np.array([math.sin(x) for x in tl.tolist()])[:, None, None]
-        c = np.array([1 - math.cos(x) for x in tl.tolist()])[:, None, None]
-        out[live] = np.eye(3) + s * K + c * np.matmul(K, K)
-    return out
 
 
 def _draw_limb(limb: Limb, rng):
@@ -1384,7 +1352,6 @@ def mp_instance(instance: Instance) -> Instance:
                     instance.home_reading, instance.geometry)
 
 
-
 __all__ = [
     "ANGLE_BANDS_DEG", "Configuration", "FLOAT", "FloatBackend", "HOME_COND_MAX", "Instance", "LENGTH_RANGE",
     "MAX_HOME_SENSITIVITY",
@@ -1392,5 +1359,5 @@ __all__ = [
     "instance_from_axes", "instance_from_geometry", "serial_instance_from_axes", "COMPACT_FAMILIES", "axes_from_joints",
     "LimbInstance", "MPBackend", "PRISMATIC_HOME", "build_instance", "check_configuration", "check_errors",
     "check_joint_vector", "check_limb_index", "check_seed", "errors_per_limb", "float_slots", "inverse_transform",
-    "limb_frames", "mdh_matrix", "mp_instance", "rotation_from_vector", "rotations_from_vectors", "tool_matrix",
+    "limb_frames", "mdh_matrix", "mp_instance", "tool_matrix",
 ]

@@ -46,10 +46,9 @@ from symcal.numeric.instance import (
     errors_per_limb,
     limb_frames,
     mp_instance,
-    rotation_from_vector,
-    rotations_from_vectors,
 )
 from symcal.model.limbs import Limb
+from symcal.runtime.so3 import left_jacobian, rotation_from_vector, rotations_from_vectors, skew, vee_skew_part
 from symcal.runtime.subproblems import limb_inverse_kinematics, poe_axes
 
 #: Newton treats the closure Jacobian as singular above this condition number.
@@ -91,22 +90,13 @@ def limb_fk(instance: Instance, i: int, q, errors: Mapping | None = None, frames
     return (F[-1], F) if frames else F[-1]
 
 
-def _skew(v):
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]], dtype=v.dtype if hasattr(v, "dtype") else float)
-
-
-def _vee_skew(M):
-    """``vee((M - Mᵀ)/2)``."""
-    return np.array([(M[2, 1] - M[1, 2]) / 2, (M[0, 2] - M[2, 0]) / 2, (M[1, 0] - M[0, 1]) / 2], dtype=M.dtype)
-
-
 def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]], dtype=a.dtype)
 
 
 def _pose_residual(T, P):
     """``(p_T − p_P; vee(skew(R_T R_Pᵀ)))``, zero iff the poses agree (near identity)."""
-    return np.concatenate([T[:3, 3] - P[:3, 3], _vee_skew(T[:3, :3] @ P[:3, :3].T)])
+    return np.concatenate([T[:3, 3] - P[:3, 3], vee_skew_part(T[:3, :3] @ P[:3, :3].T)])
 
 
 def _system(inst: Instance, qs, P, errs, bk, jacobian: bool = True, frames=None):
@@ -134,7 +124,7 @@ def _system(inst: Instance, qs, P, errs, bk, jacobian: bool = True, frames=None)
             J[6 * i + k, k] = -bk.one
         if bk.kind == "float":
             # -vee(E [e_k]x): [e_k]x has entries 0, +-1, so E [e_k]x is E's columns, signed
-            # and permuted, exactly; the same differences and halvings as _vee_skew
+            # and permuted, exactly; the same differences and halvings as vee_skew_part
             r0 = 6 * i + 3
             J[r0, 3], J[r0 + 1, 3], J[r0 + 2, 3] = (
                 -((E[2, 2] - -E[1, 1]) / 2), -((-E[0, 1] - 0.0) / 2), -((0.0 - E[0, 2]) / 2))
@@ -146,11 +136,11 @@ def _system(inst: Instance, qs, P, errs, bk, jacobian: bool = True, frames=None)
             for k in range(3):
                 ek = np.array([bk.zero] * 3, dtype=E.dtype)
                 ek[k] = bk.one
-                J[6 * i + 3: 6 * i + 6, 3 + k] = -_vee_skew(E @ _skew(ek))
+                J[6 * i + 3: 6 * i + 6, 3 + k] = -vee_skew_part(E @ skew(ek))
         for j in li.passive:
             w, a = F[j][:3, 2], F[j][:3, 3]
             if li.limb.kinds[j - 1] == "R":
-                J[rows, col] = np.concatenate([_cross(w, pe - a), _vee_skew(_skew(w) @ E)])
+                J[rows, col] = np.concatenate([_cross(w, pe - a), vee_skew_part(skew(w) @ E)])
             else:
                 J[6 * i: 6 * i + 3, col] = w
             col += 1
@@ -178,7 +168,7 @@ def _rodrigues(w, bk):
     I = np.array([[bk.one if r == c else bk.zero for c in range(3)] for r in range(3)], dtype=object)
     if t == 0:
         return I
-    K = _skew(np.array([x / t for x in w], dtype=object))
+    K = skew(np.array([x / t for x in w], dtype=object))
     return I + mpmath.sin(t) * K + (1 - mpmath.cos(t)) * (K @ K)
 
 
@@ -421,15 +411,6 @@ def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 
     return qs, P, nr
 
 
-def _left_jacobian(phi):
-    """Left Jacobian of SO(3): ``d exp([φ]) = [J_l(φ) dφ] exp([φ])``."""
-    t = float(np.linalg.norm(phi))
-    K = _skew(np.asarray(phi, dtype=float))
-    if t < 1e-8:
-        return np.eye(3) + K / 2
-    return np.eye(3) + (1 - math.cos(t)) / t ** 2 * K + (t - math.sin(t)) / t ** 3 * (K @ K)
-
-
 def _levenberg_marquardt(inst: Instance, qs, P, errs):
     """The least-squares closure from ``(qs, P)`` by scipy's ``least_squares``
     (Levenberg–Marquardt) in the increments ``x = (δp, φ, δq)`` of
@@ -447,7 +428,7 @@ def _levenberg_marquardt(inst: Instance, qs, P, errs):
     def jac(x):
         q2, P2 = moved(x)
         J = _system(inst, q2, P2, errs, FLOAT)[1]
-        J[:, 3:6] = J[:, 3:6] @ _left_jacobian(x[3:6])
+        J[:, 3:6] = J[:, 3:6] @ left_jacobian(x[3:6])
         return J
 
     n = 6 + sum(len(li.passive) for li in inst.limbs)
@@ -780,7 +761,7 @@ def _fast_apply(fc: FloatClosure, q, P, dx, t):
 
 def _fast_apply_many(fc: FloatClosure, Q, Ps, DX, ts):
     """:func:`_fast_apply` of several points (rows of ``Q``, ``Ps``, ``DX``, ``ts``), bitwise
-    each (:func:`~symcal.numeric.instance.rotations_from_vectors`, the same elementwise operations)."""
+    each (:func:`~symcal.runtime.so3.rotations_from_vectors`, the same elementwise operations)."""
     P2 = Ps.copy()
     t = ts[:, None]
     dv, dw = DX[:, :3] * t, DX[:, 3:6] * t
@@ -844,7 +825,7 @@ def _tangent(inst: Instance, qs, P, errs, da, state=None):
         for j in li.measured:
             w, a = F[j][:3, 2], F[j][:3, 3]
             if li.limb.kinds[j - 1] == "R":
-                col = np.concatenate([np.cross(w, pe - a), _vee_skew(_skew(w) @ E)])
+                col = np.concatenate([np.cross(w, pe - a), vee_skew_part(skew(w) @ E)])
             else:
                 col = np.concatenate([w, np.zeros(3)])
             rhs[6 * i: 6 * i + 6] += col * da[k]

@@ -343,7 +343,7 @@ def test_sampler_draws_ahead_without_changing_the_sequence():
 def test_rotations_from_vectors_is_bitwise_rotation_from_vector():
     """The batched Rodrigues map of parallel_fk_many's line search: each row bitwise
     rotation_from_vector's (zero and tiny vectors included)."""
-    from symcal.numeric.instance import rotation_from_vector, rotations_from_vectors
+    from symcal.runtime.so3 import rotation_from_vector, rotations_from_vectors
 
     rng = np.random.default_rng(2)
     V = np.vstack([rng.normal(scale=s, size=(20, 3)) for s in (1e-12, 1e-6, 1e-2, 1.0, 3.0)] + [np.zeros((2, 3))])
@@ -393,7 +393,7 @@ def test_rotation_vectors_is_bitwise_rotation_vector():
     """The calibration's residuals take all poses' rotation vectors in one scipy call: bitwise
     the one-by-one vectors (near the identity, where the residuals are, and far from it)."""
     from symcal.calibration.core import rotation_vector, rotation_vectors
-    from symcal.numeric.instance import rotations_from_vectors
+    from symcal.runtime.so3 import rotations_from_vectors
 
     rng = np.random.default_rng(4)
     R = rotations_from_vectors(np.vstack([rng.normal(scale=s, size=(30, 3)) for s in (1e-7, 1e-4, 0.3, 2.0)]))
