@@ -34,7 +34,7 @@ def clean_data(name: str, n: int, seed: int = 0):
     import numpy as np
 
     import symcal.calibration.core as C
-    from symcal.numeric.instance import build_instance
+    from symcal.numeric.build import build_instance
     from symcal.runtime.so3 import rotation_from_vector
     from symcal.model.mechanisms import catalog_mechanism
     from symcal.calibration.measurements import Measurements, quaternions_from_rotations
@@ -96,7 +96,7 @@ def one(name: str, n: int, folder: str) -> dict:
     import resource
 
     import symcal.calibration.core as C
-    from symcal.numeric.instance import build_instance
+    from symcal.numeric.build import build_instance
     from symcal.model.mechanisms import catalog_mechanism
     from symcal.calibration.measurements import read_measurements
 

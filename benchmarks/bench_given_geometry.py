@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from symcal.errors import GeometryError
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.derive.identifiability import analyze_mechanism
 from symcal.numeric.kinematics import closure_residual
 from symcal.model.mechanisms import Mechanism

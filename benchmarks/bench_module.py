@@ -47,8 +47,8 @@ import sympy as sp
 
 from symcal.emit.environment import python_environment
 from symcal.emit.module import TEMPLATE, limb_twists, module_record, render_module
-from symcal.numeric.kinematics import forward_kinematics as library_fk
-from symcal.numeric.kinematics import inverse_kinematics as library_ik
+from symcal.numeric.forward import forward_kinematics as library_fk
+from symcal.numeric.inverse import inverse_kinematics as library_ik
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.parameters import Parameter

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from symcal.numeric.instance import FLOAT, Instance, LimbInstance, build_instance, inverse_transform, limb_frames
+from symcal.numeric.build import build_instance
+from symcal.numeric.instance import FLOAT, Instance, LimbInstance, inverse_transform, limb_frames
 from symcal.numeric.kinematics import closure_condition
 from symcal.model.limbs import Limb, catalog_limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism

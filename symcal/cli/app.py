@@ -635,7 +635,7 @@ def _cmd_calibrate(args, say):
                                 error_scale=args.error_scale, reject_outliers=args.reject_outliers)
         _calibration_outputs(args, res.fit, cal.format_result, printed=res)  # stdout: the study with the truth
         return
-    from symcal.numeric.instance import build_instance
+    from symcal.numeric.build import build_instance
     from symcal.calibration.measurements import read_measurements
 
     inst = build_instance(mech, seed=args.seed or 0)  # the columns; the seed may come from the data

@@ -42,7 +42,7 @@ from sympy.printing.numpy import NumPyPrinter
 from symcal.errors import SpecError
 from symcal.derive.frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
 from symcal.numeric.instance import Instance
-from symcal.numeric.kinematics import CLOSED_FORM_PATTERNS, ik_pattern
+from symcal.numeric.inverse import CLOSED_FORM_PATTERNS, ik_pattern
 from symcal.model.mechanisms import Mechanism
 from symcal.model.parameters import KINDS, Parameter, all_parameters
 from symcal.rank.true_rank import TrueRank, true_rank

@@ -548,7 +548,7 @@ def _rpy(roll: float, pitch: float, yaw: float) -> list:
 
 
 def _platform_home(source: str, data: dict):
-    from symcal.numeric.instance import check_platform_frame
+    from symcal.numeric.given import check_platform_frame
 
     table = data["platform"]
     if not isinstance(table, dict):
@@ -627,7 +627,13 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
     from dataclasses import replace
 
     from symcal.errors import SingularError
-    from symcal.numeric.instance import COMPACT_FAMILIES, GivenGeometry, GivenGeometryError, axes_from_joints, instance_from_axes
+    from symcal.numeric.given import (
+        COMPACT_FAMILIES,
+        GivenGeometry,
+        GivenGeometryError,
+        axes_from_joints,
+        instance_from_axes,
+    )
 
     tables = data["limbs"]
     geo_keys = GENERAL_KEYS + COMPACT_KEYS + ("home_reading",)

@@ -11,7 +11,7 @@ through ``r = f × m / |f|²`` with direction ``f``; ``f = 0`` is a couple about
 ``m``, drawn at the platform point.
 
 >>> from symcal.model.mechanisms import catalog_mechanism
->>> from symcal.numeric.instance import build_instance
+>>> from symcal.numeric.build import build_instance
 >>> inst = build_instance(catalog_mechanism("3-RPS"), seed=0)
 >>> [(w.kind, w.screw_type) for w in home_wrenches(inst, 0)]
 [('actuation', 'force'), ('constraint', 'force')]
@@ -27,7 +27,8 @@ import sympy as sp
 from symcal.errors import SymcalError
 from symcal.derive.identifiability import analyze_limb
 from symcal.derive.variety import offset_values
-from symcal.numeric.instance import Instance, build_instance
+from symcal.numeric.build import build_instance
+from symcal.numeric.instance import Instance
 from symcal.numeric.kinematics import limb_fk
 
 __all__ = ["HomeWrench", "home_wrenches", "plot_instance"]

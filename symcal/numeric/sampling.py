@@ -14,7 +14,8 @@ import numpy as np
 
 from symcal.errors import SingularError, SpecError
 from symcal.numeric.instance import Instance, check_seed
-from symcal.numeric.kinematics import closure_condition, parallel_fk_many
+from symcal.numeric.forward import parallel_fk_many
+from symcal.numeric.kinematics import closure_condition
 
 #: A configuration is rejected by :func:`sample_configurations` when the condition
 #: number of the linearized closure system (:func:`~symcal.numeric.kinematics.closure_condition`:

@@ -32,7 +32,7 @@ mpmath (through the Gram matrix and ``mp.eigsy``), where the gap is decisive.
 preference order and regroups every dropped column onto the kept ones.
 
 >>> from symcal.model.mechanisms import catalog_mechanism
->>> from symcal.numeric.instance import build_instance
+>>> from symcal.numeric.build import build_instance
 >>> from symcal.numeric.sampling import sample_configurations
 >>> inst = build_instance(catalog_mechanism("3-PRS"), seed=0)
 >>> S = sample_configurations(inst, 12, seed=1)
@@ -63,7 +63,8 @@ from symcal.numeric.instance import (
     limb_frames,
     mp_instance,
 )
-from symcal.numeric.kinematics import closure_residual, refine_configuration
+from symcal.numeric.kinematics import closure_residual
+from symcal.numeric.newton import refine_configuration
 from symcal.model.parameters import Parameter, all_parameters
 
 #: A limb whose passive joint twists have σ_min/σ_max below this is singular.

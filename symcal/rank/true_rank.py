@@ -43,7 +43,7 @@ from symcal.derive.variety import exact_frames
 from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from symcal.rank.identification import minimal_selection, stacked_matrix, stacked_rank
 from symcal.errors import GeometryError, SampleSizeError, SpecError
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.numeric.sampling import ConfigurationSampler
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism

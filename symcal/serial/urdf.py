@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from symcal.errors import ContradictionError, SpecError, escape_text
-from symcal.numeric.instance import GEOMETRY_ATOL, GEOMETRY_RTOL, serial_instance_from_axes
+from symcal.numeric.given import GEOMETRY_ATOL, GEOMETRY_RTOL, serial_instance_from_axes
 from symcal.model.limbs import MAX_SERIAL_JOINTS, Limb
 
 __all__ = ["ANGLE_TOL", "LENGTH_TOL", "MAX_TOL", "check_tolerances", "TOOL_OFFSET", "UrdfError", "SerialRobot", "Detected", "load_urdf", "parse_urdf",
@@ -492,7 +492,7 @@ def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<a
     UrdfError
         A joint letter other than R/P, a wrong axis count, a zero or non-finite axis.
     """
-    from symcal.numeric.instance import check_platform_frame
+    from symcal.numeric.given import check_platform_frame
 
     if not isinstance(joints, str) or not joints or set(joints) - {"R", "P"}:
         raise UrdfError(f"{source}: a serial robot's joints are a string of R and P, got {joints!r}")
@@ -535,7 +535,7 @@ def _limb(joints, conditions, nominal, name, axes, measured, source, detected, n
     fails or does not match the numbers, those conditions are dropped (generic) and a
     note says so.  The fitted constant values at a special number are then fixed too
     (:func:`_coincident_values`)."""
-    from symcal.numeric.instance import GivenGeometryError
+    from symcal.numeric.given import GivenGeometryError
 
     far = [c for c in conditions if abs(int(c.split()[0][1:]) - int(c.split()[-1][1:])) > 1]
     near = [c for c in conditions if c not in far]

@@ -12,7 +12,7 @@ import pytest
 import symcal.calibration.core as C
 from symcal.cli.app import main
 from symcal.errors import DataError, SpecError
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.calibration.measurements import Measurements, format_measurements, quaternions_from_rotations, read_measurements
 from symcal.numeric.sampling import sample_configurations

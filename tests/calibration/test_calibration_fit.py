@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import symcal.calibration.core as C
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.numeric.sampling import sample_configurations
 

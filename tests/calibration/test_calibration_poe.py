@@ -15,7 +15,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 import symcal.calibration.core as C
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.calibration.measurements import Measurements
 from symcal.numeric.sampling import sample_configurations

@@ -10,7 +10,7 @@ import pytest
 
 import symcal.calibration.core as C
 from symcal.calibration.report import render_report
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

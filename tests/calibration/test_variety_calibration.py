@@ -10,7 +10,7 @@ import pytest
 import symcal.calibration.core as C
 from symcal.cli.app import main
 from symcal.errors import SpecError
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.specs import resolve
 from pathlib import Path

@@ -17,8 +17,9 @@ import pytest
 import symcal.calibration.core as C
 from symcal.cli.app import main
 from symcal.errors import DataError, SingularError, SpecError
-from symcal.numeric.instance import build_instance
-from symcal.numeric.kinematics import actuation_sensitivity, parallel_fk
+from symcal.numeric.build import build_instance
+from symcal.numeric.forward import parallel_fk
+from symcal.numeric.kinematics import actuation_sensitivity
 from symcal.calibration.measurements import (QUATERNION_NORMALIZE_TOL, check_readings, format_measurements,
                                  read_measurements)
 from symcal.model.specs import load_spec, resolve
@@ -205,7 +206,7 @@ def test_home_close_to_an_actuation_singularity_is_refused(tmp_path, capsys):
     assert main(["analyze", str(near), "--no-rank", "--quiet"]) == 2
     err = _one_line(capsys)
     assert "hexapod_89.toml" in err and "close to a singularity of the actuation" in err
-    from symcal.numeric.instance import MAX_HOME_SENSITIVITY
+    from symcal.numeric.given import MAX_HOME_SENSITIVITY
     with pytest.raises(SingularError, match="per unit actuation"):
         load_spec(_turned_hexapod(tmp_path / "hexapod_88.toml", 88))
     # the other side: turned 60 deg it is accepted; the measure against forward differences of the FK

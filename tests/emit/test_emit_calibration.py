@@ -15,7 +15,7 @@ import symcal.calibration.core as C
 from symcal.cli.app import main
 from symcal.emit.module import render_module
 from symcal.errors import SpecError
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.numeric.sampling import sample_configurations
 

@@ -23,7 +23,7 @@ import pytest
 
 from symcal.emit.module import render_module
 from symcal.rank.identification import identification_matrix as symcal_identification_matrix
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.parameters import Parameter
@@ -276,8 +276,8 @@ from dataclasses import replace  # noqa: E402
 
 from machines import mechanism, per_copy_instance  # noqa: E402
 from symcal.errors import SpecError  # noqa: E402
-from symcal.numeric.kinematics import forward_kinematics as symcal_forward_kinematics  # noqa: E402
-from symcal.numeric.kinematics import inverse_kinematics as symcal_inverse_kinematics  # noqa: E402
+from symcal.numeric.forward import forward_kinematics as symcal_forward_kinematics  # noqa: E402
+from symcal.numeric.inverse import inverse_kinematics as symcal_inverse_kinematics  # noqa: E402
 from symcal.rank.true_rank import true_rank  # noqa: E402
 
 FAMILIES = ["6-UPS", "3-RPS", "3-PRS", "6-PUS"]

@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from symcal.numeric.instance import FLOAT, build_instance, limb_frames, mdh_matrix, tool_matrix
+from symcal.numeric.build import build_instance
+from symcal.numeric.instance import FLOAT, limb_frames, mdh_matrix, tool_matrix
 from symcal.numeric.kinematics import closure_jacobian
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.parameters import all_parameters
@@ -115,7 +116,9 @@ def _reference_parallel_fk(inst, target, errors=None, max_step=0.05, tol=1e-13):
     """The per-limb continuation of parallel_fk before the vectorised closure (issue 14)."""
     from symcal.errors import SingularError
     from symcal.numeric.instance import Configuration, errors_per_limb
-    from symcal.numeric.kinematics import _apply, _newton, _set_measured, _tangent
+    from symcal.numeric.forward import _set_measured
+    from symcal.numeric.kinematics import _apply, _tangent
+    from symcal.numeric.newton import _newton
 
     qs, errs = inst.home, errors_per_limb(inst, errors)
     P = limb_frames(inst.limbs[0], qs[0], errs[0], FLOAT)[-1]
@@ -146,7 +149,7 @@ def _reference_parallel_fk(inst, target, errors=None, max_step=0.05, tol=1e-13):
 @pytest.mark.parametrize("name", ["3-RPS", "6-UPS", "3-UPS&UP"])
 def test_parallel_fk_is_bitwise_the_per_limb_continuation(name):
     from symcal.errors import SingularError
-    from symcal.numeric.kinematics import parallel_fk
+    from symcal.numeric.forward import parallel_fk
 
     inst = build_instance(catalog_mechanism(name), seed=0)
     rng = np.random.default_rng(3)
@@ -300,7 +303,7 @@ def test_parallel_fk_many_is_bitwise_parallel_fk(name):
     The targets reach ±0.15 around home, so that a share of them fails (the workspace
     boundary), in the middle of the batch."""
     from symcal.errors import SingularError
-    from symcal.numeric.kinematics import parallel_fk, parallel_fk_many
+    from symcal.numeric.forward import parallel_fk, parallel_fk_many
     from symcal.numeric.sampling import sample_configurations
 
     inst = build_instance(catalog_mechanism(name), seed=0)
@@ -412,7 +415,8 @@ def test_batched_results_do_not_keep_their_batch_alive():
     import tracemalloc
 
     from symcal.numeric.closure import float_closure
-    from symcal.numeric.kinematics import _execute_many, limb_fk
+    from symcal.numeric.forward import _execute_many
+    from symcal.numeric.kinematics import limb_fk
     from symcal.numeric.sampling import sample_configurations
 
     inst = build_instance(catalog_mechanism("6-UPS"), seed=0)
@@ -457,7 +461,7 @@ def test_parallel_fk_many_solves_in_blocks_with_the_same_numbers(monkeypatch):
     """parallel_fk_many keeps at most CLOSURE_BLOCK targets in flight (its memory is
     bounded whatever the count: 6-UPS sampling of 4500 targets at once held 0.5 GB of
     continuation states), with bitwise parallel_fk's configurations across block ends."""
-    import symcal.numeric.kinematics as kin
+    import symcal.numeric.forward as kin
 
     inst = build_instance(catalog_mechanism("3-RPS"), seed=0)
     rng = np.random.default_rng(4)

@@ -19,12 +19,8 @@ import pytest
 
 from symcal.cli.app import main
 from symcal.errors import SingularError, SpecError
-from symcal.numeric.instance import (
-    GEOMETRY_RTOL,
-    axes_from_json,
-    build_instance,
-    instance_from_axes,
-)
+from symcal.numeric.build import build_instance
+from symcal.numeric.given import GEOMETRY_RTOL, axes_from_json, instance_from_axes
 from symcal.numeric.kinematics import closure_residual, limb_fk
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.rank.true_rank import true_rank
@@ -374,7 +370,7 @@ def test_antiparallel_axes_are_named(hexapod_axes):
 from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from symcal.numeric.instance import axes_from_joints  # noqa: E402
+from symcal.numeric.given import axes_from_joints  # noqa: E402
 from symcal.model.limbs import catalog_limb  # noqa: E402
 
 COPIES = {"UPS": 6, "PUS": 6, "RUS": 6, "RPS": 3, "PRS": 3}

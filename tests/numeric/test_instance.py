@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 
 from symcal.errors import SingularError, SpecError
-from symcal.numeric.instance import ANGLE_BANDS_DEG, LENGTH_RANGE, PRISMATIC_HOME, build_instance, mp_instance
-from symcal.numeric.kinematics import closure_condition, closure_residual, limb_fk, parallel_fk, refine_configuration
+from symcal.numeric.build import ANGLE_BANDS_DEG, LENGTH_RANGE, PRISMATIC_HOME, build_instance
+from symcal.numeric.instance import mp_instance
+from symcal.numeric.forward import parallel_fk
+from symcal.numeric.kinematics import closure_condition, closure_residual, limb_fk
+from symcal.numeric.newton import refine_configuration
 from symcal.numeric.sampling import COND_MAX, configuration, sample_configurations
 from symcal.model.limbs import Limb, catalog_limb
 from symcal.model.mechanisms import catalog_mechanism

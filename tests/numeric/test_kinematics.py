@@ -18,8 +18,10 @@ import pytest
 
 from machines import all_errors, mechanism, per_copy_instance
 from symcal.errors import SpecError
-from symcal.numeric.instance import build_instance
-from symcal.numeric.kinematics import forward_kinematics, ik_pattern, inverse_kinematics, limb_fk
+from symcal.numeric.build import build_instance
+from symcal.numeric.forward import forward_kinematics
+from symcal.numeric.inverse import ik_pattern, inverse_kinematics
+from symcal.numeric.kinematics import limb_fk
 from symcal.numeric.sampling import sample_configurations
 
 FAMILIES = ["6-UPS", "3-RPS", "3-PRS", "6-PUS"]

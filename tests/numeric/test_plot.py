@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.numeric.plot import home_wrenches
 

@@ -20,7 +20,8 @@ import pytest
 
 from symcal.cli.app import main
 from symcal.errors import ContradictionError, GeometryError, NotSupportedError, SpecError
-from symcal.numeric.instance import FLOAT, build_instance, limb_frames
+from symcal.numeric.build import build_instance
+from symcal.numeric.instance import FLOAT, limb_frames
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
 from symcal.rank.identification import stacked_matrix
 from symcal.model.limbs import CATALOG, Limb
@@ -469,7 +470,9 @@ def test_parallel_fk_is_the_least_squares_closure(example):
     in the errors equal (W^T)^+ Λ; (4) the nominal machine closes exactly."""
     from symcal.numeric.instance import errors_per_limb
     from symcal.rank.identification import identification_matrix
-    from symcal.numeric.kinematics import LS_GRADIENT_TOL, _system, closure_residual, parallel_fk
+    from symcal.numeric.forward import parallel_fk
+    from symcal.numeric.kinematics import _system, closure_residual
+    from symcal.numeric.newton import LS_GRADIENT_TOL
     from symcal.model.parameters import all_parameters
 
     mech = load_spec(EXAMPLES / example)
@@ -508,7 +511,7 @@ def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
     symcal's (W^T)^+ Λ on the truly minimal columns; its forward kinematics is the same
     least-squares closure as symcal's (nominal: the sampled configurations; with errors: the
     same poses)."""
-    from symcal.numeric.kinematics import forward_kinematics
+    from symcal.numeric.forward import forward_kinematics
 
     out = tmp_path / "over_mod.py"
     assert main(["emit", str(EXAMPLES / example), "-o", str(out), "--quiet"]) == 0

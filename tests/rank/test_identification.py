@@ -15,8 +15,9 @@ from symcal.rank.identification import (
     stacked_matrix,
     stacked_rank,
 )
-from symcal.numeric.instance import build_instance
-from symcal.numeric.kinematics import limb_fk, parallel_fk
+from symcal.numeric.build import build_instance
+from symcal.numeric.forward import parallel_fk
+from symcal.numeric.kinematics import limb_fk
 from symcal.numeric.sampling import configuration, sample_configurations
 from symcal.model.limbs import Limb, catalog_limb
 from symcal.model.mechanisms import catalog_mechanism

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from symcal.errors import SingularError
 from symcal.rank.identification import stacked_rank
-from symcal.numeric.instance import build_instance
+from symcal.numeric.build import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
