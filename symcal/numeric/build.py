@@ -79,6 +79,26 @@ def _parse_home(home, limbs) -> list:
     return out
 
 
+def _draw_instance(name: str, limbs: tuple, mech, seed: int, given, rng) -> Instance:
+    """One draw of :func:`build_instance`: every limb's values and home (or the ``given``
+    homes), a platform frame, and each limb mounted so that it meets the platform at home."""
+    drawn = [_draw_limb(limb, rng) for limb in limbs]
+    axis = rng.normal(size=3)
+    R = rotation_from_vector(axis / np.linalg.norm(axis) * rng.uniform(0.3, 1.2))
+    P = np.eye(4)
+    P[:3, :3] = R
+    P[:3, 3] = [rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(0.6, 1.0)]
+    lis = []
+    for k, (limb, (nominal, exact, h)) in enumerate(zip(limbs, drawn)):
+        if given is not None:
+            h = given[k]
+        measured = tuple(range(1, limb.n + 1)) if mech is None else ((limb.actuated,) if limb.actuated else ())
+        li = LimbInstance(limb, nominal, exact, np.eye(4), h, measured)
+        T = limb_frames(li, h, {}, FLOAT)[-1]
+        lis.append(LimbInstance(limb, nominal, exact, P @ inverse_transform(T), h, measured))
+    return Instance(name, tuple(lis), P, seed, mech)
+
+
 def build_instance(mechanism: Mechanism | Limb, seed: int = 0, home: Sequence | None = None) -> Instance:
     """The numeric instance of a mechanism: its given geometry, or a random draw.
 
@@ -136,21 +156,7 @@ def build_instance(mechanism: Mechanism | Limb, seed: int = 0, home: Sequence | 
     given = _parse_home(home, limbs) if home is not None else None
     rng = np.random.default_rng(seed)
     for _ in range(_HOME_TRIES):
-        drawn = [_draw_limb(limb, rng) for limb in limbs]
-        axis = rng.normal(size=3)
-        R = rotation_from_vector(axis / np.linalg.norm(axis) * rng.uniform(0.3, 1.2))
-        P = np.eye(4)
-        P[:3, :3] = R
-        P[:3, 3] = [rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(0.6, 1.0)]
-        lis = []
-        for k, (limb, (nominal, exact, h)) in enumerate(zip(limbs, drawn)):
-            if given is not None:
-                h = given[k]
-            measured = tuple(range(1, limb.n + 1)) if mech is None else ((limb.actuated,) if limb.actuated else ())
-            li = LimbInstance(limb, nominal, exact, np.eye(4), h, measured)
-            T = limb_frames(li, h, {}, FLOAT)[-1]
-            lis.append(LimbInstance(limb, nominal, exact, P @ inverse_transform(T), h, measured))
-        inst = Instance(name, tuple(lis), P, seed, mech)
+        inst = _draw_instance(name, limbs, mech, seed, given, rng)
         if given is not None:
             return inst
         try:

@@ -188,17 +188,10 @@ def _why(limb: Limb, name: str) -> str:
     return "fixed nominal value" if why == "given" else why
 
 
-def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: float, tol_ang: float):
-    """MDH+β values, home and mounting of one limb from its axis lines (see :func:`instance_from_axes`)."""
-    n, kinds = limb.n, limb.kinds
-    fixed = {name: float(v) for name, v in limb.fixed.items()}
-
-    def is_var(kind, j):
-        return 1 <= j <= n and ((kind == "theta" and kinds[j - 1] == "R") or (kind == "d" and kinds[j - 1] == "P"))
-
-    # direction conditions, checked on the given lines (w0 is K_0's z axis, chosen here)
-    Z = [None] + [u for _, u in lines] + [P[:3, 2]]
-    Pt = [None] + [p for p, _ in lines] + [P[:3, 3]]
+def _check_directions(k: int, limb: Limb, Z, tol_ang: float) -> None:
+    """The limb's direction conditions, checked on the given lines (``Z[j]`` joint ``j``'s
+    direction, ``Z[n+1]`` the platform z axis; w0 is K_0's z axis, chosen by the fit)."""
+    n = limb.n
     for c in limb.conditions:
         if c.i == 0:
             continue
@@ -212,6 +205,10 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
                 k, c.k, f"'{c}': {ax} must be {what}; they are at {_deg(ang)} (deviation {dev:.3e} rad){hint}"
             )
 
+
+def _fixed_check(k: int, limb: Limb, fixed: dict, tol_len: float, tol_ang: float):
+    """``check(name, value, j_axis, describe)``: refuses a fitted value that differs from the
+    value the limb fixes (:class:`GivenGeometryError`, ``describe(value, dev)`` says how)."""
     def check(name, value, j_axis, describe):
         if name not in fixed:
             return
@@ -222,6 +219,104 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
         if dev > tol:
             shown = show_value(limb.fixed[name])
             raise GivenGeometryError(k, j_axis, f"{_why(limb, name)} ({name} = {shown}): {describe(value, dev)}")
+
+    return check
+
+
+def _common_normal(j: int, Z, Pt, o, x, fixed: dict, is_var, next_foot, tol_len: float, tol_ang: float):
+    """The common normal of axes ``j`` and ``j+1``: its foot on axis ``j``, its foot ``onext``
+    on axis ``j+1`` (the origin of ``K_{j+1}``) and the candidates for ``x_{j+1}``."""
+    zj, zk = Z[j], Z[j + 1]
+    w = np.cross(zj, zk)
+    if np.linalg.norm(w) > tol_ang:  # skew or intersecting: the common normal is unique
+        r = Pt[j + 1] - o[j]
+        tj = float(np.cross(r, zk) @ w) / float(w @ w)
+        tk = float(np.cross(r, zj) @ w) / float(w @ w)
+        foot, onext = o[j] + tj * zj, Pt[j + 1] + tk * zk
+        gap = onext - foot
+        dist = float(np.linalg.norm(gap))
+        # x ∥ z_j × z_{j+1} (better conditioned than the gap when the axes nearly meet),
+        # pointing towards axis j+1 when they do not meet
+        xs = _unit(w) * (-1.0 if dist > tol_len and float(gap @ w) < 0 else 1.0)
+        cands = [xs, -xs]
+    else:  # parallel: the common normal's position along the axes is a choice
+        r = Pt[j + 1] - o[j]
+        rp = r - (r @ zj) * zj
+        dist = float(np.linalg.norm(rp))
+        cands = [rp / dist, -rp / dist] if dist > tol_len else [_turn(x[j], zj, fixed.get(f"theta{j}", FIT_ANGLE))]
+        nf = next_foot(j + 1)
+        if f"d{j}" in fixed:
+            foot = o[j] + fixed[f"d{j}"] * zj
+        elif f"d{j + 1}" in fixed and nf is not None:
+            foot = o[j] + float((nf - fixed[f"d{j + 1}"] * zk - o[j]) @ zj) * zj
+        elif not is_var("d", j):
+            foot = o[j]
+        elif not is_var("d", j + 1) and nf is not None:
+            foot = o[j] + float((nf - o[j]) @ zj) * zj
+        else:
+            foot = o[j] + float((Pt[j + 1] - o[j]) @ zj) * zj
+        onext = Pt[j + 1] + float((foot - Pt[j + 1]) @ zk) * zk
+    return foot, onext, cands
+
+
+def _choose_normal(j: int, x, o, Z, foot, onext, cands, fixed: dict, tol_len: float, tol_ang: float):
+    """The candidate ``x_{j+1}`` that best honours the fixed ``α_j``, ``a_j`` (then ``a_j ≥ 0``,
+    ``α_j`` in [0, π]) and the MDH values ``θ_j, d_j, a_j, α_j`` it gives."""
+    zj, zk = Z[j], Z[j + 1]
+
+    def values(xc):
+        return {
+            "theta": _angle_about(x[j], xc, zj),
+            "d": float((foot - o[j]) @ zj),
+            "a": float((onext - foot) @ xc),
+            "alpha": _angle_about(zj, zk, xc),
+        }
+
+    def score(xc):
+        v = values(xc)
+        pa = abs(_wrap(v["alpha"] - fixed[f"alpha{j}"])) if f"alpha{j}" in fixed else 0.0
+        pl = abs(v["a"] - fixed[f"a{j}"]) if f"a{j}" in fixed else 0.0
+        return (pa if pa > tol_ang else 0.0, pl if pl > tol_len else 0.0,
+                0 if v["a"] >= -tol_len else 1, 0 if -tol_ang <= v["alpha"] <= math.pi + tol_ang else 1)
+
+    xc = min(cands, key=score)
+    v = values(xc)
+    return xc, v
+
+
+def _nominal_values(limb: Limb, vals: dict) -> tuple:
+    """``(nominal, exact)``: every fixed value exactly (β = 0), the fitted ones from ``vals``
+    (they differ from the fixed ones within tolerance)."""
+    n = limb.n
+    nominal, exact = {}, {}
+    for j in range(n + 2):
+        for kind in ("theta", "d", "a", "alpha", "beta") if j <= n else ("theta", "d"):
+            p = Parameter(kind, j)
+            val = limb.nominal_value(p)
+            if val == "joint":
+                continue
+            if val is not None:
+                exact[p.nominal_name] = val
+                nominal[p.nominal_name] = float(val)
+            else:
+                nominal[p.nominal_name] = vals[p.nominal_name]
+    return nominal, exact
+
+
+def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: float, tol_ang: float):
+    """MDH+β values, home and mounting of one limb from its axis lines (see :func:`instance_from_axes`)."""
+    n, kinds = limb.n, limb.kinds
+    fixed = {name: float(v) for name, v in limb.fixed.items()}
+
+    def is_var(kind, j):
+        return 1 <= j <= n and ((kind == "theta" and kinds[j - 1] == "R") or (kind == "d" and kinds[j - 1] == "P"))
+
+    # direction conditions, checked on the given lines (w0 is K_0's z axis, chosen here)
+    Z = [None] + [u for _, u in lines] + [P[:3, 2]]
+    Pt = [None] + [p for p, _ in lines] + [P[:3, 3]]
+    _check_directions(k, limb, Z, tol_ang)
+
+    check = _fixed_check(k, limb, fixed, tol_len, tol_ang)
 
     def next_foot(m):
         """Foot on line m of its common normal with line m+1 (the platform origin for m = n+1)."""
@@ -239,54 +334,8 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
     vals: dict = {}
     home = np.zeros(n)
     for j in range(1, n + 1):
-        zj, zk = Z[j], Z[j + 1]
-        w = np.cross(zj, zk)
-        if np.linalg.norm(w) > tol_ang:  # skew or intersecting: the common normal is unique
-            r = Pt[j + 1] - o[j]
-            tj = float(np.cross(r, zk) @ w) / float(w @ w)
-            tk = float(np.cross(r, zj) @ w) / float(w @ w)
-            foot, onext = o[j] + tj * zj, Pt[j + 1] + tk * zk
-            gap = onext - foot
-            dist = float(np.linalg.norm(gap))
-            # x ∥ z_j × z_{j+1} (better conditioned than the gap when the axes nearly meet),
-            # pointing towards axis j+1 when they do not meet
-            xs = _unit(w) * (-1.0 if dist > tol_len and float(gap @ w) < 0 else 1.0)
-            cands = [xs, -xs]
-        else:  # parallel: the common normal's position along the axes is a choice
-            r = Pt[j + 1] - o[j]
-            rp = r - (r @ zj) * zj
-            dist = float(np.linalg.norm(rp))
-            cands = [rp / dist, -rp / dist] if dist > tol_len else [_turn(x[j], zj, fixed.get(f"theta{j}", FIT_ANGLE))]
-            nf = next_foot(j + 1)
-            if f"d{j}" in fixed:
-                foot = o[j] + fixed[f"d{j}"] * zj
-            elif f"d{j + 1}" in fixed and nf is not None:
-                foot = o[j] + float((nf - fixed[f"d{j + 1}"] * zk - o[j]) @ zj) * zj
-            elif not is_var("d", j):
-                foot = o[j]
-            elif not is_var("d", j + 1) and nf is not None:
-                foot = o[j] + float((nf - o[j]) @ zj) * zj
-            else:
-                foot = o[j] + float((Pt[j + 1] - o[j]) @ zj) * zj
-            onext = Pt[j + 1] + float((foot - Pt[j + 1]) @ zk) * zk
-
-        def values(xc):
-            return {
-                "theta": _angle_about(x[j], xc, zj),
-                "d": float((foot - o[j]) @ zj),
-                "a": float((onext - foot) @ xc),
-                "alpha": _angle_about(zj, zk, xc),
-            }
-
-        def score(xc):
-            v = values(xc)
-            pa = abs(_wrap(v["alpha"] - fixed[f"alpha{j}"])) if f"alpha{j}" in fixed else 0.0
-            pl = abs(v["a"] - fixed[f"a{j}"]) if f"a{j}" in fixed else 0.0
-            return (pa if pa > tol_ang else 0.0, pl if pl > tol_len else 0.0,
-                    0 if v["a"] >= -tol_len else 1, 0 if -tol_ang <= v["alpha"] <= math.pi + tol_ang else 1)
-
-        xc = min(cands, key=score)
-        v = values(xc)
+        foot, onext, cands = _common_normal(j, Z, Pt, o, x, fixed, is_var, next_foot, tol_len, tol_ang)
+        xc, v = _choose_normal(j, x, o, Z, foot, onext, cands, fixed, tol_len, tol_ang)
         x[j + 1], o[j + 1] = xc, onext
         for kind in ("theta", "d", "a", "alpha"):
             if is_var(kind, j):
@@ -324,19 +373,7 @@ def _fit_limb(k: int, limb: Limb, lines, P: np.ndarray, size: float, tol_len: fl
         vals["theta1"] = t1
     # K_0 = K_1 · A_0^{-1} with generic index-0 values; the mounting is re-solved from P in the caller
     vals.update({name: fixed.get(name, v * size if name in ("d0", "a0") else v) for name, v in FIT_BASE})
-    # every fixed value exactly (β = 0); the fitted ones differ from them within tolerance
-    nominal, exact = {}, {}
-    for j in range(n + 2):
-        for kind in ("theta", "d", "a", "alpha", "beta") if j <= n else ("theta", "d"):
-            p = Parameter(kind, j)
-            val = limb.nominal_value(p)
-            if val == "joint":
-                continue
-            if val is not None:
-                exact[p.nominal_name] = val
-                nominal[p.nominal_name] = float(val)
-            else:
-                nominal[p.nominal_name] = vals[p.nominal_name]
+    nominal, exact = _nominal_values(limb, vals)
     return nominal, exact, home
 
 
@@ -407,6 +444,21 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
     if not size > 0:
         raise SpecError(f"{mechanism.name}: every given point is at the base origin; the machine has no size")
     tol_len, tol_ang = GEOMETRY_RTOL * size, GEOMETRY_ATOL
+    readings = _home_readings(mechanism, limbs, home_reading)
+    lis = []
+    for k, (limb, ls) in enumerate(zip(limbs, lines)):
+        nominal, exact, h = _fit_limb(k, limb, ls, P, size, tol_len, tol_ang)
+        measured = (limb.actuated,) if limb.actuated else ()
+        li = LimbInstance(limb, nominal, exact, np.eye(4), h, measured)
+        T = limb_frames(li, h, {}, FLOAT)[-1]  # K_0 -> K_{n+2}
+        lis.append(LimbInstance(limb, nominal, exact, P @ inverse_transform(T), h, measured))
+    inst = Instance(mechanism.name, tuple(lis), P, seed, mechanism, np.array(readings, dtype=float), "given")
+    _check_home_conditioning(mechanism, inst)
+    return inst
+
+
+def _home_readings(mechanism: Mechanism, limbs: tuple, home_reading) -> list:
+    """The actuated readings at home of :func:`instance_from_axes` (one per actuated limb), checked."""
     if home_reading is None:
         home_reading = [0.0 if limb.actuated else None for limb in limbs]
     if not isinstance(home_reading, (list, tuple)) or len(home_reading) != len(limbs):
@@ -420,14 +472,12 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
         if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not math.isfinite(r):
             raise GivenGeometryError(k, None, f"the home reading must be a finite number, got {r!r}")
         readings.append(float(r))
-    lis = []
-    for k, (limb, ls) in enumerate(zip(limbs, lines)):
-        nominal, exact, h = _fit_limb(k, limb, ls, P, size, tol_len, tol_ang)
-        measured = (limb.actuated,) if limb.actuated else ()
-        li = LimbInstance(limb, nominal, exact, np.eye(4), h, measured)
-        T = limb_frames(li, h, {}, FLOAT)[-1]  # K_0 -> K_{n+2}
-        lis.append(LimbInstance(limb, nominal, exact, P @ inverse_transform(T), h, measured))
-    inst = Instance(mechanism.name, tuple(lis), P, seed, mechanism, np.array(readings, dtype=float), "given")
+    return readings
+
+
+def _check_home_conditioning(mechanism: Mechanism, inst: Instance) -> None:
+    """A given home must be neither singular nor close to a singularity of the actuation
+    (:func:`instance_from_axes`, :class:`SingularError`)."""
     cond = closure_condition(inst, inst.home)
     if not cond <= SINGULAR_COND:
         raise SingularError(
@@ -441,7 +491,6 @@ def instance_from_axes(mechanism: Mechanism, axes, platform, home_reading=None, 
             f"{sensitivity:.3g} per unit actuation > {MAX_HOME_SENSITIVITY:g}; the examples have at most 19): a small "
             f"actuator error moves the platform far; choose a home farther from the singularity"
         )
-    return inst
 
 
 def serial_instance_from_axes(limb: Limb, axes, platform, home_reading=None, seed: int = 0, name: str | None = None,
@@ -522,6 +571,94 @@ COMPACT_FAMILIES = ("UPS", "PUS", "RPS", "PRS", "RUS")
 S_REFERENCE = (0.48, 0.36, 0.80)
 
 
+def _compact_inputs(joints: str, base_joints, platform_joints, platform, base_axes, rod_length, crank_joints) -> tuple:
+    """The checked arrays of :func:`axes_from_joints`: ``(P, B, S, A, C, rods)``."""
+    P = check_platform_frame(platform)
+    B = np.asarray(base_joints, dtype=float)
+    S = np.asarray(platform_joints, dtype=float)
+    if B.ndim != 2 or B.shape[1] != 3 or S.shape != B.shape:
+        raise SpecError(f"base_joints and platform_joints must both be lists of 3-vectors of one length, got {B.shape}, {S.shape}")
+    copies = len(B)
+    A = None if base_axes is None else np.asarray(base_axes, dtype=float)
+    if A is not None and A.shape != B.shape:
+        raise SpecError(f"base_axes must have one 3-vector per copy ({copies}), got shape {A.shape}")
+    C = None
+    if joints == "RUS":
+        if crank_joints is None:
+            raise SpecError("the compact form of RUS needs crank_joints (the U centres at home)")
+        C = np.asarray(crank_joints, dtype=float)
+        if C.shape != B.shape:
+            raise SpecError(f"crank_joints must have one 3-vector per copy ({copies}), got shape {C.shape}")
+    elif crank_joints is not None:
+        raise SpecError(f"crank_joints is for RUS limbs, not {joints}")
+    rods = None
+    if rod_length is not None:
+        if joints not in ("PUS", "PRS", "RUS"):
+            raise SpecError(f"rod_length is for PUS, PRS and RUS limbs, not {joints}")
+        rods = np.broadcast_to(np.asarray(rod_length, dtype=float), (copies,))
+    return P, B, S, A, C, rods
+
+
+def _copy_axes(joints: str, c: int, b, s, e, L: float, A, C, rods, tol: float, ez, ref) -> list:
+    """The ``(point, direction)`` of every one-DOF joint of copy ``c`` of a compact form
+    (:func:`axes_from_joints`): base joint ``b``, platform joint ``s`` at home, leg or rod
+    ``e`` of length ``L``."""
+    def axis_or(default, what):
+        v = default if A is None else A[c]
+        nv = float(np.linalg.norm(v))
+        if not math.isfinite(nv) or nv < MIN_DIRECTION:
+            raise GivenGeometryError(c, 1, f"{what}: zero direction; give base_axes", "base_axes")
+        return v / nv
+
+    def across(u, v, what):
+        w = np.cross(u, v)
+        nw = float(np.linalg.norm(w))
+        if nw <= GEOMETRY_ATOL:
+            raise GivenGeometryError(c, None, f"{what} (angle {_deg(math.acos(min(1.0, abs(float(u @ v)))))}); "
+                                     "no axis can be derived; give base_axes or the general axes form", "base_axes")
+        return w / nw
+
+    def spherical(first):
+        second = ref - (ref @ first) * first
+        if np.linalg.norm(second) <= GEOMETRY_ATOL:
+            second = _perp(first)
+        second = _unit(second)
+        return [(s, first), (s, second), (s, np.cross(first, second))]
+
+    if joints == "UPS":
+        tang = np.cross(ez, b)
+        a1 = axis_or(tang if np.linalg.norm(tang) > tol else np.array([0.0, 0.0, 0.0]), "U first axis")
+        a2 = across(a1, e, "the U first axis lies along the leg")
+        axes = [(b, a1), (b, a2), (b, e)] + spherical(e)
+    elif joints == "RPS":
+        a1 = axis_or(np.cross(ez, e), "R axis")
+        axes = [(b, a1), (b, e)] + spherical(e)
+    elif joints == "RUS":
+        tang = np.cross(ez, b)
+        motor = axis_or(tang if np.linalg.norm(tang) > tol else np.array([0.0, 0.0, 0.0]), "motor axis")
+        if rods is not None and abs(L - rods[c]) > tol:
+            raise GivenGeometryError(
+                c, None, f"the platform does not close at home: the platform joint is {L:.6g} m from the crank's "
+                f"U centre, but rod_length = {rods[c]:.6g} m (deviation {abs(L - rods[c]):.3e} m)", "rod_length"
+            )
+        u2 = across(motor, e, "the rod lies along the motor axis")
+        axes = [(b, motor), (C[c], motor), (C[c], u2)] + spherical(u2)
+    else:
+        rail = axis_or(ez, "rail")
+        if rods is not None and abs(L - rods[c]) > tol:
+            raise GivenGeometryError(
+                c, None, f"the platform does not close at home: the platform joint is {L:.6g} m from the carriage "
+                f"joint, but rod_length = {rods[c]:.6g} m (deviation {abs(L - rods[c]):.3e} m)", "rod_length"
+            )
+        u1 = across(rail, e, "the rod lies along the rail")
+        if joints == "PRS":
+            axes = [(b, rail), (b, u1)] + spherical(u1)
+        else:
+            u2 = _unit(np.cross(u1, e))
+            axes = [(b, rail), (b, u1), (b, u2)] + spherical(u2)
+    return axes
+
+
 def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_axes=None, rod_length=None,
                      crank_joints=None) -> list:
     """The joint axes at home of a symmetric-design limb family, from joint centres.
@@ -582,29 +719,9 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
     """
     if joints not in COMPACT_FAMILIES:
         raise SpecError(f"no compact form for {joints!r}; compact forms: {', '.join(COMPACT_FAMILIES)} (give axes instead)")
-    P = check_platform_frame(platform)
-    B = np.asarray(base_joints, dtype=float)
-    S = np.asarray(platform_joints, dtype=float)
-    if B.ndim != 2 or B.shape[1] != 3 or S.shape != B.shape:
-        raise SpecError(f"base_joints and platform_joints must both be lists of 3-vectors of one length, got {B.shape}, {S.shape}")
+    P, B, S, A, C, rods = _compact_inputs(joints, base_joints, platform_joints, platform, base_axes, rod_length,
+                                          crank_joints)
     copies = len(B)
-    A = None if base_axes is None else np.asarray(base_axes, dtype=float)
-    if A is not None and A.shape != B.shape:
-        raise SpecError(f"base_axes must have one 3-vector per copy ({copies}), got shape {A.shape}")
-    C = None
-    if joints == "RUS":
-        if crank_joints is None:
-            raise SpecError("the compact form of RUS needs crank_joints (the U centres at home)")
-        C = np.asarray(crank_joints, dtype=float)
-        if C.shape != B.shape:
-            raise SpecError(f"crank_joints must have one 3-vector per copy ({copies}), got shape {C.shape}")
-    elif crank_joints is not None:
-        raise SpecError(f"crank_joints is for RUS limbs, not {joints}")
-    rods = None
-    if rod_length is not None:
-        if joints not in ("PUS", "PRS", "RUS"):
-            raise SpecError(f"rod_length is for PUS, PRS and RUS limbs, not {joints}")
-        rods = np.broadcast_to(np.asarray(rod_length, dtype=float), (copies,))
     size = max(float(np.max(np.linalg.norm(B, axis=1))), float(np.linalg.norm(P[:3, 3])), 1e-300)
     tol = GEOMETRY_RTOL * size
     ez = np.array([0.0, 0.0, 1.0])
@@ -618,60 +735,7 @@ def axes_from_joints(joints: str, base_joints, platform_joints, platform, base_a
             raise GivenGeometryError(c, None, f"the platform joint coincides with the base joint at home (distance {L:.3e} m)",
                                      "platform_joints")
         e = leg / L
-
-        def axis_or(default, what):
-            v = default if A is None else A[c]
-            nv = float(np.linalg.norm(v))
-            if not math.isfinite(nv) or nv < MIN_DIRECTION:
-                raise GivenGeometryError(c, 1, f"{what}: zero direction; give base_axes", "base_axes")
-            return v / nv
-
-        def across(u, v, what):
-            w = np.cross(u, v)
-            nw = float(np.linalg.norm(w))
-            if nw <= GEOMETRY_ATOL:
-                raise GivenGeometryError(c, None, f"{what} (angle {_deg(math.acos(min(1.0, abs(float(u @ v)))))}); "
-                                         "no axis can be derived; give base_axes or the general axes form", "base_axes")
-            return w / nw
-
-        def spherical(first):
-            second = ref - (ref @ first) * first
-            if np.linalg.norm(second) <= GEOMETRY_ATOL:
-                second = _perp(first)
-            second = _unit(second)
-            return [(s, first), (s, second), (s, np.cross(first, second))]
-
-        if joints == "UPS":
-            tang = np.cross(ez, b)
-            a1 = axis_or(tang if np.linalg.norm(tang) > tol else np.array([0.0, 0.0, 0.0]), "U first axis")
-            a2 = across(a1, e, "the U first axis lies along the leg")
-            axes = [(b, a1), (b, a2), (b, e)] + spherical(e)
-        elif joints == "RPS":
-            a1 = axis_or(np.cross(ez, e), "R axis")
-            axes = [(b, a1), (b, e)] + spherical(e)
-        elif joints == "RUS":
-            tang = np.cross(ez, b)
-            motor = axis_or(tang if np.linalg.norm(tang) > tol else np.array([0.0, 0.0, 0.0]), "motor axis")
-            if rods is not None and abs(L - rods[c]) > tol:
-                raise GivenGeometryError(
-                    c, None, f"the platform does not close at home: the platform joint is {L:.6g} m from the crank's "
-                    f"U centre, but rod_length = {rods[c]:.6g} m (deviation {abs(L - rods[c]):.3e} m)", "rod_length"
-                )
-            u2 = across(motor, e, "the rod lies along the motor axis")
-            axes = [(b, motor), (C[c], motor), (C[c], u2)] + spherical(u2)
-        else:
-            rail = axis_or(ez, "rail")
-            if rods is not None and abs(L - rods[c]) > tol:
-                raise GivenGeometryError(
-                    c, None, f"the platform does not close at home: the platform joint is {L:.6g} m from the carriage "
-                    f"joint, but rod_length = {rods[c]:.6g} m (deviation {abs(L - rods[c]):.3e} m)", "rod_length"
-                )
-            u1 = across(rail, e, "the rod lies along the rail")
-            if joints == "PRS":
-                axes = [(b, rail), (b, u1)] + spherical(u1)
-            else:
-                u2 = _unit(np.cross(u1, e))
-                axes = [(b, rail), (b, u1), (b, u2)] + spherical(u2)
+        axes = _copy_axes(joints, c, b, s, e, L, A, C, rods, tol, ez, ref)
         out.append([(tuple(float(v) for v in p), tuple(float(v) for v in u)) for p, u in axes])
     return out
 

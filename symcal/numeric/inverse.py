@@ -86,6 +86,7 @@ def _reference_joints(instance: Instance, reference, batch: int) -> list:
     return out
 
 
+# over 80 lines by its docstring (the convergence test and the closed forms are stated there); the code is 30
 def inverse_kinematics(instance: Instance, poses, errors=None, reference=None, tol: float = IK_TOL,
                        return_ok: bool = False):
     """Inverse kinematics: platform poses to actuated readings and all joint values.

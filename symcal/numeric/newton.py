@@ -129,12 +129,7 @@ def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 
         else:
             # no fraction of the Gauss-Newton step decreases the residual: the curvature of r dominates
             # JᵀJ (an ill-conditioned closure), or the decrease is below rounding: Levenberg-Marquardt
-            q2, P2 = _levenberg_marquardt(inst, qs, P, errs)
-            r2, _, F2 = _system(inst, q2, P2, errs, bk, jacobian=False)
-            move = max(float(np.max(np.abs(P2[:3, 3] - P[:3, 3]))),
-                       max((float(np.max(np.abs(a - b), initial=0.0)) for a, b in zip(q2, qs)), default=0.0))
-            if not _norm(r2, bk) <= nr or move > MAX_STEP:  # a far minimum is another branch: refused
-                raise SingularError(f"least-squares closure stalled at residual {nr:.3g} (gradient {grad:.3g})")
+            q2, P2, F2 = _marquardt_step(inst, qs, P, errs, bk, nr, grad)
             marquardt = True
         qs, P = q2, P2
         r, J, F = _system(inst, qs, P, errs, bk, frames=F2)
@@ -144,6 +139,19 @@ def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 
     if state is not None:
         state[:] = [J, F]
     return qs, P, nr
+
+
+def _marquardt_step(inst: Instance, qs, P, errs, bk, nr, grad):
+    """The Levenberg–Marquardt minimum from ``(qs, P)`` where Gauss–Newton stalled (residual
+    norm ``nr``, gradient ``grad``), refused unless it decreases the residual within
+    :data:`~symcal.numeric.kinematics.MAX_STEP` (a far minimum is another branch)."""
+    q2, P2 = _levenberg_marquardt(inst, qs, P, errs)
+    r2, _, F2 = _system(inst, q2, P2, errs, bk, jacobian=False)
+    move = max(float(np.max(np.abs(P2[:3, 3] - P[:3, 3]))),
+               max((float(np.max(np.abs(a - b), initial=0.0)) for a, b in zip(q2, qs)), default=0.0))
+    if not _norm(r2, bk) <= nr or move > MAX_STEP:  # a far minimum is another branch: refused
+        raise SingularError(f"least-squares closure stalled at residual {nr:.3g} (gradient {grad:.3g})")
+    return q2, P2, F2
 
 
 def _levenberg_marquardt(inst: Instance, qs, P, errs):
