@@ -500,7 +500,7 @@ def _show_nominal(items) -> str:
 
 # ---------------------------------------------------------------------------------------
 # the machine's nominal geometry: [platform] and the geometry keys of [[limbs]]
-# (kept in this block; the numbers are fitted and checked by symcal.numeric.instance)
+# (kept in this block; the numbers are fitted and checked by symcal.numeric.given)
 # ---------------------------------------------------------------------------------------
 
 PLATFORM_KEYS = ("home", "position", "rpy_deg")
@@ -619,21 +619,16 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
     one-DOF joint) or the compact form ``base_joints``, ``platform_joints``
     (platform coordinates), optional ``base_axes`` and ``rod_length``, and for RUS
     ``crank_joints``
-    (:func:`symcal.numeric.instance.axes_from_joints`); optional ``home_reading`` (one per
+    (:func:`symcal.numeric.compact.axes_from_joints`); optional ``home_reading`` (one per
     copy).  The geometry is fitted and checked here
-    (:func:`symcal.numeric.instance.instance_from_axes`); a violation is one line naming the
+    (:func:`symcal.numeric.given.instance_from_axes`); a violation is one line naming the
     file, the key, the copy and the condition with its measured deviation.
     """
     from dataclasses import replace
 
     from symcal.errors import SingularError
-    from symcal.numeric.given import (
-        COMPACT_FAMILIES,
-        GivenGeometry,
-        GivenGeometryError,
-        axes_from_joints,
-        instance_from_axes,
-    )
+    from symcal.numeric.compact import COMPACT_FAMILIES, axes_from_joints
+    from symcal.numeric.given import GivenGeometry, GivenGeometryError, instance_from_axes
 
     tables = data["limbs"]
     geo_keys = GENERAL_KEYS + COMPACT_KEYS + ("home_reading",)

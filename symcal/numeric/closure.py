@@ -1,6 +1,6 @@
 """The float closure system of a mechanism, vectorised over its limbs.
 
-:class:`FloatClosure` evaluates what :func:`symcal.numeric.kinematics.parallel_fk` needs at
+:class:`FloatClosure` evaluates what :func:`symcal.numeric.forward.parallel_fk` needs at
 every Newton iteration — all limbs' frames (Eq. 1), the stacked pose residuals and
 the closure Jacobian, and the tangent right-hand side — with one numpy call per
 link or per quantity for all limbs of the same joint count instead of one per limb

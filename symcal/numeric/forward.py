@@ -63,7 +63,7 @@ def parallel_fk(
     residuals are more than the unknowns and the corrector is the Gauss–Newton
     of the *least-squares closure* (:func:`least_squares_closure`): with errors
     the pose is the one minimizing the limbs' summed squared residuals, and
-    the corrector stops at the gradient ``‖Jᵀ r‖ ≤ max(tol,`` :data:`LS_GRADIENT_TOL` ``)``;
+    the corrector stops at the gradient ``‖Jᵀ r‖ ≤ max(tol,`` :data:`~symcal.numeric.newton.LS_GRADIENT_TOL` ``)``;
     the nominal machine closes exactly (Newton, residual ``≤ tol``).
 
     Parameters
@@ -76,7 +76,7 @@ def parallel_fk(
         Closed (nominal) start configuration; default the home configuration.
     errors : list of dict or dict, optional
         Parameter deviations per limb (``{Parameter.name: value}``, see
-        :func:`limb_fk`): a list with one dict (or None) per limb, or a dict
+        :func:`~symcal.numeric.kinematics.limb_fk`): a list with one dict (or None) per limb, or a dict
         ``{limb index: dict}``; simulates an imperfect mechanism.
     max_step : float
         Continuation step in the measured joints.
@@ -371,7 +371,7 @@ def _fast_apply_many(fc: FloatClosure, Q, Ps, DX, ts):
 
 
 def _fast_newton(fc: FloatClosure, q, P, dev, tol, max_iter: int = 30):
-    """:func:`_newton` in float on a :class:`~symcal.numeric.closure.FloatClosure` (the same
+    """:func:`~symcal.numeric.newton._newton` in float on a :class:`~symcal.numeric.closure.FloatClosure` (the same
     steps and line search, bitwise the same iterates); returns ``(q, P, residual norm,
     evaluation at the solution)``.  The Jacobian is formed only when a step needs it."""
     return _run_one(fc, dev, _newton_steps(fc, q, P, tol, max_iter))

@@ -115,8 +115,8 @@ class Instance:
         means the home joint values themselves, so that a reading *is* the MDH
         joint variable (the convention of random instances).
     geometry : {"random", "given"}
-        ``"given"``: the nominal geometry of a real machine (:class:`GivenGeometry`,
-        :func:`instance_from_axes`); ``"random"``: drawn by :func:`build_instance`.
+        ``"given"``: the nominal geometry of a real machine (:class:`~symcal.numeric.given.GivenGeometry`,
+        :func:`~symcal.numeric.given.instance_from_axes`); ``"random"``: drawn by :func:`~symcal.numeric.build.build_instance`.
     """
 
     name: str

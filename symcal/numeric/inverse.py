@@ -129,7 +129,7 @@ def inverse_kinematics(instance: Instance, poses, errors=None, reference=None, t
     poses : array_like, shape (B, 4, 4) or (4, 4)
         Platform frames ``P`` in the base frame.
     errors : list of dict or dict, optional
-        Parameter deviations per limb, as in :func:`parallel_fk`.
+        Parameter deviations per limb, as in :func:`~symcal.numeric.forward.parallel_fk`.
     reference : Configuration or sequence of arrays, optional
         Per limb ``(n_i,)`` or ``(B, n_i)``: the branch nearest it is chosen,
         and Gauss–Newton starts there for limbs without a closed form; default

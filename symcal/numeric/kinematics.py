@@ -42,6 +42,7 @@ from symcal.numeric.instance import (
     errors_per_limb,
     limb_frames,
 )
+from symcal.model.screws import free_twists, line_twists
 from symcal.runtime.so3 import rotation_from_vector, skew, vee_skew_part
 
 #: Newton treats the closure Jacobian as singular above this condition number.
@@ -278,7 +279,7 @@ def overdetermined_solve(J, r):
 def _tangent(inst: Instance, qs, P, errs, da, state=None):
     """First-order change of (platform, passive joints) for a change ``da`` of the
     measured joints: ``−J⁻¹ J_a da`` (J_a by the same twist formulas).  ``state``:
-    ``[J, frames]`` at ``(qs, P)`` from :func:`_newton` (not recomputed)."""
+    ``[J, frames]`` at ``(qs, P)`` from :func:`~symcal.numeric.newton._newton` (not recomputed)."""
     if state:
         J, frames = state
     else:
@@ -329,7 +330,7 @@ def closure_condition(instance: Instance, q) -> float:
         cols = []
         for j in range(1, li.n + 1):
             w, a = F[j][:3, 2], F[j][:3, 3]
-            cols.append(np.concatenate([np.cross(a - pe, w), w]) if li.limb.kinds[j - 1] == "R" else np.r_[w, 0, 0, 0])
+            cols.append(line_twists(a - pe, w) if li.limb.kinds[j - 1] == "R" else free_twists(w))
         J = np.array(cols).T
     else:
         J = closure_jacobian(instance, qs)

@@ -66,7 +66,7 @@ def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 
     """Gauss–Newton on the least-squares closure of an overconstrained mechanism.
 
     Minimizes ``½ Σ_i ‖r_i‖²``, ``r_i = (p_i − p; vee(skew(R_i Rᵀ)))`` limb ``i``'s end
-    frame against the platform pose ``(R, p)`` (the residuals of :func:`parallel_fk`,
+    frame against the platform pose ``(R, p)`` (the residuals of :func:`~symcal.numeric.forward.parallel_fk`,
     metres and radians, equal weights), over the platform pose and the passive
     joints, the measured joints fixed.  With geometric errors the minimum is not zero
     (the machine does not assemble rigidly); its linearization at a nominal

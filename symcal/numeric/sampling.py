@@ -1,8 +1,8 @@
 """Configuration sampling over the workspace of a numeric instance.
 
 :func:`sample_configurations` draws measured-joint targets around home and
-reaches them by :func:`~symcal.numeric.kinematics.parallel_fk` (several targets at a time,
-by :func:`~symcal.numeric.kinematics.parallel_fk_many`: the same configurations, bitwise);
+reaches them by :func:`~symcal.numeric.forward.parallel_fk` (several targets at a time,
+by :func:`~symcal.numeric.forward.parallel_fk_many`: the same configurations, bitwise);
 ill-conditioned samples are rejected (:data:`COND_MAX`).
 """
 
@@ -33,7 +33,7 @@ def sample_configurations(instance: Instance, count: int, seed: int = 0, max_tri
 
     Each sample draws measured joint targets uniformly in ``home ± range``
     (:data:`TARGET_RANGE`: mechanism R ±0.35 rad, P ±0.15; serial R ±1.0 rad, P
-    ±0.3) and, for a mechanism, reaches them by :func:`parallel_fk` continuation
+    ±0.3) and, for a mechanism, reaches them by :func:`~symcal.numeric.forward.parallel_fk` continuation
     from home.  A sample is rejected if the forward kinematics fails or
     :func:`closure_condition` exceeds :data:`COND_MAX` (= 1e3).
 
@@ -99,8 +99,8 @@ class ConfigurationSampler:
 
     def _draw(self, k: int) -> None:
         """Draw the next ``k`` targets of the sequence and close them from home together
-        (:func:`~symcal.numeric.kinematics.parallel_fk_many`: bitwise one
-        :func:`~symcal.numeric.kinematics.parallel_fk` each); they are consumed in order."""
+        (:func:`~symcal.numeric.forward.parallel_fk_many`: bitwise one
+        :func:`~symcal.numeric.forward.parallel_fk` each); they are consumed in order."""
         targets = [self._a_home + self._rng.uniform(-1.0, 1.0, size=self._a_home.shape) * self._ranges
                    for _ in range(k)]
         cfgs = [None] * k if self.instance.serial else parallel_fk_many(self.instance, np.array(targets))

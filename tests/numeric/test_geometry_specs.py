@@ -370,7 +370,7 @@ def test_antiparallel_axes_are_named(hexapod_axes):
 from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from symcal.numeric.given import axes_from_joints  # noqa: E402
+from symcal.numeric.compact import axes_from_joints  # noqa: E402
 from symcal.model.limbs import catalog_limb  # noqa: E402
 
 COPIES = {"UPS": 6, "PUS": 6, "RUS": 6, "RPS": 3, "PRS": 3}
