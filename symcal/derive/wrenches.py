@@ -32,7 +32,8 @@ from symcal.errors import SingularError
 from symcal.exact.linalg import fnullspace, in_span
 from symcal.exact.modular import PRIME
 from symcal.exact.ring import TrigRing
-from symcal.derive.frames import LocalFrames, exact_frames
+from symcal.derive.frames import LocalFrames
+from symcal.derive.variety import exact_frames
 from symcal.model.limbs import Limb
 from symcal.resources import stage
 
