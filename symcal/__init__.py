@@ -31,12 +31,22 @@ try:
     from symcal.model.mechanisms import Mechanism, catalog_mechanism
     from symcal.model.parameters import Parameter, all_parameters
     from symcal.model.screws import Twist, Wrench
-    from symcal.model.specs import load_spec, parse_spec, resolve
+    from symcal.model.specs import load_spec, parse_spec
     from symcal.derive.wrenches import limb_wrenches
 finally:
     if _gc_was_enabled:
         _gc.enable()
     del _gc, _gc_was_enabled
+
+
+def __getattr__(name):
+    # symcal.resolve is symcal.targets.resolve, imported on first use: it needs the URDF reader and the
+    # numeric instance (symcal.serial.urdf), which a plain import symcal does not load
+    if name == "resolve":
+        from symcal.targets import resolve
+
+        return resolve
+    raise AttributeError(f"module 'symcal' has no attribute {name!r}")
 
 
 def true_rank(*args, **kwargs):

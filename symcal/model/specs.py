@@ -68,11 +68,11 @@ from pathlib import Path
 
 from symcal.errors import SpecError
 from symcal.errors import escape_text
-from symcal.model.limbs import (CATALOG, MAX_JOINTS, MAX_SERIAL_JOINTS, Condition, Limb, catalog_limb, catalog_nominal_by,
+from symcal.model.limbs import (CATALOG, MAX_JOINTS, MAX_SERIAL_JOINTS, Condition, Limb, catalog_nominal_by,
                     exact_number, expand_joints, implied_conditions, spherical_joint_of)
-from symcal.model.mechanisms import ALIASES, MECHANISMS, Mechanism, catalog_mechanism, catalog_names
+from symcal.model.mechanisms import Mechanism, catalog_mechanism  # noqa: F401  (catalog_mechanism: the module docstring's example)
 
-__all__ = ["load_spec", "parse_spec", "resolve", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
+__all__ = ["load_spec", "parse_spec", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
 
 TOP_KEYS = ("name", "limbs", "platform", "target", "motion", "overconstrained")
 LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name", "held",
@@ -769,68 +769,3 @@ def _serial_spec(data: dict, tables: list, name: str, source: str):
                                       joints, axes, tool, source=source)
     except UrdfError as e:
         raise _error(source, "limbs[1].axes", str(e).split(": ", 1)[-1], type(e)) from None
-
-
-# ---------------------------------------------------------------------------------------
-# resolve a command-line target
-# ---------------------------------------------------------------------------------------
-
-def resolve(target, tip: str | None = None, base: str | None = None):
-    """A built-in mechanism (case-insensitive, aliases such as ``tricept``), a
-    catalog limb (``RPS`` -> the :class:`Limb`), a path to a TOML spec, or a path
-    ending in ``.urdf`` with its ``tip`` (and optional ``base``) link: the
-    :class:`symcal.serial.urdf.SerialRobot` of :func:`symcal.serial.urdf.load_urdf`.
-
-    Built-in names win over files of the same name (write ``./RPS`` for the file).
-
-    Raises
-    ------
-    SpecError
-        If nothing matches, or the spec file is invalid.
-    """
-    if str(target).lower().endswith(".urdf") or tip is not None or base is not None:
-        if not str(target).lower().endswith(".urdf"):
-            raise SpecError(f"--tip and --base are for URDF files (*.urdf), not {_quote(str(target), 80)}")
-        from symcal.serial.urdf import load_urdf
-
-        if tip is None:
-            raise SpecError(f"{_clean_source(target)}: a URDF needs the tip link of the chain (--tip LINK)")
-        return load_urdf(target, tip, base)
-    if isinstance(target, os.PathLike):
-        return load_spec(target)
-    if not isinstance(target, str):
-        raise SpecError(f"expected a mechanism name, limb name or spec path, got {type(target).__name__}")
-    key = target.strip().upper()
-    key = ALIASES.get(key, key)
-    if key in MECHANISMS:
-        return catalog_mechanism(key)
-    if key in CATALOG:
-        return catalog_limb(key)
-    try:
-        exists = bool(target) and os.path.exists(target)
-    except (OSError, ValueError):
-        exists = False
-    if exists:
-        return load_spec(target)
-    if re.fullmatch(r"[A-Z]+", target) and not target.startswith("L"):
-        # an ad-hoc joint string such as "RRPR": a generic passive limb (no conditions)
-        try:
-            return Limb.define(target, name=target)
-        except SpecError as e:
-            raise SpecError(
-                _escape(
-                    f"{_quote(target, 80)}: not a built-in mechanism or limb, no such spec file, and not a joint "
-                    f"string: {e} (an ad-hoc limb is a string of R, P, U, S of at most {MAX_JOINTS} one-DOF joints; "
-                    f"U counts 2, S counts 3)"
-                )
-            ) from None
-    names = catalog_names()
-    close = difflib.get_close_matches(target.strip().upper(), [n.upper() for n in names], n=3, cutoff=0.6)
-    close = [next(n for n in names if n.upper() == c) for c in close]
-    raise SpecError(
-        _escape(
-            f"{_quote(target, 80)}: not a built-in mechanism or limb"
-            + (f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else "")
-            + f" (built-in: {', '.join(names)}), and the spec file does not exist"
-        )
-    )

@@ -42,6 +42,7 @@ from symcal.exact.ring import fnullspace, product_relations, ratio, readable
 from symcal.derive.frames import exact_frames
 from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
 from symcal.rank.identification import minimal_selection, stacked_matrix, stacked_rank
+from symcal.rank.settings import MAX_CONFIGS, MIN_CONFIGS  # the bounds of the sample (light: the parser reads them)
 from symcal.errors import GeometryError, SampleSizeError, SpecError
 from symcal.numeric.instance import build_instance
 from symcal.numeric.sampling import ConfigurationSampler
@@ -126,13 +127,6 @@ class TrueRank:
 #: One more configuration's worth of rows than the rank, at least, for every limb
 #: and for the whole stacked matrix (6 rows per configuration).
 RANK_MARGIN_CONFIGS = 1
-#: The number of configurations is never raised beyond this.  Enough for every
-#: supported mechanism: at most 7 limbs (G-K families), each of rank at most
-#: 4 n_r + 2 n_p + 6 <= 30 with at least one row per configuration, so fewer than
-#: 40 configurations saturate the rank with the margin.
-MAX_CONFIGS = 100
-#: Smallest number of configurations used.
-MIN_CONFIGS = 3
 
 
 def _growth(k: int) -> int:

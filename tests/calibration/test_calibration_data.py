@@ -16,7 +16,7 @@ from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.calibration.measurements import Measurements, format_measurements, quaternions_from_rotations, read_measurements
 from symcal.numeric.sampling import sample_configurations
-from symcal.model.specs import resolve
+from symcal.targets import resolve
 
 NOISE_P, NOISE_O = 1e-5, 2e-6
 # Targets of the round trips: built-in mechanisms (random instances) and every given-geometry example

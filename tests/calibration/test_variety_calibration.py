@@ -12,7 +12,7 @@ from symcal.cli.app import main
 from symcal.errors import SpecError
 from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism
-from symcal.model.specs import resolve
+from symcal.targets import resolve
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]

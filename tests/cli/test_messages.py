@@ -21,7 +21,8 @@ from symcal.numeric.instance import build_instance
 from symcal.numeric.kinematics import actuation_sensitivity, parallel_fk
 from symcal.calibration.measurements import (QUATERNION_NORMALIZE_TOL, check_readings, format_measurements,
                                  read_measurements)
-from symcal.model.specs import load_spec, resolve
+from symcal.model.specs import load_spec
+from symcal.targets import resolve
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"

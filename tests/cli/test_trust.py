@@ -408,7 +408,7 @@ def test_readable_json_and_latex_show_the_same_set(target, rank):
     from symcal.derive.identifiability import analyze_mechanism
     from symcal.rank.true_rank import true_rank
     from symcal.rank.report import build_report, format_report
-    from symcal.model.specs import resolve
+    from symcal.targets import resolve
 
     t = resolve(target)
     rep = build_report(t, rank=rank)
@@ -565,7 +565,8 @@ def test_long_joint_strings_say_the_limit(tmp_path):
 
 
 def test_non_regular_spec_files_are_refused_without_blocking(tmp_path):
-    from symcal.model.specs import load_spec, resolve
+    from symcal.model.specs import load_spec
+    from symcal.targets import resolve
 
     fifo = tmp_path / "f.toml"
     os.mkfifo(fifo)

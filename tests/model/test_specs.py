@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from symcal.errors import ContradictionError, SpecError
 from symcal.model.limbs import Limb, catalog_limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
-from symcal.model.specs import LIMB_KEYS, load_spec, parse_spec, resolve
+from symcal.model.specs import LIMB_KEYS, load_spec, parse_spec
+from symcal.targets import resolve
 
 PRS3 = """\
 name = "3-PRS"
