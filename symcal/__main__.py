@@ -1,5 +1,5 @@
 import sys
 
-from symcal.cli.app import main
+from symcal.cli import main
 
 sys.exit(main())

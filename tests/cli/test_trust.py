@@ -349,12 +349,12 @@ def test_table_refuses_to_overwrite_its_input(tmp_path):
 
 
 def test_outputs_are_written_atomically(tmp_path, monkeypatch):
-    import symcal.cli.app as cli
+    import symcal.cli.common as cli
 
     target = tmp_path / "out.tex"
     target.write_text("old", encoding="utf-8")
     os.chmod(target, 0o640)
-    cli._write(str(target), "new")
+    cli.write(str(target), "new")
     assert target.read_text(encoding="utf-8") == "new" and stat.S_IMODE(target.stat().st_mode) == 0o640
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.tex"]  # no temporary left
 
@@ -363,7 +363,7 @@ def test_outputs_are_written_atomically(tmp_path, monkeypatch):
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(SymcalError, match="No space left"):
-        cli._write(str(target), "newer")
+        cli.write(str(target), "newer")
     assert target.read_text(encoding="utf-8") == "new"  # the old file is intact
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.tex"]
 
@@ -592,13 +592,13 @@ def test_reasons_are_not_duplicated():
 def test_progress_modes_with_a_fake_clock():
     import io
 
-    from symcal.cli.app import _Progress
+    from symcal.cli.common import Progress
 
     now = [0.0]
     for mode, expect_early, expect_late in (("late", 0, 2), ("always", 1, 2), ("off", 0, 0)):
         now[0] = 0.0
         buf = io.StringIO()
-        say = _Progress(mode, after=2.0, every=10.0, clock=lambda: now[0], stream=buf)
+        say = Progress(mode, after=2.0, every=10.0, clock=lambda: now[0], stream=buf)
         say("deriving")
         assert buf.getvalue().count("\n") == expect_early, mode
         now[0] = 2.5
@@ -617,7 +617,7 @@ def test_progress_writes_each_line_whole():
     """Every progress line goes out in one write, its newline included: stderr is unbuffered, and a
     child killed between two writes (Ctrl-C: the parent kills it, then prints "symcal: interrupted")
     left half a line before the parent's message (seen once in CI in test_ctrl_c_interrupts_a_long_run)."""
-    from symcal.cli.app import _Progress
+    from symcal.cli.common import Progress
 
     class Writes:
         def __init__(self):
@@ -630,7 +630,7 @@ def test_progress_writes_each_line_whole():
             pass
 
     stream, now = Writes(), [0.0]
-    say = _Progress("always", after=0.0, every=1.0, clock=lambda: now[0], stream=stream)
+    say = Progress("always", after=0.0, every=1.0, clock=lambda: now[0], stream=stream)
     say("deriving limb RRRRRR")
     now[0] = 2.0
     say.tick()
@@ -650,7 +650,7 @@ def test_progress_on_a_pipe_and_quiet(tmp_path):
 
 
 def test_calibrate_counts_are_bounded(tmp_path):
-    from symcal.cli.app import MAX_POSES, MAX_VALIDATION
+    from symcal.calibration.settings import MAX_POSES, MAX_VALIDATION
 
     procs = [_popen(["calibrate", "3-RPS", "--simulate", "--poses", "10000"], tmp_path),
              _popen(["calibrate", "3-RPS", "--simulate", "--validation", "10000"], tmp_path)]
@@ -659,13 +659,16 @@ def test_calibrate_counts_are_bounded(tmp_path):
         _one_line_error(p.returncode, err.decode(), f"between 1 and {top}")
 
 
-def test_cli_config_bounds_match_the_library():
-    import symcal.calibration.core as calibration
-    import symcal.cli.app as cli
-    import symcal.rank.true_rank as rank
+def test_cli_refuses_configs_outside_the_rank_settings(capsys):
+    """analyze --configs is refused outside symcal.rank.settings' MIN_CONFIGS..MAX_CONFIGS (the bounds
+    the true rank checks), before any work."""
+    from symcal.cli.app import main
+    from symcal.rank.settings import MAX_CONFIGS, MIN_CONFIGS
 
-    assert (cli.MIN_CONFIGS, cli.MAX_CONFIGS) == (rank.MIN_CONFIGS, rank.MAX_CONFIGS)
-    assert (cli.MAX_POSES, cli.MAX_VALIDATION) == (calibration.MAX_POSES, calibration.MAX_VALIDATION)
+    for configs in (MIN_CONFIGS - 1, MAX_CONFIGS + 1, -5):
+        assert main(["analyze", "3-RPS", "--configs", str(configs), "--quiet"]) == 2
+        assert capsys.readouterr().err == (f"symcal: error: --configs must be between {MIN_CONFIGS} and "
+                                           f"{MAX_CONFIGS}, got {configs}\n")
 
 
 # ---- 8. README ------------------------------------------------------------------------
@@ -702,7 +705,8 @@ def test_notebooks_are_stored_without_outputs():
 
 
 def test_help_states_the_limits(tmp_path):
-    from symcal.cli.app import MAX_CONFIGS, MAX_POSES, MIN_CONFIGS
+    from symcal.calibration.settings import MAX_POSES
+    from symcal.rank.settings import MAX_CONFIGS, MIN_CONFIGS
 
     code, out, err = _run(["analyze", "--help"], tmp_path)
     assert code == 0 and f"{MIN_CONFIGS}..{MAX_CONFIGS}" in " ".join(out.split()) and "{MIN_CONFIGS}" not in out

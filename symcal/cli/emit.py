@@ -1,0 +1,86 @@
+"""``symcal emit TARGET -o FILE``: the standalone numeric module of a mechanism or of a serial robot
+(:mod:`symcal.emit`), calibrated with ``--calibration``."""
+
+from __future__ import annotations
+
+import json
+import os
+
+from symcal import calibration
+from symcal.cli.common import check_output, load_target, write
+from symcal.errors import SpecError, SymcalError, escape_text
+
+
+def run(args, say):
+    from symcal.targets import kind
+
+    out = check_output(args.output, [args.target] + ([args.calibration] if args.calibration else []))
+    target = load_target(args)
+    return BY_KIND[kind(target)](args, target, out, say)
+
+
+def _emit_limb(args, limb, out, say):
+    raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
+
+
+def _emit_mechanism(args, target, out, say):
+    from symcal.calibration.core import legacy_fingerprints
+    from symcal.emit.module import render_module
+    from symcal.errors import located
+    from symcal.rank.report import analyze_located
+
+    cal = spec_hash = None
+    if args.calibration:
+        cal = _read_calibration(args.calibration)
+        spec_hash = calibration.spec_fingerprint(args.target)
+        recorded = cal.get("spec", {}).get("hash") if isinstance(cal.get("spec"), dict) else None
+        if recorded in legacy_fingerprints(args.target):  # the built-in, written before names were canonical
+            spec_hash = recorded
+    analyze_located(target)
+    say(f"generating the module for {target.name}" + (f" calibrated by {args.calibration}" if cal else ""))
+    with located(f"{target.origin}: limbs" if target.origin else ""):
+        text = render_module(target, seed=args.seed, cse=not args.no_cse, source=args.target, calibration=cal,
+                             spec_hash=spec_hash, calibration_source=args.calibration, backend=args.backend)
+    write(out, text, args.output)
+
+
+def _emit_serial(args, robot, out, say):
+    from symcal.emit.serial_module import render_serial_module
+
+    if args.no_cse or args.seed not in (None, 0):
+        raise SymcalError("--seed and --no-cse are for mechanisms; a serial robot's module is fixed by its file")
+    if args.backend != "numpy":
+        raise SymcalError(f"--backend {args.backend} is for mechanisms; a serial robot's module has the numpy code only")
+    cal = None
+    if args.calibration:
+        cal = _read_calibration(args.calibration)
+    say(f"generating the serial module for {robot.name}" + (f" calibrated by {args.calibration}" if cal else ""))
+    text = render_serial_module(robot, source=args.target, calibration=cal,
+                                spec_hash=calibration.robot_fingerprint(args.target, robot) if cal else None,
+                                calibration_source=args.calibration)
+    write(out, text, args.output)
+
+
+def _read_calibration(path):
+    """The parsed calibration.json at ``path``; one-line SpecError on a missing file or bad JSON."""
+    if not os.path.exists(path):
+        raise SpecError(f"{escape_text(path)}: calibration file does not exist")
+    if not os.path.isfile(path):
+        raise SpecError(f"{escape_text(path)}: not a regular file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            calibration = json.load(fh)
+    except UnicodeDecodeError:
+        raise SpecError(f"{escape_text(path)}: not UTF-8 text (expected a calibration.json)") from None
+    except json.JSONDecodeError as exc:
+        raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except RecursionError:  # json recurses once per level: a hostile or broken file, not a calibration
+        raise SpecError(f"{escape_text(path)}: JSON nested too deeply (a calibration.json is a few levels deep)") from None
+    if not isinstance(calibration, dict):  # `null` would read as no calibration: an uncalibrated module
+        raise SpecError(f"{escape_text(path)}: expected a JSON object (a calibration.json written by symcal calibrate), "
+                        f"got {type(calibration).__name__ if calibration is not None else 'null'}")
+    return calibration
+
+
+#: The module of each kind of target (:func:`symcal.targets.kind`).
+BY_KIND = {"mechanism": _emit_mechanism, "limb": _emit_limb, "serial": _emit_serial}
