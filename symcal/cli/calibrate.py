@@ -9,7 +9,8 @@ import sys
 
 from symcal import calibration
 from symcal.calibration.settings import MAX_POSES, MAX_VALIDATION
-from symcal.cli.common import can_encode, check_noise_options, check_output, load_target, mechanism, print_text, same_file, write
+from symcal.cli.common import (can_encode, check_noise_options, check_output, load_target, mechanism, print_text, same_file,
+                               write)
 from symcal.errors import SymcalError
 
 #: Defaults of the calibrate options that belong to one mode (``--data`` or ``--simulate``): None on

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from symcal.cli.common import print_text
+from symcal.model.limbs import CATALOG
+from symcal.model.mechanisms import ALIASES, MECHANISMS
 
 
 def run(args, say):
-    from symcal.model.limbs import CATALOG
-    from symcal.model.mechanisms import ALIASES, MECHANISMS
-
     lines = ["limbs:"]
     for k, e in CATALOG.items():
         act = f"actuated {e.actuated}" if e.actuated else "passive"
