@@ -50,13 +50,15 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from functools import lru_cache
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from symcal.errors import ContradictionError, SpecError
 from symcal.exact.ring import TrigRing
 from symcal.derive.frames import LocalFrames, frame_variables, local_frames
 from symcal.model.limbs import Condition, Limb
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: Candidate constant offsets of a held relation (degrees).
 _KAPPA = (0, 90, 180, 270)
@@ -108,6 +110,8 @@ class Relation:
 
     def value(self, home) -> float:
         """``κ + Σ c_a q_a`` at joint values ``home`` (``κ`` numeric only)."""
+        import numpy as np  # on first use: `import symcal` loads no numpy (the CLI limits BLAS threads first)
+
         return float(np.deg2rad(self.offset_deg) + sum(c * home[a - 1] for a, c in self.terms))
 
     def to_json(self) -> dict:
@@ -130,6 +134,8 @@ class Variety:
         """Home joint values on the variety: each dependent joint whose offset is
         fixed (a held condition) gets ``κ + Σ c_a q_a``; a symbolic offset takes
         the drawn value (any constant is on the variety)."""
+        import numpy as np  # on first use, as in Relation.value
+
         h = np.array(home, dtype=float)
         for r in self.relations:
             if r.offset_name is None:

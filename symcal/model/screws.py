@@ -28,8 +28,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
+from typing import TYPE_CHECKING
+
 import sympy as sp
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["Twist", "Wrench", "free_twists", "line_twists", "twists_about"]
 
@@ -132,12 +136,16 @@ def line_twists(points, directions) -> np.ndarray:
     >>> line_twists([1.0, 0.0, 0.0], [0.0, 0.0, 1.0]).tolist()
     [0.0, -1.0, 0.0, 0.0, 0.0, 1.0]
     """
+    import numpy as np  # on first use: `import symcal` loads no numpy (the CLI limits BLAS threads first)
+
     r, s = np.asarray(points, dtype=float), np.asarray(directions, dtype=float)
     return np.concatenate([np.cross(r, s), np.broadcast_to(s, np.broadcast_shapes(r.shape, s.shape))], axis=-1)
 
 
 def free_twists(directions) -> np.ndarray:
     """Unit translations along ``directions`` (numpy, ``(..., 3)``): ``(s; 0)``, shape ``(..., 6)``."""
+    import numpy as np  # on first use, as in line_twists
+
     s = np.asarray(directions, dtype=float)
     return np.concatenate([s, np.zeros_like(s)], axis=-1)
 
@@ -145,5 +153,7 @@ def free_twists(directions) -> np.ndarray:
 def twists_about(twists, offset) -> np.ndarray:
     """The same twists (numpy, ``(..., 6)``) about the reference point ``p_new = p_old + offset``:
     ``v_new = v_old + ω × offset`` (as :meth:`Twist.about`)."""
+    import numpy as np  # on first use, as in line_twists
+
     t = np.asarray(twists, dtype=float)
     return np.concatenate([t[..., :3] + np.cross(t[..., 3:], np.asarray(offset, dtype=float)), t[..., 3:]], axis=-1)
