@@ -16,7 +16,7 @@ from pathlib import Path
 
 from symcal.derive.identifiability import analyze_mechanism
 from symcal.rank.true_rank import true_rank
-from symcal.model.specs import load_spec
+from symcal.targets import load_spec
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SPECS = ["tsai_3upu.toml", "delta_3ruu.toml", "planar_3rrr.toml", "exechon.toml"]

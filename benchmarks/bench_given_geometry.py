@@ -20,7 +20,7 @@ from symcal.derive.identifiability import analyze_mechanism
 from symcal.numeric.kinematics import closure_residual
 from symcal.model.mechanisms import Mechanism
 from symcal.rank.true_rank import true_rank
-from symcal.model.specs import load_spec
+from symcal.targets import load_spec
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

@@ -32,7 +32,6 @@ try:
     from symcal.model.mechanisms import Mechanism, catalog_mechanism
     from symcal.model.parameters import Parameter, all_parameters
     from symcal.model.screws import Twist, Wrench
-    from symcal.model.specs import load_spec, parse_spec
     from symcal.derive.wrenches import limb_wrenches
 finally:
     if _gc_was_enabled:
@@ -41,12 +40,12 @@ finally:
 
 
 def __getattr__(name):
-    # symcal.resolve is symcal.targets.resolve, imported on first use: it needs the URDF reader and the
-    # numeric instance (symcal.serial.urdf), which a plain import symcal does not load
-    if name == "resolve":
-        from symcal.targets import resolve
+    # symcal.resolve, load_spec and parse_spec are symcal.targets', imported on first use: a spec's machine
+    # needs the given-geometry fit and the URDF reader (numpy), which a plain import symcal does not load
+    if name in ("resolve", "load_spec", "parse_spec"):
+        import symcal.targets
 
-        return resolve
+        return getattr(symcal.targets, name)
     raise AttributeError(f"module 'symcal' has no attribute {name!r}")
 
 

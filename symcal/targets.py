@@ -19,13 +19,58 @@ from symcal.errors import SpecError, SymcalError
 from symcal.model.catalog import CATALOG, catalog_limb
 from symcal.model.limbs import MAX_JOINTS, Limb
 from symcal.model.mechanisms import ALIASES, MECHANISMS, catalog_mechanism, catalog_names
-from symcal.model.specs import _clean_source, _escape, _quote, load_spec
+from symcal.derive.variety import limb_variety
+from symcal.model.mechanisms import Mechanism
+from symcal.model.specs import ParsedSpec, _clean_source, _error, _escape, _quote, read_spec, read_spec_text, with_target
+from symcal.numeric.spec_geometry import attach_geometry
+from symcal.serial.spec import serial_spec
 from symcal.serial.urdf import ANGLE_TOL, LENGTH_TOL, SerialRobot, load_urdf
 
-__all__ = ["KINDS", "kind", "load_target", "resolve"]
+__all__ = ["KINDS", "build_machine", "kind", "load_spec", "load_target", "parse_spec", "resolve"]
 
 #: What a target can be: the keys of the commands' per-kind dispatch tables.
 KINDS = ("mechanism", "limb", "serial")
+
+
+def load_spec(path) -> Mechanism | SerialRobot:
+    """Read a TOML spec file and build its :class:`Mechanism` (or, for ``actuated = "all"``, its
+    :class:`~symcal.serial.urdf.SerialRobot`).
+
+    Raises
+    ------
+    SpecError
+        File missing, a directory, unreadable, too large, not UTF-8, or any
+        problem :func:`parse_spec` reports.
+    """
+    return build_machine(read_spec(path))
+
+
+def parse_spec(text: str, source: str = "<string>") -> Mechanism | SerialRobot:
+    """Parse TOML spec text and build its :class:`Mechanism` (``source`` names it in messages)."""
+    return build_machine(read_spec_text(text, source))
+
+
+def build_machine(spec: ParsedSpec) -> Mechanism | SerialRobot:
+    """The machine of a parsed spec: the serial robot, or the mechanism with its limbs' varieties
+    checked, its given geometry fitted (:func:`~symcal.numeric.spec_geometry.attach_geometry`) and
+    its target point."""
+    if spec.mechanism is None:
+        return serial_spec(spec.data, spec.tables, spec.name, spec.source)
+    mech, data, source, tables = spec.mechanism, spec.data, spec.source, spec.tables
+    motion = mech.motion
+    if motion == "translational" or any(l.held for l in mech.limbs):
+        for l in mech.limbs:
+            if l.has_variety:
+                try:
+                    limb_variety(l)
+                except SpecError as e:
+                    key = "motion" if motion == "translational" and not l.held else f"limbs.held ({l.name})"
+                    raise _error(source, key, str(e), type(e)) from e
+        if any(k in t for t in tables if isinstance(t, dict) for k in ("base_joints", "platform_joints")):
+            raise _error(source, "motion" if motion else "limbs.held",
+                         "the compact geometry forms do not take held conditions or a translational motion yet "
+                         "(give the axes in the general form)")
+    return with_target(attach_geometry(mech, data, source), data, source)
 
 
 def resolve(target, tip: str | None = None, base: str | None = None):

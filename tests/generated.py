@@ -12,7 +12,7 @@ from pathlib import Path
 from symcal.emit.module import render_module
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.rank.true_rank import true_rank
-from symcal.model.specs import load_spec
+from symcal.targets import load_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -188,7 +188,7 @@ def run_case(args):
     from symcal.errors import ContradictionError, GeometryError, SingularError, SpecError
     from symcal.derive.identifiability import analyze_limb
     from symcal.model.limbs import Limb
-    from symcal.model.specs import parse_spec
+    from symcal.targets import parse_spec
 
     case = make_case(seed)
     rng = random.Random(seed ^ 0x5EED)

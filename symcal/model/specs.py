@@ -1,4 +1,8 @@
-"""Mechanism specs in TOML: parse, validate, build a :class:`Mechanism`.
+"""Mechanism specs in TOML: read and validate them, and build the :class:`Mechanism` of their limbs.
+
+This module parses; :func:`symcal.targets.load_spec` and :func:`~symcal.targets.parse_spec` (public as
+``symcal.load_spec`` and ``symcal.parse_spec``) then check the limbs' varieties, fit the given
+geometry (:mod:`symcal.numeric.spec_geometry`) or build a serial robot (:mod:`symcal.serial.spec`).
 
 A spec names the mechanism and lists its limbs as ``[[limbs]]`` tables::
 
@@ -39,14 +43,15 @@ The nominal geometry of a real machine (optional) is a ``[platform]`` table
 limb table, either ``axes`` (general form: per copy one ``{point, direction}`` per
 one-DOF joint, base coordinates at home) or ``base_joints`` + ``platform_joints``
 (compact form, with optional ``base_axes`` and ``rod_length``), and optionally
-``home_reading`` (one per copy); see :func:`attach_geometry`.
+``home_reading`` (one per copy); see :func:`symcal.numeric.spec_geometry.attach_geometry`.
 
 Every problem raises :class:`~symcal.errors.SpecError` (or its subclass
 :class:`~symcal.errors.ContradictionError`) with a one-line message
 ``<source>: <location>: <problem>``, where the location is a key path such as
 ``limbs[2].actuated`` (limb tables are counted from 1).
 
->>> m = parse_spec('name = "3-RPS"\\n[[limbs]]\\ncatalog = "RPS"\\ncopies = 3\\n')
+>>> spec = read_spec_text('name = "3-RPS"\\n[[limbs]]\\ncatalog = "RPS"\\ncopies = 3\\n')
+>>> m = spec.mechanism
 >>> m.dof, [l.name for l in m.limbs]
 (3, ['L1:RPS', 'L2:RPS', 'L3:RPS'])
 >>> m == catalog_mechanism("3-RPS")
@@ -69,11 +74,11 @@ from pathlib import Path
 from symcal.errors import SpecError
 from symcal.errors import escape_text
 from symcal.model.catalog import CATALOG, catalog_nominal_by
-from symcal.model.limbs import (MAX_JOINTS, MAX_SERIAL_JOINTS, Condition, Limb, exact_number, expand_joints,
+from symcal.model.limbs import (MAX_JOINTS, Condition, Limb, exact_number, expand_joints,
                                 implied_conditions, spherical_joint_of)
 from symcal.model.mechanisms import Mechanism, catalog_mechanism  # noqa: F401  (catalog_mechanism: the module docstring's example)
 
-__all__ = ["load_spec", "parse_spec", "attach_geometry", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
+__all__ = ["ParsedSpec", "read_spec", "read_spec_text", "with_target", "TOP_KEYS", "LIMB_KEYS", "MAX_NAME", "MAX_COPIES"]
 
 TOP_KEYS = ("name", "limbs", "platform", "target", "motion", "overconstrained")
 LIMB_KEYS = ("joints", "catalog", "actuated", "conditions", "copies", "nominal", "name", "held",
@@ -90,6 +95,20 @@ _BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+")
 # ---------------------------------------------------------------------------------------
 # messages
 # ---------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class ParsedSpec:
+    """A spec as read: its TOML ``data``, the ``source`` that names it in messages, the ``name``, the
+    ``[[limbs]]`` ``tables``, and the :class:`Mechanism` of its limbs without geometry, or None for a
+    serial robot (one table with ``actuated = "all"``).  :func:`symcal.targets.build_machine` adds the
+    variety checks, the given geometry and the target point, or builds the serial robot."""
+
+    data: dict
+    source: str
+    name: str
+    tables: list
+    mechanism: Mechanism | None
+
 
 def _escape(text: str) -> str:
     """Make text safe for a one-line message (:func:`symcal.errors.escape_text`)."""
@@ -179,14 +198,14 @@ def _clean_source(source) -> str:
     return _escape(str(source))
 
 
-def load_spec(path) -> Mechanism:
-    """Read a TOML spec file and build its :class:`Mechanism`.
+def read_spec(path) -> ParsedSpec:
+    """Read and parse a TOML spec file (:func:`symcal.targets.load_spec` builds its machine).
 
     Raises
     ------
     SpecError
         File missing, a directory, unreadable, too large, not UTF-8, or any
-        problem :func:`parse_spec` reports.
+        problem :func:`read_spec_text` reports.
     """
     if not isinstance(path, (str, os.PathLike)):
         raise SpecError(f"expected a file path, got {type(path).__name__}")
@@ -233,15 +252,15 @@ def _file_kind(mode: int) -> str:
     return "not a plain file"
 
 
-def parse_spec(text: str, source: str = "<string>") -> Mechanism:
-    """Parse TOML spec text and build its :class:`Mechanism` (``source`` names it in messages)."""
+def read_spec_text(text: str, source: str = "<string>") -> ParsedSpec:
+    """Parse TOML spec text (``source`` names it in messages; :func:`symcal.targets.parse_spec` builds its machine)."""
     source = _clean_source(source)
     if not isinstance(text, str):
         raise _error(source, "", f"expected TOML text (str), got {type(text).__name__}")
     return _parse(text, source)
 
 
-def _parse(text: str, source: str) -> Mechanism:
+def _parse(text: str, source: str) -> ParsedSpec:
     try:
         data = tomllib.loads(text, parse_float=Decimal)  # every float exactly as written (limbs.exact_number)
     except tomllib.TOMLDecodeError as e:
@@ -253,7 +272,7 @@ def _parse(text: str, source: str) -> Mechanism:
     return _build(data, source)
 
 
-def _build(data: dict, source: str) -> Mechanism:
+def _build(data: dict, source: str) -> ParsedSpec:
     for key in data:
         if key not in TOP_KEYS:
             raise _unknown_key(source, "", key, TOP_KEYS)
@@ -271,7 +290,7 @@ def _build(data: dict, source: str) -> Mechanism:
         raise _error(source, "limbs", f"{len(tables)} limb tables; at most {MAX_LIMBS} limbs are supported")
 
     if any(isinstance(t, dict) and t.get("actuated") == "all" for t in tables):
-        return _serial_spec(data, tables, name, source)
+        return ParsedSpec(data, source, name, tables, None)
     limbs: list[Limb] = []
     for i, table in enumerate(tables, 1):
         limb, copies = _limb(table, source, f"limbs[{i}]")
@@ -292,25 +311,11 @@ def _build(data: dict, source: str) -> Mechanism:
         mech = Mechanism.define(name, limbs, origin=source, motion=motion, overconstrained=over)
     except SpecError as e:
         raise _error(source, "limbs", str(e), type(e)) from e
-    if motion == "translational" or any(l.held for l in mech.limbs):
-        from symcal.derive.variety import limb_variety
-
-        for i, l in enumerate(mech.limbs):
-            if l.has_variety:
-                try:
-                    limb_variety(l)
-                except SpecError as e:
-                    key = "motion" if motion == "translational" and not l.held else f"limbs.held ({l.name})"
-                    raise _error(source, key, str(e), type(e)) from e
-        if any(k in t for t in tables if isinstance(t, dict) for k in ("base_joints", "platform_joints")):
-            raise _error(source, "motion" if motion else "limbs.held",
-                         "the compact geometry forms do not take held conditions or a translational motion yet "
-                         "(give the axes in the general form)")
-    return _with_target(attach_geometry(mech, data, source), data, source)
+    return ParsedSpec(data, source, name, tables, mech)
 
 
 # --- calibration: the nominal probe/target point (optional top-level key) -------------------------
-def _with_target(mech: Mechanism, data: dict, source: str) -> Mechanism:
+def with_target(mech: Mechanism, data: dict, source: str) -> Mechanism:
     """``target = [x, y, z]``: the nominal probe/target point in platform coordinates (metres)."""
     if "target" not in data:
         return mech
@@ -522,277 +527,3 @@ def _same_conditions(joints: str, given, catalog) -> bool:
 
 def _show_nominal(items) -> str:
     return "{" + ", ".join(f"{k}={v}" for k, v in items) + "}"
-
-
-# ---------------------------------------------------------------------------------------
-# the machine's nominal geometry: [platform] and the geometry keys of [[limbs]]
-# (kept in this block; the numbers are fitted and checked by symcal.numeric.given)
-# ---------------------------------------------------------------------------------------
-
-PLATFORM_KEYS = ("home", "position", "rpy_deg")
-GENERAL_KEYS = ("axes",)
-COMPACT_KEYS = ("base_joints", "platform_joints", "base_axes", "rod_length", "crank_joints")
-AXIS_KEYS = ("point", "direction")
-
-
-#: Largest magnitude of a coordinate of a given geometry (positions and points in metres, directions,
-#: angles in degrees): beyond it the spec is not a machine's (1e300 m overflowed into "the platform
-#: joint coincides with the base joint (distance inf m)").
-MAX_COORDINATE = 1e6
-
-
-def _vector(source: str, where: str, value, length: int = 3) -> list:
-    if not isinstance(value, list) or len(value) != length:
-        raise _error(source, where, f"expected an array of {length} numbers, got {_describe(value)}"
-                     + (f" of length {len(value)}" if isinstance(value, list) else ""))
-    out = [float(_check_number(source, f"{where}[{i}]", v)) for i, v in enumerate(value, 1)]
-    for i, v in enumerate(out, 1):
-        if not abs(v) <= MAX_COORDINATE:
-            raise _error(source, f"{where}[{i}]", f"{v:.3g} is not a machine's coordinate (at most {MAX_COORDINATE:g} "
-                                                  "in magnitude; lengths are metres)")
-    return out
-
-
-def _vectors(source: str, where: str, value, count: int, what: str) -> list:
-    if not isinstance(value, list):
-        raise _error(source, where, f"expected an array of {count} {what} (one per copy), got {_describe(value)}")
-    if len(value) != count:
-        raise _error(source, where, f"expected {count} {what} (one per copy), got {len(value)}")
-    return [_vector(source, f"{where}[{c}]", v) for c, v in enumerate(value, 1)]
-
-
-def _rpy(roll: float, pitch: float, yaw: float) -> list:
-    """``Rz(yaw) Ry(pitch) Rx(roll)`` (fixed axes x, y, z; degrees) as rows."""
-    cr, sr = math.cos(math.radians(roll)), math.sin(math.radians(roll))
-    cp, sp_ = math.cos(math.radians(pitch)), math.sin(math.radians(pitch))
-    cy, sy = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-    return [
-        [cy * cp, cy * sp_ * sr - sy * cr, cy * sp_ * cr + sy * sr],
-        [sy * cp, sy * sp_ * sr + cy * cr, sy * sp_ * cr - cy * sr],
-        [-sp_, cp * sr, cp * cr],
-    ]
-
-
-def _platform_home(source: str, data: dict):
-    from symcal.numeric.given import check_platform_frame
-
-    table = data["platform"]
-    if not isinstance(table, dict):
-        raise _error(source, "platform", f"expected a table ([platform]), got {_describe(table)}")
-    for key in table:
-        if key not in PLATFORM_KEYS:
-            raise _unknown_key(source, "platform", key, PLATFORM_KEYS)
-    if "home" in table:
-        if "position" in table or "rpy_deg" in table:
-            raise _error(source, "platform", "give either home (a 4x4 matrix) or position and rpy_deg, not both")
-        rows = table["home"]
-        if not isinstance(rows, list) or len(rows) != 4:
-            raise _error(source, "platform.home", f"expected a 4x4 matrix (4 rows of 4 numbers), got {_describe(rows)}")
-        T = [_vector(source, f"platform.home[{r}]", row, 4) for r, row in enumerate(rows, 1)]
-    elif "position" in table:
-        pos = _vector(source, "platform.position", table["position"])
-        rpy = _vector(source, "platform.rpy_deg", table["rpy_deg"]) if "rpy_deg" in table else [0.0, 0.0, 0.0]
-        R = _rpy(*rpy)
-        T = [R[0] + [pos[0]], R[1] + [pos[1]], R[2] + [pos[2]], [0.0, 0.0, 0.0, 1.0]]
-    else:
-        raise _error(source, "platform", 'missing the home pose: home = [[4x4]] or position = [x, y, z] (with rpy_deg)')
-    try:
-        return check_platform_frame(T)
-    except SpecError as e:
-        raise _error(source, "platform.home" if "home" in table else "platform.rpy_deg", str(e), type(e)) from e
-
-
-def _general_axes(source: str, where: str, raw, limb: Limb, copies: int) -> list:
-    if not isinstance(raw, list):
-        raise _error(source, where, f"expected an array with one list of axes per copy ({copies}), got {_describe(raw)}")
-    if len(raw) != copies:
-        raise _error(source, where, f"expected {copies} lists of axes (one per copy), got {len(raw)}")
-    out = []
-    for c, axes in enumerate(raw, 1):
-        w = f"{where}[{c}]"
-        if not isinstance(axes, list):
-            raise _error(source, w, f"expected an array of {limb.n} axes {{point = [...], direction = [...]}}, got {_describe(axes)}")
-        if len(axes) != limb.n:
-            raise _error(source, f"{w} (copy {c})", f"{limb.joints} has {limb.n} one-DOF joints ({' '.join(limb.kinds)}), "
-                         f"so {limb.n} axes are needed; got {len(axes)}")
-        lines = []
-        for j, ax in enumerate(axes, 1):
-            wj = f"{w}[{j}]"
-            if not isinstance(ax, dict):
-                raise _error(source, wj, f"expected a table {{point = [x, y, z], direction = [x, y, z]}}, got {_describe(ax)}")
-            for key in ax:
-                if key not in AXIS_KEYS:
-                    raise _unknown_key(source, wj, key, AXIS_KEYS)
-            for key in AXIS_KEYS:
-                if key not in ax:
-                    raise _error(source, wj, f'missing required key "{key}"')
-            p = _vector(source, f"{wj}.point", ax["point"])
-            u = _vector(source, f"{wj}.direction", ax["direction"])
-            if math.sqrt(sum(x * x for x in u)) < 1e-12:
-                raise _error(source, f"{wj}.direction (copy {c}, joint {j})", f"zero direction {u}; give the axis direction")
-            lines.append((tuple(p), tuple(u)))
-        out.append(lines)
-    return out
-
-
-def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
-    """The mechanism with the spec's nominal geometry attached (``mech.geometry``), or
-    ``mech`` unchanged when the spec gives none.
-
-    Keys: ``[platform]`` ``home`` (4×4, base coordinates) or ``position`` +
-    ``rpy_deg`` (``Rz(yaw) Ry(pitch) Rx(roll)``, degrees); per ``[[limbs]]`` table
-    either the general form ``axes`` (per copy, one ``{point, direction}`` per
-    one-DOF joint) or the compact form ``base_joints``, ``platform_joints``
-    (platform coordinates), optional ``base_axes`` and ``rod_length``, and for RUS
-    ``crank_joints``
-    (:func:`symcal.numeric.compact.axes_from_joints`); optional ``home_reading`` (one per
-    copy).  The geometry is fitted and checked here
-    (:func:`symcal.numeric.given.instance_from_axes`); a violation is one line naming the
-    file, the key, the copy and the condition with its measured deviation.
-    """
-    from dataclasses import replace
-
-    from symcal.errors import SingularError
-    from symcal.numeric.compact import COMPACT_FAMILIES, axes_from_joints
-    from symcal.numeric.given import GivenGeometry, GivenGeometryError, instance_from_axes
-
-    tables = data["limbs"]
-    geo_keys = GENERAL_KEYS + COMPACT_KEYS + ("home_reading",)
-    has = [any(k in t for k in geo_keys) for t in tables]
-    if not any(has) and "platform" not in data:
-        return mech
-    if "platform" not in data:
-        t = has.index(True) + 1
-        raise _error(source, f"limbs[{t}]", "geometry keys need the platform's home pose: add [platform] home = [[4x4]]")
-    P = _platform_home(source, data)
-    if not any(has):
-        raise _error(source, "platform", "the platform's home pose is given but no limb's geometry: give axes "
-                     "(or base_joints and platform_joints) in every [[limbs]] table, or remove [platform]")
-    if not all(has):
-        t = has.index(False) + 1
-        raise _error(source, f"limbs[{t}]", "the machine's geometry is given for the other limbs: give axes "
-                     "(or base_joints and platform_joints) for this limb too")
-    axes, readings, origin, forms = [], [], [], []
-    k = 0
-    for t, table in enumerate(tables, 1):
-        where = f"limbs[{t}]"
-        limb = mech.limbs[k]
-        copies = table.get("copies", 1)
-        general = "axes" in table
-        compact = [key for key in COMPACT_KEYS if key in table]
-        if general and compact:
-            raise _error(source, where, f"give either axes (general form) or {', '.join(compact)} (compact form), not both")
-        if general:
-            axes += _general_axes(source, f"{where}.axes", table["axes"], limb, copies)
-            forms.append("axes")
-        else:
-            for key in ("base_joints", "platform_joints"):
-                if key not in table:
-                    raise _error(source, where, f'missing "{key}" (the compact form needs base_joints and platform_joints), or give axes')
-            if limb.joints not in COMPACT_FAMILIES:
-                raise _error(source, where, f"no compact form for {_quote(limb.joints)} (compact forms: "
-                             f"{', '.join(COMPACT_FAMILIES)}); give axes")
-            B = _vectors(source, f"{where}.base_joints", table["base_joints"], copies, "base joint centres")
-            S = _vectors(source, f"{where}.platform_joints", table["platform_joints"], copies, "platform joint centres")
-            A = _vectors(source, f"{where}.base_axes", table["base_axes"], copies, "directions") if "base_axes" in table else None
-            rods = None
-            if "rod_length" in table:
-                raw = table["rod_length"]
-                if isinstance(raw, list):
-                    if len(raw) != copies:
-                        raise _error(source, f"{where}.rod_length", f"expected {copies} lengths (one per copy), got {len(raw)}")
-                    rods = [float(_check_number(source, f"{where}.rod_length[{c}]", v)) for c, v in enumerate(raw, 1)]
-                else:
-                    rods = float(_check_number(source, f"{where}.rod_length", raw))
-                if limb.joints not in ("PUS", "PRS", "RUS"):
-                    raise _error(source, f"{where}.rod_length",
-                                 f"rod_length is for PUS, PRS and RUS limbs, not {_quote(limb.joints)}")
-            Cj = None
-            if limb.joints == "RUS":
-                if "crank_joints" not in table:
-                    raise _error(source, where, 'missing "crank_joints" (the U centres at home; the compact form of RUS needs them)')
-                Cj = _vectors(source, f"{where}.crank_joints", table["crank_joints"], copies, "U centres")
-            elif "crank_joints" in table:
-                raise _error(source, f"{where}.crank_joints", f"crank_joints is for RUS limbs, not {_quote(limb.joints)}")
-            try:
-                axes += axes_from_joints(limb.joints, B, S, P, A, rods, Cj)
-            except GivenGeometryError as e:
-                key = e.key or "platform_joints"
-                key = f"{where}.{key}" + (f"[{e.limb + 1}]" if key != "rod_length" or isinstance(rods, list) else "")
-                raise _error(source, f"{key} (copy {e.limb + 1})", e.problem) from None
-            forms.append(limb.joints)
-        if "home_reading" in table:
-            raw = table["home_reading"]
-            w = f"{where}.home_reading"
-            if limb.actuated is None:
-                raise _error(source, w, "a passive limb has no actuated reading")
-            if not isinstance(raw, list) or len(raw) != copies:
-                raise _error(source, w, f"expected {copies} numbers (one per copy), got {_describe(raw)}")
-            readings += [float(_check_number(source, f"{w}[{c}]", v)) for c, v in enumerate(raw, 1)]
-        else:
-            readings += [0.0 if limb.actuated else None] * copies
-        origin += [(t, c, general) for c in range(1, copies + 1)]
-        k += copies
-    try:
-        instance_from_axes(mech, axes, P, readings)
-    except GivenGeometryError as e:
-        t, c, general = origin[e.limb]
-        n = mech.limbs[e.limb].n
-        if e.joint is not None and e.joint > n:
-            key, what = "platform.home", f"copy {c} of limbs[{t}]"
-        elif general:
-            key = f"limbs[{t}].axes[{c}]" + (f"[{e.joint}]" if e.joint is not None else "")
-            what = f"copy {c}" + (f", joint {e.joint}" if e.joint is not None else "")
-        else:
-            key, what = f"limbs[{t}]", f"copy {c}" + (f", derived axis {e.joint}" if e.joint is not None else "")
-        raise _error(source, f"{key} ({what})", e.problem) from None
-    except SingularError as e:
-        raise _error(source, "platform.home", str(e), type(e)) from None
-    geometry = GivenGeometry(
-        platform=tuple(tuple(float(v) for v in row) for row in P),
-        axes=tuple(tuple((tuple(p), tuple(u)) for p, u in ls) for ls in axes),
-        home_reading=tuple(readings),
-        form="+".join(dict.fromkeys(forms)),
-    )
-    return replace(mech, geometry=geometry)
-
-
-# ---------------------------------------------------------------------------------------
-# a serial robot: one limb, every joint measured (actuated = "all")
-# ---------------------------------------------------------------------------------------
-
-SERIAL_LIMB_KEYS = ("joints", "actuated", "axes", "copies", "name")
-
-
-def _serial_spec(data: dict, tables: list, name: str, source: str):
-    """A serial robot spec: one ``[[limbs]]`` table with ``actuated = "all"``, ``joints``
-    (R and P), ``axes`` (one list of ``{point, direction}``, as in the general form) and
-    ``[platform]`` = the tool frame at home.  Conditions are detected from the axes
-    (:func:`symcal.serial.urdf.detect_conditions`); returns a :class:`symcal.serial.urdf.SerialRobot`."""
-    from symcal.serial.urdf import UrdfError, serial_robot_from_axes
-
-    if len(tables) != 1:
-        raise _error(source, "limbs", f'a serial robot (actuated = "all") is one [[limbs]] table, got {len(tables)}')
-    table = tables[0]
-    for key in table:
-        if key not in SERIAL_LIMB_KEYS:
-            raise _unknown_key(source, "limbs[1]", key, SERIAL_LIMB_KEYS)
-    if table.get("copies", 1) != 1:
-        raise _error(source, "limbs[1].copies", "a serial robot has one copy")
-    joints = table.get("joints")
-    if not isinstance(joints, str) or not re.fullmatch(r"[RP]{1,32}", joints):
-        raise _error(source, "limbs[1].joints", f"a serial robot's joints are a string of R and P, got {_describe(joints)}")
-    if len(joints) > MAX_SERIAL_JOINTS:
-        raise _error(source, "limbs[1].joints", f"{len(joints)} joints; at most {MAX_SERIAL_JOINTS} are supported")
-    if "axes" not in table:
-        raise _error(source, "limbs[1]", 'missing "axes" (one {point, direction} per joint, base coordinates at home)')
-    if "platform" not in data:
-        raise _error(source, "", "missing [platform]: the tool frame at home (home = [[4x4]] or position + rpy_deg)")
-    stand_in = Limb.define(joints, serial=True)
-    axes = _general_axes(source, "limbs[1].axes", table["axes"], stand_in, 1)[0]
-    tool = _platform_home(source, data)
-    try:
-        return serial_robot_from_axes(_check_name(source, "limbs[1].name", table["name"]) if "name" in table else name,
-                                      joints, axes, tool, source=source)
-    except UrdfError as e:
-        raise _error(source, "limbs[1].axes", str(e).split(": ", 1)[-1], type(e)) from None

@@ -548,7 +548,7 @@ def test_cli_bad_data(tmp_path, capsys, args, text):
 
 def test_spec_target_is_the_nominal_probe_point():
     from symcal.errors import SpecError
-    from symcal.model.specs import parse_spec
+    from symcal.targets import parse_spec
 
     text = 'name = "t"\ntarget = [0.01, 0.0, 0.05]\n[[limbs]]\ncatalog = "RPS"\ncopies = 3\n'
     mech = parse_spec(text)

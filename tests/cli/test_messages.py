@@ -22,7 +22,7 @@ from symcal.numeric.forward import parallel_fk
 from symcal.numeric.kinematics import actuation_sensitivity
 from symcal.calibration.measurements import (QUATERNION_NORMALIZE_TOL, check_readings, format_measurements,
                                  read_measurements)
-from symcal.model.specs import load_spec
+from symcal.targets import load_spec
 from symcal.targets import resolve
 
 ROOT = Path(__file__).resolve().parents[2]

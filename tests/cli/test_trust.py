@@ -128,7 +128,7 @@ INJECT = "\"; import os; os.system('x')"
 
 def test_generated_module_does_not_execute_the_mechanism_name(tmp_path, monkeypatch):
     from symcal.emit.module import render_module
-    from symcal.model.specs import parse_spec
+    from symcal.targets import parse_spec
 
     spec = f"name = '''{INJECT}'''\n[[limbs]]\ncatalog = \"PRS\"\ncopies = 3\nname = '''{INJECT}'''\n"
     mech = parse_spec(spec)
@@ -153,7 +153,7 @@ def test_generated_module_does_not_execute_the_mechanism_name(tmp_path, monkeypa
 def test_latex_table_escapes_user_text(text):
     from symcal.emit.latex import render_table
     from symcal.derive.identifiability import analyze_mechanism
-    from symcal.model.specs import parse_spec
+    from symcal.targets import parse_spec
 
     spec = f"name = '''{text}'''\n[[limbs]]\ncatalog = \"RPS\"\ncopies = 3\nname = '''{text}'''\n"
     mech = parse_spec(spec)
@@ -303,7 +303,7 @@ def test_tiny_and_long_decimals_stay_exact():
 
 
 def test_spec_floats_are_taken_exactly(tmp_path):
-    from symcal.model.specs import load_spec
+    from symcal.targets import load_spec
 
     path = _spec_file(tmp_path, '[[limbs]]\ncatalog = "RPS"\ncopies = 3\n'
                       'nominal = { d1 = 0.333333333333333, d0 = 1e-35, a0 = 0.10000000000000000555 }\n')
@@ -450,7 +450,7 @@ UPS_CONDITIONS = '["w1 perp w2", "w2 perp w3", "w3 = w4", "w4 perp w5", "w5 perp
 
 def test_catalog_conditions_keep_the_catalog_coincidences(tmp_path):
     from symcal.rank.report import build_report, format_report
-    from symcal.model.specs import load_spec
+    from symcal.targets import load_spec
 
     path = _spec_file(tmp_path, f'[[limbs]]\njoints = "UPS"\nactuated = 3\ncopies = 6\nconditions = {UPS_CONDITIONS}\n')
     mech = load_spec(path)
@@ -465,7 +465,7 @@ def test_catalog_conditions_keep_the_catalog_coincidences(tmp_path):
 
 def test_differing_coincidences_are_said(tmp_path):
     from symcal.rank.report import build_report
-    from symcal.model.specs import load_spec
+    from symcal.targets import load_spec
 
     path = _spec_file(tmp_path, f'[[limbs]]\njoints = "UPS"\nactuated = 3\ncopies = 6\nconditions = {UPS_CONDITIONS}\n'
                       'nominal = { a2 = 0 }\n')
@@ -530,7 +530,7 @@ def test_spec_geometry_errors_name_file_and_key(tmp_path):
 
 def test_api_errors_carry_the_spec_location(tmp_path):
     from symcal.rank.report import build_report
-    from symcal.model.specs import load_spec
+    from symcal.targets import load_spec
 
     path = _spec_file(tmp_path, '[[limbs]]\njoints = "P"\nactuated = 1\n')
     with pytest.raises(GeometryError) as info:
@@ -565,7 +565,7 @@ def test_long_joint_strings_say_the_limit(tmp_path):
 
 
 def test_non_regular_spec_files_are_refused_without_blocking(tmp_path):
-    from symcal.model.specs import load_spec
+    from symcal.targets import load_spec
     from symcal.targets import resolve
 
     fifo = tmp_path / "f.toml"

@@ -296,7 +296,7 @@ def test_generic_results_do_not_depend_on_the_order_of_rows():
 ])
 def test_generic_mechanism_specs_are_accepted_and_analysed(text, dof, eq9, eq18):
     from symcal.derive.identifiability import analyze_mechanism
-    from symcal.model.specs import parse_spec
+    from symcal.targets import parse_spec
 
     mech = parse_spec(text)
     assert mech.dof == dof and len(mech.distinct_limbs()) == 1

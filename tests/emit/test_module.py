@@ -27,7 +27,7 @@ from symcal.numeric.build import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.parameters import Parameter
-from symcal.model.specs import load_spec, parse_spec
+from symcal.targets import load_spec, parse_spec
 
 MECHANISMS = ["3-RPS", "3-UPS&UP"]
 SEED = 0

@@ -15,7 +15,8 @@ from symcal.errors import ContradictionError, SpecError
 from symcal.model.catalog import catalog_limb
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
-from symcal.model.specs import LIMB_KEYS, load_spec, parse_spec
+from symcal.model.specs import LIMB_KEYS
+from symcal.targets import load_spec, parse_spec
 from symcal.targets import resolve
 
 PRS3 = """\

@@ -25,7 +25,7 @@ from symcal.numeric.kinematics import closure_residual, limb_fk
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.rank.true_rank import true_rank
 from symcal.rank.report import build_report
-from symcal.model.specs import load_spec, parse_spec
+from symcal.targets import load_spec, parse_spec
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 MACHINES = {

@@ -32,7 +32,7 @@ from symcal.numeric.motion import check_motion
 from symcal.rank.overconstrained import redundant_constraints
 from symcal.rank.true_rank import true_rank
 from symcal.numeric.sampling import sample_configurations
-from symcal.model.specs import load_spec, parse_spec
+from symcal.targets import load_spec, parse_spec
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 UPU = CATALOG["UPU"]

@@ -19,7 +19,7 @@ import symcal.rank.true_rank as rank
 from symcal.errors import SpecError
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.rank.true_rank import clear_true_rank_cache, true_rank
-from symcal.model.specs import parse_spec
+from symcal.targets import parse_spec
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 

@@ -323,7 +323,7 @@ def test_referee_sees_a_point_on_the_last_axis(robot_data):
 def test_toml_serial_robot_equals_its_urdf(robot_data):
     from pathlib import Path
 
-    from symcal.model.specs import load_spec
+    from symcal.targets import load_spec
 
     spec = load_spec(Path(__file__).resolve().parents[2] / "examples" / "ur5_serial.toml")
     urdf_robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
