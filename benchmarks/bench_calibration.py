@@ -18,7 +18,7 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import symcal.calibration.core as C  # noqa: E402
+from symcal import calibration as C  # noqa: E402
 from symcal.numeric.instance import build_instance  # noqa: E402
 from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
 

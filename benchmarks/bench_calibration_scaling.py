@@ -33,7 +33,8 @@ def clean_data(name: str, n: int, seed: int = 0):
     """(mechanism, instance, truth, Measurements): ``n`` clean simulated poses of the true machine."""
     import numpy as np
 
-    import symcal.calibration.core as C
+    from symcal import calibration as C
+    from symcal.calibration.model import _predicted
     from symcal.numeric.instance import build_instance, rotation_from_vector
     from symcal.model.mechanisms import catalog_mechanism
     from symcal.calibration.measurements import Measurements, quaternions_from_rotations
@@ -52,7 +53,7 @@ def clean_data(name: str, n: int, seed: int = 0):
         for q, c in zip(pool, closed):
             if c is not None and len(qs) < chunk + m:
                 qs.append(q)
-                T.append(C._predicted(c, ts))
+                T.append(_predicted(c, ts))
     T = np.array(T)
     rng = np.random.default_rng([seed, 5])
     P = T[:, :3, 3] + rng.normal(scale=1e-5, size=(n, 3))
@@ -66,7 +67,7 @@ def error_vs_truth(inst, truth, cal, n: int = 100) -> float:
     """Position rms (m) of the calibrated model against the true machine at ``n`` fresh configurations."""
     import numpy as np
 
-    import symcal.calibration.core as C
+    from symcal import calibration as C
     from symcal.numeric.sampling import sample_configurations
 
     S = sample_configurations(inst, n, seed=99)
@@ -94,7 +95,7 @@ def one(name: str, n: int, folder: str) -> dict:
     """Read the data of ``folder`` and calibrate: time, peak memory of this process, error against the truth."""
     import resource
 
-    import symcal.calibration.core as C
+    from symcal import calibration as C
     from symcal.numeric.instance import build_instance
     from symcal.model.mechanisms import catalog_mechanism
     from symcal.calibration.measurements import read_measurements

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from symcal.calibration.measurements import format_measurements, read_measurements
-from symcal.calibration.serial import calibrate_serial, simulate_serial
+from symcal.calibration import calibrate_serial, simulate_serial
 from symcal.serial.urdf import example_robot_data_path, load_urdf
 
 ROBOTS = {

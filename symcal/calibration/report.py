@@ -15,6 +15,8 @@ import io
 
 import numpy as np
 
+from symcal.calibration.result import Calibration
+from symcal.calibration.settings import REGROUPING_NOTE
 from symcal.errors import SymcalError
 
 
@@ -51,8 +53,8 @@ def _norms(rows, sl) -> np.ndarray:
     return np.linalg.norm(a[:, sl], axis=1)
 
 
-def render_report(cal) -> str:
-    """The HTML page of a :class:`~symcal.calibration.core.Calibration`, as text."""
+def render_report(cal: Calibration) -> str:
+    """The HTML page of a :class:`~symcal.calibration.result.Calibration` (a mechanism's or a serial robot's), as text."""
     from symcal.emit.environment import html_environment
 
     plt = _figures()
@@ -136,14 +138,11 @@ def render_report(cal) -> str:
     if not po:
         held.append({"what": "orientation rms (µrad)", "before": um(m["orientation_rms_before"]),
                      "after": um(m["orientation_rms_after"]), "noise": f"{cal.noise['orientation'] * 1e6:.2f} per axis"})
-    from symcal.calibration.core import REGROUPING_NOTE
-    from symcal.calibration.serial import SerialCalibration
-
     return html_environment().get_template("calibration_report.html.jinja").render(
         cal=cal, metrics=m, figures=figures, held=held, params=params, note=REGROUPING_NOTE,
         frame=[[f"{v:+.6f}" for v in row] for row in cal.frame.tolist()],
         probe=[f"{v:+.6f}" for v in cal.probe[:3, 3]],
-        probe_frame="tool" if isinstance(cal, SerialCalibration) else "platform",
+        probe_frame="tool" if cal.kind == "serial" else "platform",
         params_fmt=[{"name": p["name"], "value": f"{p['value']:+.4e}", "std": f"{p['std']:.2e}", "unit": p["unit"]}
                     for p in params],
     )

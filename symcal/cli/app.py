@@ -506,9 +506,9 @@ def _cmd_emit(args, say):
         raise SymcalError(f"{escape_text(args.target)} is a limb; emit needs a mechanism (e.g. 3-RPS or a spec file)")
     calibration = spec_hash = None
     if args.calibration:
-        from symcal.calibration.core import legacy_fingerprints, spec_fingerprint
+        from symcal.calibration.result import legacy_fingerprints, read_calibration, spec_fingerprint
 
-        calibration = _read_calibration(args.calibration)
+        calibration = read_calibration(args.calibration)
         spec_hash = spec_fingerprint(args.target)
         recorded = calibration.get("spec", {}).get("hash") if isinstance(calibration.get("spec"), dict) else None
         if recorded in legacy_fingerprints(args.target):  # the built-in, written before names were canonical
@@ -523,7 +523,7 @@ def _cmd_emit(args, say):
 
 def _emit_serial(args, robot, out, say):
     from symcal.emit.serial_module import render_serial_module
-    from symcal.calibration.serial import robot_fingerprint
+    from symcal.calibration.result import read_calibration, robot_fingerprint
 
     if args.no_cse or args.seed not in (None, 0):
         raise SymcalError("--seed and --no-cse are for mechanisms; a serial robot's module is fixed by its file")
@@ -531,37 +531,12 @@ def _emit_serial(args, robot, out, say):
         raise SymcalError(f"--backend {args.backend} is for mechanisms; a serial robot's module has the numpy code only")
     calibration = None
     if args.calibration:
-        calibration = _read_calibration(args.calibration)
+        calibration = read_calibration(args.calibration)
     say(f"generating the serial module for {robot.name}" + (f" calibrated by {args.calibration}" if calibration else ""))
     text = render_serial_module(robot, source=args.target, calibration=calibration,
                                 spec_hash=robot_fingerprint(args.target, robot) if calibration else None,
                                 calibration_source=args.calibration)
     _write(out, text, args.output)
-
-
-def _read_calibration(path):
-    """The parsed calibration.json at ``path``; one-line SpecError on a missing file or bad JSON."""
-    import os
-
-    from symcal.errors import SpecError
-
-    if not os.path.exists(path):
-        raise SpecError(f"{escape_text(path)}: calibration file does not exist")
-    if not os.path.isfile(path):
-        raise SpecError(f"{escape_text(path)}: not a regular file")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            calibration = json.load(fh)
-    except UnicodeDecodeError:
-        raise SpecError(f"{escape_text(path)}: not UTF-8 text (expected a calibration.json)") from None
-    except json.JSONDecodeError as exc:
-        raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    except RecursionError:  # json recurses once per level: a hostile or broken file, not a calibration
-        raise SpecError(f"{escape_text(path)}: JSON nested too deeply (a calibration.json is a few levels deep)") from None
-    if not isinstance(calibration, dict):  # `null` would read as no calibration: an uncalibrated module
-        raise SpecError(f"{escape_text(path)}: expected a JSON object (a calibration.json written by symcal calibrate), "
-                        f"got {type(calibration).__name__ if calibration is not None else 'null'}")
-    return calibration
 
 
 def _mechanism(target_text, target=None):
@@ -575,7 +550,7 @@ def _mechanism(target_text, target=None):
 
 
 def _cmd_calibrate(args, say):
-    import symcal.calibration.core as cal
+    from symcal import calibration as cal
 
     outputs = [p for p in (args.output, args.report) if p]
     inputs = [p for p in (args.target, args.data) if p]
@@ -659,8 +634,8 @@ def _cmd_calibrate(args, say):
 
 
 def _check_noise_options(args):
-    """``--noise-position`` and ``--noise-orientation``, refused by option name (:func:`symcal.calibration.core.check_noise`)."""
-    from symcal.calibration.core import check_noise
+    """``--noise-position`` and ``--noise-orientation``, refused by option name (:func:`symcal.calibration.checks.check_noise`)."""
+    from symcal.calibration.checks import check_noise
 
     check_noise("--noise-position", args.noise_position)
     check_noise("--noise-orientation", args.noise_orientation)
@@ -670,7 +645,7 @@ def _calibration_outputs(args, result, format_result, printed=None):
     """calibration.json (``-o``) and the HTML report (``--report``) of a calibration ``result`` of a
     mechanism or a serial robot, and on stdout (JSON or readable, ``format_result``) ``printed``
     (default ``result``; a simulated study prints itself, with the truth)."""
-    from symcal.calibration.core import write_json
+    from symcal.calibration.result import write_json
 
     for warning in result.metrics.get("warnings", []):
         print(f"symcal: warning: {warning}", file=sys.stderr)
@@ -688,7 +663,7 @@ def _calibration_outputs(args, result, format_result, printed=None):
 
 
 def _calibrate_serial(args, robot, say):
-    import symcal.calibration.serial as sc
+    from symcal import calibration as sc
     from symcal.calibration.measurements import read_measurements
 
     if args.model != "minimal":
@@ -714,8 +689,8 @@ def _calibrate_serial(args, robot, say):
 
 
 def _simulate_serial(args, robot, say):
-    import symcal.calibration.serial as sc
-    from symcal.calibration.core import write_json
+    from symcal import calibration as sc
+    from symcal.calibration.result import write_json
     from symcal.calibration.measurements import format_measurements
 
     data, truth = sc.simulate_serial(robot, args.poses, seed=args.seed, noise_position=args.noise_position,
@@ -735,7 +710,7 @@ def _simulate_serial(args, robot, say):
 
 
 def _cmd_simulate(args, say):
-    import symcal.calibration.core as cal
+    from symcal import calibration as cal
     from symcal.calibration.measurements import format_measurements, simulated_comment
 
     if args.poses < 1 or args.poses > MAX_POSES + MAX_VALIDATION:

@@ -40,11 +40,12 @@ import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
 from symcal.errors import SpecError
+from symcal.calibration.result import calibration_deviations, calibration_header, calibration_seed, rigid_transform
 from symcal.derive.frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
 from symcal.numeric.instance import Instance
 from symcal.numeric.kinematics import CLOSED_FORM_PATTERNS, ik_pattern
 from symcal.model.mechanisms import Mechanism
-from symcal.model.parameters import KINDS, Parameter, all_parameters
+from symcal.model.parameters import KINDS, Parameter
 from symcal.rank.true_rank import TrueRank, true_rank
 from symcal.emit.environment import python_environment, symcal_version
 
@@ -526,84 +527,6 @@ def _limb_parameters(li) -> tuple:
     return tuple(out)
 
 
-#: Largest |R R^T - I| and |last row - (0, 0, 0, 1)| of a rigid transform in calibration.json.
-RIGID_TOL = 1e-9
-#: Largest identified deviation accepted from calibration.json (m or rad): beyond it the
-#: MDH+beta model of small deviations is not what was calibrated.
-MAX_DEVIATION = 0.5
-
-
-def rigid_transform(M, where: str) -> np.ndarray:
-    try:
-        A = np.array(M, dtype=float)
-    except (TypeError, ValueError):
-        raise SpecError(f"{where}: expected a 4x4 matrix of numbers") from None
-    if A.shape != (4, 4):
-        raise SpecError(f"{where}: expected a finite 4x4 matrix, got shape {A.shape}")
-    if not np.all(np.isfinite(A)):
-        raise SpecError(f"{where}: expected a finite 4x4 matrix, got {int(np.sum(~np.isfinite(A)))} entries that are "
-                        "not finite")
-    R = A[:3, :3]
-    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
-    bottom = float(np.max(np.abs(A[3] - [0.0, 0.0, 0.0, 1.0])))
-    if off > RIGID_TOL or bottom > RIGID_TOL or np.linalg.det(R) <= 0.0:
-        raise SpecError(f"{where}: not a rigid transform (|R R^T - I| = {off:.1e}, last row off by {bottom:.1e}, "
-                        f"det R = {np.linalg.det(R):.3g})")
-    return A
-
-
-def calibration_header(calibration, where: str) -> tuple:
-    """``(spec, position_only, noise)`` of a ``calibration.json`` dict, checked: a JSON
-    object of :data:`symcal.calibration.core.CALIBRATION_FORMAT` with ``kind`` absent,
-    ``"mechanism"`` or ``"serial"``, ``spec.name`` and ``spec.hash`` strings, a boolean
-    ``position_only`` and finite noise values >= 0.
-    ``where`` (e.g. ``"file.json: "``) starts every message (one line, :class:`SpecError`)."""
-    from symcal.calibration.core import CALIBRATION_FORMAT
-
-    if not isinstance(calibration, dict):
-        raise SpecError(f"{where}expected a JSON object (a calibration.json written by symcal calibrate)")
-    if calibration.get("format") != CALIBRATION_FORMAT:
-        raise SpecError(f"{where}format: not a symcal calibration (expected {CALIBRATION_FORMAT!r}, "
-                        f"got {calibration.get('format')!r:.60})")
-    kind = calibration.get("kind", "mechanism")
-    if kind not in ("mechanism", "serial"):  # null read as 'a calibration of a None robot'
-        raise SpecError(f"{where}kind: expected \"serial\" (a serial robot) or no kind (a parallel machine), got "
-                        f"{'null' if kind is None else repr(kind)[:40]}")
-    spec = calibration.get("spec")
-    if not isinstance(spec, dict) or not isinstance(spec.get("name"), str) or not isinstance(spec.get("hash"), str):
-        raise SpecError(f"{where}spec: expected {{\"name\": ..., \"hash\": ...}}")
-    position_only = calibration.get("position_only")
-    if not isinstance(position_only, bool):
-        raise SpecError(f"{where}position_only: expected true or false, got {position_only!r:.40}")
-    noise = calibration.get("noise")
-    if not isinstance(noise, dict):
-        raise SpecError(f"{where}noise: expected {{\"position\": m, \"orientation\": rad}}")
-    for name in ("position", "orientation"):
-        value = noise.get(name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-            raise SpecError(f"{where}noise.{name}: expected a finite number >= 0, got {value!r:.40}")
-    return spec, position_only, noise
-
-
-def calibration_deviations(values: dict, n: int, where: str, owner: str = "") -> list:
-    """``[(Parameter, value)]`` of one chain of ``n`` joints, in model order, from a
-    ``{"dtheta1": value, ...}`` object: known names, finite values, |value| <=
-    :data:`MAX_DEVIATION`.  ``where`` names the object (``"file: errors.L1"``), ``owner``
-    starts the joint count in the unknown-name message (``"limb L1 has "``)."""
-    allowed = {p.name: p for p in all_parameters(n)}
-    out = []
-    for name, value in values.items():
-        if name not in allowed:
-            raise SpecError(f"{where}.{name!s:.40}: unknown parameter ({owner}{n} joints: dtheta0..dd{n + 1})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            raise SpecError(f"{where}.{name}: expected a finite number, got {value!r:.40}")
-        if abs(value) > MAX_DEVIATION:
-            raise SpecError(f"{where}.{name}: {value!r} is not a small deviation (|value| > {MAX_DEVIATION})")
-        out.append((allowed[name], float(value)))
-    out.sort(key=lambda pv: pv[0].sort_key)
-    return out
-
-
 def calibration_transforms(calibration: dict, where: str) -> dict:
     """``{"measurement_frame": literals, "probe": literals}``: the two rigid 4x4
     transforms of a ``calibration.json`` dict, checked (:func:`rigid_transform`)."""
@@ -623,13 +546,13 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     Parameters
     ----------
     calibration : dict
-        The parsed ``calibration.json`` (:meth:`symcal.calibration.core.Calibration.to_json`).
+        The parsed ``calibration.json`` (:meth:`symcal.calibration.result.Calibration.to_json`).
     mechanism : Mechanism
         The mechanism the module is generated for; its name must be the calibrated spec's.
     instance : Instance
         The numeric instance emitted (limb count, joint counts).
     spec_hash : str, optional
-        The hash of the spec given to ``emit`` (:func:`symcal.calibration.core.spec_fingerprint`);
+        The hash of the spec given to ``emit`` (:func:`symcal.calibration.result.spec_fingerprint`);
         when given it must equal the calibration's ``spec.hash``.
     source : str, optional
         The calibration file's name, prefixed to every error message.
@@ -642,8 +565,6 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
         large deviations (> :data:`MAX_DEVIATION`), a measurement frame or probe that is
         not a rigid 4x4 transform.
     """
-    from symcal.calibration.core import calibration_seed
-
     where = (source or "calibration") + ": "
     spec, position_only, noise = calibration_header(calibration, where)
     if calibration.get("kind", "mechanism") != "mechanism":  # a mechanism's calibration.json has no kind
@@ -705,9 +626,7 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         raise SpecError(f"source must be a string or None, got {type(source).__name__}")
     spec = calibration.get("spec") if isinstance(calibration, dict) else None
     if isinstance(spec, dict) and spec.get("name") == mechanism.name:  # its seed; another refused before the rank
-        from symcal.calibration.core import calibration_seed
-
-        seed = calibration_seed(calibration, seed, mechanism.geometry is None, mechanism.name,
+            seed = calibration_seed(calibration, seed, mechanism.geometry is None, mechanism.name,
                                 (calibration_source or "calibration") + ": ")
     seed = 0 if seed is None else seed
     tr = true_rank(mechanism, seed=seed) if rank is None else rank
@@ -833,7 +752,7 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         Seed of the numeric instance and of the rank measurement
         (:func:`~symcal.rank.true_rank.true_rank`).  Default: the ``calibration``'s seed, else 0.  A
         drawn geometry (no given geometry) at another seed than the calibration's is another
-        machine: refused (:func:`symcal.calibration.core.calibration_seed`).
+        machine: refused (:func:`symcal.calibration.result.calibration_seed`).
     cse : bool
         Run ``sympy.cse`` on each limb's twists (the expressions are otherwise
         printed as derived).
@@ -843,7 +762,7 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         A precomputed :func:`~symcal.rank.true_rank.true_rank` result for the same
         mechanism and seed (its ``instance`` is the one emitted).
     calibration : dict, optional
-        A ``calibration.json`` dict (:func:`symcal.calibration.core.calibrate_measurements`):
+        A ``calibration.json`` dict (:func:`symcal.calibration.identify.calibrate_measurements`):
         the module then also holds the calibrated machine (``CALIBRATION``,
         ``calibrated_forward_kinematics``, ``calibrated_inverse_kinematics``,
         ``compensate``, and ``errors="calibrated"`` in the nominal functions).

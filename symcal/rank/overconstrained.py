@@ -39,7 +39,7 @@ overconstrained machine is the least-squares closure itself
 :func:`~symcal.numeric.kinematics.parallel_fk`): the platform pose and passive joints
 minimizing ``Σ_i ‖(p_i − p; vee(skew(R_i Rᵀ)))‖²`` with the actuated joints fixed;
 its derivative at a nominal configuration is ``(Wᵀ)⁺ Λ`` (``tests/test_beyond.py``).
-The calibration's Jacobian (:func:`symcal.calibration.core.machine_jacobian`) and the
+The calibration's Jacobian (:func:`symcal.calibration.machine.machine_jacobian`) and the
 generated module (``identification_matrix``, ``forward_kinematics``) use the same
 ``(Wᵀ)⁺ Λ`` and the same closure, so that ``simulate``, ``calibrate`` and ``emit``
 describe one model.  The nominal machine closes exactly.

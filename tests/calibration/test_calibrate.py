@@ -1,10 +1,10 @@
-"""Simulated calibration (symcal.calibration.core): identification recovers the true poses."""
+"""Simulated calibration (symcal.calibration.study): identification recovers the true poses."""
 
 import math
 
 import pytest
 
-from symcal.calibration.core import calibrate, format_result
+from symcal.calibration import calibrate, format_result
 from symcal.cli.app import main
 from symcal.errors import SpecError
 from symcal.model.mechanisms import catalog_mechanism

@@ -9,9 +9,9 @@ import numpy as np
 from scipy.stats import chi2
 import pytest
 
-import symcal.calibration.core as C
+from symcal import calibration as C
 from symcal.cli.app import main
-from symcal.errors import DataError, SpecError
+from symcal.errors import DataError, SingularError, SpecError
 from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.calibration.measurements import Measurements, format_measurements, quaternions_from_rotations, read_measurements
@@ -396,7 +396,7 @@ def test_absurd_measured_value_is_a_data_error_not_a_traceback():
                                          instance=inst)
     pos = data.positions.copy()
     pos[1, 0] += 1000.0
-    with pytest.raises(C.SingularError if hasattr(C, "SingularError") else Exception) as exc:
+    with pytest.raises(SingularError) as exc:
         C.calibrate_measurements(mech, Measurements(data.readings, pos, data.quaternions, "a.csv", data.rows),
                                  instance=inst)
     msg = str(exc.value)

@@ -8,7 +8,8 @@ sampled configurations."""
 import numpy as np
 import pytest
 
-import symcal.calibration.core as C
+import symcal.calibration.fit as F
+from symcal import calibration as C
 from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.numeric.sampling import sample_configurations
@@ -79,8 +80,8 @@ def _error_vs_truth(inst, truth, cal, n=30):
 def test_a_stage_at_its_evaluation_limit_is_a_warning_that_says_so(monkeypatch):
     """A stage that ends at its evaluation limit (scipy status 0) has not converged: metrics.warnings
     names the stage and non-convergence, and blames neither outliers nor the data."""
-    monkeypatch.setattr(C, "MAX_EVALUATIONS", 2)
-    monkeypatch.setattr(C, "EVALUATIONS_PER_PARAMETER", 0)
+    monkeypatch.setattr(F, "MAX_EVALUATIONS", 2)
+    monkeypatch.setattr(F, "EVALUATIONS_PER_PARAMETER", 0)
     res = C.calibrate(catalog_mechanism("3-RPS"), error_scale=0.1)
     fine = [c for c in res.convergence if c["step"] == "fine"]
     assert fine and fine[0]["status"] == 0 and fine[0]["evaluations"] == 2
@@ -118,7 +119,7 @@ def test_serial_robust_loss_on_clean_data_is_as_good_as_the_linear_one(ur5, loss
     import math
 
     import symcal.serial.model as sm
-    from symcal.calibration.serial import calibrate_serial, serial_errors_from_json, simulate_serial
+    from symcal.calibration import calibrate_serial, serial_errors_from_json, simulate_serial
     from symcal.serial.referee import referee_samples
 
     data, truth = simulate_serial(ur5, 60, seed=1)
@@ -140,11 +141,12 @@ def test_serial_robust_loss_on_clean_data_is_as_good_as_the_linear_one(ur5, loss
 
 
 def test_serial_stage_at_its_evaluation_limit_warns(ur5, monkeypatch):
+    import symcal.calibration.chain as chain
     import symcal.calibration.serial as S
 
-    monkeypatch.setattr(S, "MAX_EVALUATIONS", 2)
-    monkeypatch.setattr(C, "MAX_EVALUATIONS", 2)
-    monkeypatch.setattr(C, "EVALUATIONS_PER_PARAMETER", 0)
+    monkeypatch.setattr(chain, "MAX_EVALUATIONS", 2)
+    monkeypatch.setattr(F, "MAX_EVALUATIONS", 2)
+    monkeypatch.setattr(F, "EVALUATIONS_PER_PARAMETER", 0)
     data, _ = S.simulate_serial(ur5, 40, seed=1)
     cal = S.calibrate_serial(ur5, data, 1e-5, 2e-6)
     w = cal.metrics["warnings"]

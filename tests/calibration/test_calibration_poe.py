@@ -14,7 +14,7 @@ from scipy.linalg import expm
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-import symcal.calibration.core as C
+from symcal import calibration as C
 from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.calibration.measurements import Measurements

@@ -8,7 +8,7 @@ import tempfile
 import numpy as np
 import pytest
 
-import symcal.calibration.core as C
+from symcal import calibration as C
 from symcal.calibration.report import render_report
 from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-import symcal.calibration.core as C
+from symcal import calibration as C
 from symcal.cli.app import main
 from symcal.errors import SpecError
 from symcal.numeric.instance import build_instance

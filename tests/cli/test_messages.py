@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import symcal.calibration.core as C
+from symcal import calibration as C
 from symcal.cli.app import main
 from symcal.errors import DataError, SingularError, SpecError
 from symcal.numeric.instance import build_instance

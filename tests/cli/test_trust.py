@@ -659,7 +659,7 @@ def test_calibrate_counts_are_bounded(tmp_path):
 
 
 def test_cli_config_bounds_match_the_library():
-    import symcal.calibration.core as calibration
+    from symcal import calibration
     import symcal.cli.app as cli
     import symcal.rank.true_rank as rank
 

@@ -11,7 +11,8 @@ import json
 import numpy as np
 import pytest
 
-import symcal.calibration.core as C
+from symcal import calibration as C
+from symcal.calibration.model import _pose_difference, _weights
 from symcal.cli.app import main
 from symcal.emit.module import render_module
 from symcal.errors import SpecError
@@ -332,7 +333,7 @@ def test_module_compensate_ok_means_reached(calibrated, name, distance, pose):
 
 @pytest.mark.parametrize("name,distance,pose", [c for c in EXACT_CASES if c[1] != 3.0])
 def test_library_compensate_ok_means_reached(calibrated, name, distance, pose):
-    """The same for ``symcal.calibration.core.compensate``: its own closure from home (1e-9), and the
+    """The same for ``symcal.calibration.compensation.compensate``: its own closure from home (1e-9), and the
     module's FK as the independent oracle (FK_AGREEMENT)."""
     mech, inst, truth, cal, _, m = calibrated(name)
     targets = _away(m, distance, 3, pose=pose)
@@ -359,9 +360,9 @@ def test_compensate_fewer_actuators_is_the_least_squares_optimum(calibrated):
     lib, info = C.compensate(inst, cal, targets, return_info=True)
     assert ok.any() and np.array_equal(ok, info["ok"])
     assert np.max(np.abs(readings[ok] - lib[ok])) < 1e-6
-    w = C._weights(cal["noise"]["position"], cal["noise"]["orientation"], False)
+    w = _weights(cal["noise"]["position"], cal["noise"]["orientation"], False)
     poses = _library_fk(inst, cal, readings[ok])
-    d = np.array([C._pose_difference(p, t[:3, 3], t[:3, :3]) for p, t in zip(poses, targets[ok])]) * w
+    d = np.array([_pose_difference(p, t[:3, 3], t[:3, :3]) for p, t in zip(poses, targets[ok])]) * w
     np.testing.assert_allclose(np.sum(d * d, axis=1), np.sum((info["residual"][ok] * w) ** 2, axis=1), rtol=1e-6)
     assert not info["exact"]
 

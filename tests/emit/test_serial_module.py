@@ -23,8 +23,8 @@ from symcal.cli.app import main  # noqa: E402
 from symcal.emit.serial_module import render_serial_module  # noqa: E402
 from symcal.errors import DataError, SpecError  # noqa: E402
 from symcal.calibration.measurements import format_measurements, read_measurements  # noqa: E402
-from symcal.calibration.serial import (calibrate_serial, format_serial_calibration, robot_fingerprint,  # noqa: E402
-                                       simulate_serial)
+from symcal.calibration import (calibrate_serial, format_serial_calibration, robot_fingerprint,  # noqa: E402
+                                simulate_serial)
 from symcal.serial.referee import referee_samples  # noqa: E402
 from symcal.serial.urdf import UrdfError, load_urdf, parse_urdf  # noqa: E402
 
@@ -257,7 +257,7 @@ def test_ur5_calibration_from_a_data_file(ur5_calibration, capsys):
 
 def test_ur5_calibration_predicts_the_true_robot(ur5_calibration, robot_data):
     """Predictions of the calibrated module against the TRUE robot of the simulation, at new readings."""
-    from symcal.calibration.serial import serial_errors_from_json
+    from symcal.calibration import serial_errors_from_json
 
     robot = load_urdf(ur5_calibration["urdf"], "tool0")
     m = ur5_calibration["module"]

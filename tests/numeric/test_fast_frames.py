@@ -174,7 +174,7 @@ def test_outlier_threshold_kernel_is_scipy_stats_chi2():
     from scipy.special import chdtri
     from scipy.stats import chi2
 
-    from symcal.calibration.core import OUTLIER_TAIL
+    from symcal.calibration.settings import OUTLIER_TAIL
 
     for rows in range(1, 13):
         assert float(chdtri(rows, OUTLIER_TAIL)) == float(chi2.isf(OUTLIER_TAIL, rows))
@@ -363,7 +363,7 @@ def test_greedy_selection_batched_is_the_loop():
         one = np.array([np.linalg.slogdet(np.eye(r) + B @ Minv @ B.T)[1] for B in S])
         assert _same_bits(batched, one)
     # and the choice itself, against the block-by-block loop (main's greedy_selection)
-    from symcal.calibration.core import greedy_selection
+    from symcal.calibration.selection import greedy_selection
 
     def loop(blocks, n, eps=1e-6):
         _, s, Vt = np.linalg.svd(np.vstack(blocks), full_matrices=False)
@@ -392,7 +392,7 @@ def test_greedy_selection_batched_is_the_loop():
 def test_rotation_vectors_is_bitwise_rotation_vector():
     """The calibration's residuals take all poses' rotation vectors in one scipy call: bitwise
     the one-by-one vectors (near the identity, where the residuals are, and far from it)."""
-    from symcal.calibration.core import rotation_vector, rotation_vectors
+    from symcal.runtime.so3 import rotation_vector, rotation_vectors
     from symcal.numeric.instance import rotations_from_vectors
 
     rng = np.random.default_rng(4)

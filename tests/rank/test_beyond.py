@@ -267,7 +267,7 @@ def test_overconstrained_eq18_calibration_is_refused(capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "Eq. (18) is not defined for an overconstrained mechanism" in err
     with pytest.raises(SpecError, match="not defined for an overconstrained"):
-        from symcal.calibration.core import calibrate
+        from symcal.calibration import calibrate
 
         calibrate(catalog_mechanism("3-RRR"), model="eq18")
 
@@ -542,7 +542,7 @@ OVER_ERROR_SCALE = 0.1
 
 @pytest.fixture(scope="module")
 def over_calibrated(tmp_path_factory):
-    import symcal.calibration.core as C
+    from symcal import calibration as C
 
     out = {}
     for example in ("planar_3rrr.toml", "exechon.toml"):
@@ -577,7 +577,7 @@ def test_overconstrained_emit_calibration(over_calibrated, example, capsys):
     """emit --calibration of an overconstrained machine: the module's calibrated forward
     kinematics equals the library's (the same least-squares closure under the calibration) on
     the held-out readings, and compensate() inverts it."""
-    import symcal.calibration.core as C
+    from symcal import calibration as C
 
     mech, r, d = over_calibrated[example]
     out = d / "machine.py"
