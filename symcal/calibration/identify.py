@@ -56,9 +56,10 @@ from symcal.calibration.result import Calibration, spec_fingerprint
 from symcal.calibration.selection import (_labels, combined_selection, ModelSelection, nominal_is_special,
                                           refine_selection, selection_sample)
 from symcal.calibration.settings import (COARSE_EVALUATIONS, COARSE_TOL, LOSSES, MAX_VALIDATION_FRACTION, MODELS,
-                                         SELECTION_CONFIGS, SELECTION_RTOL, STRONG_CORRELATION, VALIDATION_SPLIT)
-from symcal.calibration.statistics import (correlated_pairs, fit_warnings, flag_outliers, held_out_outliers,
-                                           restore_consistent, rms_metrics, uncertainty, validation_split)
+                                         SELECTION_CONFIGS, SELECTION_RTOL, VALIDATION_SPLIT)
+from symcal.calibration.statistics import (correlated_pairs, fit_metrics, fit_warnings, flag_outliers,
+                                           held_out_outliers, outlier_metrics, restore_consistent, uncertainty,
+                                           validation_split)
 from symcal.errors import DataError, SingularError, SpecError
 from symcal.model.mechanisms import Mechanism
 from symcal.model.parameters import Parameter
@@ -398,7 +399,6 @@ class _MechanismFit:
                 pstd[lab[1]] = float(std[k])
         return params, cov[np.ix_(machine_idx, machine_idx)], fstd, pstd, s, chi2_red, cond, pairs
 
-    # the metrics dict of calibration.json, key by key in its order, is longer than 80 lines
     def result(self, t0, reg, fine, res, pr, sel, refined, excluded, outliers, threshold, topped_up,
                reject_outliers, n_validation, spec_hash) -> Calibration:
         """Steps 5 and 6, uncertainty and held-out rms before (registration only) and after: the Calibration."""
@@ -417,17 +417,9 @@ class _MechanismFit:
         held_outliers = held_out_outliers(self.at_fit, held, res.jac, self.rows_per, threshold,
                                           [row_of[k] for k in held])
         metrics = {
-            "held_out_poses": len(held),
-            "fit_poses": len(fit),
-            **rms_metrics(hb, ha, fb_, fa_, position_only),
-            "chi2_reduced": chi2_red,
-            "condition_number": cond,
-            "parameters": res.jac.shape[1],
+            **fit_metrics(len(held), len(fit), hb, ha, fb_, fa_, position_only, chi2_red, cond, res.jac.shape[1]),
             "candidates": len(sel.candidates),
-            "strongly_correlated": pairs,
-            "strong_correlation_threshold": STRONG_CORRELATION,
-            "outliers": outliers,
-            "outlier_threshold_chi2": threshold,
+            **outlier_metrics(pairs, outliers, threshold),
             "held_out_failed": sorted(set(fb) | set(fa)),
             "held_out_outliers": held_outliers,
             "loss": self.loss,

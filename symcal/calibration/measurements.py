@@ -203,6 +203,27 @@ def _fields(text: str, source: str, line_no: int) -> list:
 
 
 def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: str, prismatic=None) -> Measurements:
+    lines, seed = _data_lines(fh, source)
+    header, cols, use_quat, notes = _header(lines, n_actuated, position_only, source)
+    data, rows = _values(lines, header, cols, source)
+    A = np.array(data, dtype=float)
+    f = n_actuated
+    readings, positions = A[:, :f], A[:, f: f + 3] * LENGTH_UNITS[length_unit]
+    if prismatic is not None:
+        readings = scale_readings(readings, prismatic, length_unit)
+    quats = _unit_quaternions(A[:, f + 3: f + 7], rows, notes, source) if use_quat else None
+    seen = {}
+    for k, r in enumerate(readings):
+        key = tuple(r.tolist())
+        if key in seen:
+            raise _fail(source, rows[k], "q1..q%d" % f, f"duplicated pose: the same readings as row {seen[key]}")
+        seen[key] = rows[k]
+    return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes), seed)
+
+
+def _data_lines(fh, source: str) -> tuple:
+    """``(lines, seed)``: the (line number, text) of the non-comment, non-blank lines and the ``(name, seed)`` of
+    the first comment of symcal simulate."""
     lines = []  # (line number, text) of non-comment, non-blank lines
     seed = None  # (name, seed) of the first comment of symcal simulate
     for k, line in enumerate(fh, 1):
@@ -218,6 +239,11 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
             raise _fail(source, k, None, f"more than {MAX_ROWS} data rows; split the file")
     if not lines:
         raise _fail(source, None, None, "no header row (expected columns q1..qf, x, y, z [, qw, qx, qy, qz])")
+    return lines, seed
+
+
+def _header(lines, n_actuated: int, position_only: bool, source: str) -> tuple:
+    """The checked header row: ``(header, columns read, orientation read, notes)``."""
     header_line, header_text = lines[0]
     qcols = [f"q{i}" for i in range(1, n_actuated + 1)]
     need = qcols + list(POSITION_COLUMNS)
@@ -248,8 +274,13 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
         notes.append(f"ignored column{'s' if len(extra) > 1 else ''}: {', '.join(extra)}")
     if all(have_quat) and position_only:
         notes.append("orientation columns ignored (position only)")
-    index = {h: k for k, h in enumerate(header)}
     cols = need + (list(QUATERNION_COLUMNS) if use_quat else [])
+    return header, cols, use_quat, notes
+
+
+def _values(lines, header, cols, source: str) -> tuple:
+    """``(values, line numbers)`` of the data rows: per row the plain finite numbers of ``cols``."""
+    index = {h: k for k, h in enumerate(header)}
     data, rows = [], []
     for line_no, text in lines[1:]:
         fields = _fields(text, source, line_no)
@@ -272,34 +303,26 @@ def _parse(fh, n_actuated: int, length_unit: str, position_only: bool, source: s
         rows.append(line_no)
     if not data:
         raise _fail(source, None, None, "no data rows after the header")
-    A = np.array(data, dtype=float)
-    f = n_actuated
-    readings, positions = A[:, :f], A[:, f: f + 3] * LENGTH_UNITS[length_unit]
-    if prismatic is not None:
-        readings = scale_readings(readings, prismatic, length_unit)
-    quats = None
-    if use_quat:
-        quats = A[:, f + 3: f + 7]
-        norms = np.linalg.norm(quats, axis=1)
-        deviation = np.abs(norms - 1.0)
-        bad = np.flatnonzero(deviation > QUATERNION_NORMALIZE_TOL)
-        if bad.size:
-            k = int(bad[0])
-            raise _fail(source, rows[k], "qw..qz", f"quaternion is not unit (norm {norms[k]:.9g}, tolerance "
-                                                   f"{QUATERNION_NORMALIZE_TOL:g}); give unit quaternions")
-        rounded = np.flatnonzero(deviation > QUATERNION_TOL)
-        if rounded.size:  # rounded to a few decimals: normalised (the rows within QUATERNION_TOL stay as read)
-            quats[rounded] /= norms[rounded, None]
-            k = int(rounded[np.argmax(deviation[rounded])])
-            notes.append(f"{rounded.size} quaternion{'s' if rounded.size > 1 else ''} normalised (largest norm "
-                         f"deviation {deviation[k]:.2g} at row {rows[k]}, within {QUATERNION_NORMALIZE_TOL:g})")
-    seen = {}
-    for k, r in enumerate(readings):
-        key = tuple(r.tolist())
-        if key in seen:
-            raise _fail(source, rows[k], "q1..q%d" % f, f"duplicated pose: the same readings as row {seen[key]}")
-        seen[key] = rows[k]
-    return Measurements(readings, positions, quats, source, tuple(rows), tuple(notes), seed)
+    return data, rows
+
+
+def _unit_quaternions(quats, rows, notes, source: str) -> np.ndarray:
+    """The quaternion columns checked unit (:data:`QUATERNION_NORMALIZE_TOL`), those off by more than
+    :data:`QUATERNION_TOL` normalised (with a note)."""
+    norms = np.linalg.norm(quats, axis=1)
+    deviation = np.abs(norms - 1.0)
+    bad = np.flatnonzero(deviation > QUATERNION_NORMALIZE_TOL)
+    if bad.size:
+        k = int(bad[0])
+        raise _fail(source, rows[k], "qw..qz", f"quaternion is not unit (norm {norms[k]:.9g}, tolerance "
+                                               f"{QUATERNION_NORMALIZE_TOL:g}); give unit quaternions")
+    rounded = np.flatnonzero(deviation > QUATERNION_TOL)
+    if rounded.size:  # rounded to a few decimals: normalised (the rows within QUATERNION_TOL stay as read)
+        quats[rounded] /= norms[rounded, None]
+        k = int(rounded[np.argmax(deviation[rounded])])
+        notes.append(f"{rounded.size} quaternion{'s' if rounded.size > 1 else ''} normalised (largest norm "
+                     f"deviation {deviation[k]:.2g} at row {rows[k]}, within {QUATERNION_NORMALIZE_TOL:g})")
+    return quats
 
 
 #: :func:`check_readings`: prismatic readings a median of more than this many times the machine's

@@ -53,11 +53,8 @@ def _norms(rows, sl) -> np.ndarray:
     return np.linalg.norm(a[:, sl], axis=1)
 
 
-def render_report(cal: Calibration) -> str:
-    """The HTML page of a :class:`~symcal.calibration.result.Calibration` (a mechanism's or a serial robot's), as text."""
-    from symcal.emit.environment import html_environment
-
-    plt = _figures()
+def _residual_figures(plt, cal) -> list:
+    """Per-pose residuals before and after, fitted and held out, and their histograms (position, orientation)."""
     res = cal.residuals
     po = cal.position_only
     kinds = [("position", slice(0, 3), 1e6, "µm")] + ([] if po else [("orientation", slice(3, 6), 1e6, "µrad")])
@@ -99,8 +96,12 @@ def render_report(cal: Calibration) -> str:
             ax.set_xlabel(unit)
         figures.append({"title": f"Histograms of the {name} residuals", "png": _png(fig)})
         plt.close(fig)
+    return figures
 
-    params = cal.parameters
+
+def _value_figures(plt, params) -> list:
+    """The identified values with error bars (± 1 std), lengths and angles."""
+    figures = []
     for unit, f, label in (("m", 1e6, "µm"), ("rad", 1e6, "µrad")):
         ps = [p for p in params if p["unit"] == unit]
         if not ps:
@@ -117,7 +118,11 @@ def render_report(cal: Calibration) -> str:
         ax.grid(True, axis="x", alpha=0.3)
         figures.append({"title": f"Identified {'lengths' if unit == 'm' else 'angles'}", "png": _png(fig)})
         plt.close(fig)
+    return figures
 
+
+def _spectrum_figure(plt, cal) -> dict:
+    """The singular-value spectrum of the scaled identification matrix."""
     fig, ax = plt.subplots(figsize=(10, 3))
     s = np.asarray(cal.singular_values, dtype=float)
     ax.semilogy(np.arange(1, len(s) + 1), s, "o-", ms=3)
@@ -125,8 +130,22 @@ def render_report(cal: Calibration) -> str:
     ax.set_ylabel("singular value")
     ax.set_title(f"Singular values of the column-scaled identification matrix (condition number {cal.metrics['condition_number']:.3g})")
     ax.grid(True, which="both", alpha=0.3)
-    figures.append({"title": "Singular-value spectrum", "png": _png(fig)})
+    figure = {"title": "Singular-value spectrum", "png": _png(fig)}
     plt.close(fig)
+    return figure
+
+
+
+def render_report(cal: Calibration) -> str:
+    """The HTML page of a :class:`~symcal.calibration.result.Calibration` (a mechanism's or a serial robot's), as text."""
+    from symcal.emit.environment import html_environment
+
+    plt = _figures()
+    po = cal.position_only
+    figures = _residual_figures(plt, cal)
+    params = cal.parameters
+    figures += _value_figures(plt, params)
+    figures.append(_spectrum_figure(plt, cal))
 
     m = cal.metrics
 

@@ -46,10 +46,11 @@ from symcal.calibration.registration import register
 from symcal.calibration.result import Calibration, errors_by_limb, robot_chain, robot_fingerprint, SerialCalibration
 from symcal.calibration.selection import greedy_selection
 from symcal.calibration.settings import (FRAME_DISTANCE, LOSSES, MAX_VALIDATION_FRACTION, PROBE_OFFSET,
-                                         SELECTION_CONFIGS, SELECTION_RTOL, STRONG_CORRELATION, VALIDATION_SPLIT)
+                                         SELECTION_CONFIGS, SELECTION_RTOL, VALIDATION_SPLIT)
 from symcal.calibration.simulate import draw_true_errors
-from symcal.calibration.statistics import (correlated_pairs, fit_warnings, flag_outliers, held_out_outliers,
-                                           restore_consistent, rms_metrics, uncertainty, validation_split)
+from symcal.calibration.statistics import (correlated_pairs, fit_metrics, fit_warnings, flag_outliers,
+                                           held_out_outliers, outlier_metrics, restore_consistent, uncertainty,
+                                           validation_split)
 from symcal.errors import DataError, SpecError
 from symcal.model.parameters import Parameter
 from symcal.numeric.instance import inverse_transform, rotation_from_vector
@@ -425,7 +426,6 @@ class _SerialFit:
             out.append(np.r_[d, rot])
         return np.array(out).reshape(-1, 6)
 
-    # the metrics dict of calibration.json, key by key in its order, is longer than 80 lines
     def result(self, t0, excluded, outliers, threshold, spec_hash, reject_outliers) -> Calibration:
         """Uncertainty, held-out rms before (registration only) and after: the Calibration."""
         params, fstd, pstd, s, chi2_red, cond, pairs = self.identified()
@@ -437,19 +437,11 @@ class _SerialFit:
         hb, ha = self.diffs({}, Mr, Pr, held), self.diffs(e_f, Mf, Pf, held)
         fb, fa = self.diffs({}, Mr, Pr, fit), self.diffs(e_f, Mf, Pf, fit)
         metrics = {
-            "held_out_poses": len(held),
-            "fit_poses": len(fit),
-            **rms_metrics(hb, ha, fb, fa, self.position_only),
-            "chi2_reduced": chi2_red,
-            "condition_number": cond,
-            "parameters": res.jac.shape[1],
+            **fit_metrics(len(held), len(fit), hb, ha, fb, fa, self.position_only, chi2_red, cond, res.jac.shape[1]),
             "machine_parameters": len(params),
             "candidates": len(self.labels_all),
             "certified": len(self.certified),
-            "strongly_correlated": pairs,
-            "strong_correlation_threshold": STRONG_CORRELATION,
-            "outliers": outliers,
-            "outlier_threshold_chi2": threshold,
+            **outlier_metrics(pairs, outliers, threshold),
             "held_out_outliers": held_outliers,
             "loss": self.loss,
             "model": "minimal",

@@ -285,4 +285,28 @@ def rms_metrics(hb, ha, fb, fa, position_only: bool) -> dict:
     }
 
 
-__all__ = ["correlated_pairs", "rms_metrics", "uncertainty", "validation_split", "CHI2_WARNING", "fit_warnings", "flag_outliers", "held_out_outliers", "prediction_chi2", "prediction_scores", "restore_consistent", "studentized_outliers"]
+def fit_metrics(n_held: int, n_fit: int, hb, ha, fb, fa, position_only: bool, chi2_red: float, cond: float,
+                n_parameters: int) -> dict:
+    """The head of calibration.json's ``metrics``: pose counts, :func:`rms_metrics`, the reduced χ², the
+    condition number and the parameter count."""
+    return {
+        "held_out_poses": n_held,
+        "fit_poses": n_fit,
+        **rms_metrics(hb, ha, fb, fa, position_only),
+        "chi2_reduced": chi2_red,
+        "condition_number": cond,
+        "parameters": n_parameters,
+    }
+
+
+def outlier_metrics(pairs, outliers, threshold: float) -> dict:
+    """calibration.json's ``metrics`` on correlations and outliers (after the parameter counts)."""
+    return {
+        "strongly_correlated": pairs,
+        "strong_correlation_threshold": STRONG_CORRELATION,
+        "outliers": outliers,
+        "outlier_threshold_chi2": threshold,
+    }
+
+
+__all__ = ["fit_metrics", "outlier_metrics", "correlated_pairs", "rms_metrics", "uncertainty", "validation_split", "CHI2_WARNING", "fit_warnings", "flag_outliers", "held_out_outliers", "prediction_chi2", "prediction_scores", "restore_consistent", "studentized_outliers"]

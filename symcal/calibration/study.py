@@ -89,6 +89,7 @@ def _against_truth(inst: Instance, data, truth: dict, cal) -> tuple:
     return et, params
 
 
+# longer than 80 lines by its docstring (the parameters of the study): the body is the checks and three steps
 def calibrate(
     mechanism: Mechanism,
     seed: int = 0,
