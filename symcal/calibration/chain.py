@@ -25,12 +25,13 @@ import numpy as np
 
 from symcal.calibration.fit import evaluation_limit
 from symcal.calibration.measurements import Measurements
+from symcal.calibration.model import measurement_model
 from symcal.calibration.settings import FIT_TOL, ROBUST_SCALE
 from symcal.errors import DataError
 from symcal.model.parameters import all_parameters, Parameter
 from symcal.numeric.instance import FLOAT, limb_frames
 from symcal.rank.identification import error_twist
-from symcal.runtime.so3 import left_jacobian_inverse, right_jacobian, rotation_vector
+from symcal.runtime.so3 import right_jacobian
 
 __all__ = ["LIMIT_MARGIN", "MAX_EVALUATIONS"]
 
@@ -65,7 +66,9 @@ class _Model:
 
 
 class _Problem:
-    """Residuals and the analytic Jacobian over ``labels`` at a state (anchor errors, M0, P0)."""
+    """Residuals and the analytic Jacobian over ``labels`` at a state (anchor errors, M0, P0): the chain predicts
+    the probe poses and their Jacobian, the measurement model (:func:`~symcal.calibration.model.measurement_model`)
+    makes the rows."""
 
     def __init__(self, model, readings, positions, rotations, errors0, M0, P0, labels, w):
         self.m, self.readings, self.positions, self.rotations = model, readings, positions, rotations
@@ -73,6 +76,7 @@ class _Problem:
         self.machine = [k for k, lab in enumerate(labels) if isinstance(lab, Parameter)]
         self.fk = [k for k, lab in enumerate(labels) if isinstance(lab, tuple) and lab[0] == "frame"]
         self.pk = [k for k, lab in enumerate(labels) if isinstance(lab, tuple) and lab[0] == "probe"]
+        self.measurement = measurement_model(positions, rotations, batched=False)
 
     def state(self, x):
         err = dict(self.errors0)
@@ -95,26 +99,22 @@ class _Problem:
         return [M @ self.m.frames(self.readings[k], err)[-1] @ self.m.Xinv @ P for k in idx]
 
     def residual(self, x):
-        rows = []
-        for k, T in enumerate(self.predict(x)):
-            r = T[:3, 3] - self.positions[k]
-            if self.rotations is not None:
-                r = np.r_[r, rotation_vector(T[:3, :3] @ self.rotations[k].T)]
-            rows.append(r * self.w)
-        return np.concatenate(rows)
+        T = self.predict(x)
+        return (self.measurement.residuals(T, range(len(T))) * self.w).reshape(-1)
 
     def jacobian(self, x):
         err, M, P, f, p = self.state(x)
         RM = M[:3, :3]
         Jf = right_jacobian(f[3:])
         Jp = right_jacobian(p[3:])
-        blocks = []
+        D, Ts = np.zeros((len(self.readings), 6, len(self.labels))), []
         for k in range(len(self.readings)):
             F = self.m.frames(self.readings[k], err)
             A = M @ F[-1] @ self.m.Xinv  # the tool frame in the tracker
             T = A @ P
             c = (F[-1] @ self.m.Xinv @ P)[:3, 3]  # the probe point, base coordinates
-            J = np.zeros((6, len(self.labels)))
+            J = D[k]  # the Jacobian of the predicted pose (p; ω), tracker coordinates
+            Ts.append(T)
             for col in self.machine:
                 tw = error_twist(F, self.labels[col], c)
                 J[:3, col], J[3:, col] = RM @ tw[:3], RM @ tw[3:]
@@ -132,12 +132,8 @@ class _Problem:
                     J[:3, col] = A[:3, :3] @ self.P0[:3, :3][:, i]
                 else:
                     J[3:, col] = T[:3, :3] @ Jp[:, i - 3]
-            if self.rotations is not None:
-                J[3:] = left_jacobian_inverse(rotation_vector(T[:3, :3] @ self.rotations[k].T)) @ J[3:]
-                blocks.append(J * self.w[:, None])
-            else:
-                blocks.append(J[:3] * self.w[:, None])
-        return np.vstack(blocks)
+        D = self.measurement.jacobians(Ts, range(len(Ts)), D)  # the measurement model's rows
+        return (D * self.w[:, None]).reshape(-1, len(self.labels))
 
     def fit(self, x0=None, loss="linear", tol=FIT_TOL, max_nfev=None):
         """``least_squares`` from ``x0``; at most ``max_nfev`` evaluations (default :data:`MAX_EVALUATIONS`,

@@ -40,7 +40,7 @@ from symcal.model.mechanisms import Mechanism
 from symcal.model.parameters import Parameter
 from symcal.numeric.closure import float_closure
 from symcal.numeric.instance import Instance, rotation_from_vector
-from symcal.runtime.so3 import left_jacobian, left_jacobians, rotation_vector, rotation_vectors
+from symcal.runtime.so3 import left_jacobian, left_jacobian_inverse, left_jacobians, rotation_vector, rotation_vectors
 
 
 def _pose(R, p) -> np.ndarray:
@@ -241,15 +241,23 @@ class PositionMeasurement(MeasurementModel):
 
 
 class PoseMeasurement(MeasurementModel):
-    """A measured pose: rows ``(p_pred − p_meas; log(R_pred R_measᵀ))``; the probe is a frame (6 columns)."""
+    """A measured pose: rows ``(p_pred − p_meas; log(R_pred R_measᵀ))``; the probe is a frame (6 columns).
+
+    ``batched`` (a mechanism's fit): the logarithms of all poses in one call and ``J_l⁻¹`` by a batched
+    solve; else (a serial chain's) pose by pose with the closed-form ``J_l⁻¹``
+    (:func:`~symcal.runtime.so3.left_jacobian_inverse`): each keeps the arithmetic of its calibration.json.
+    """
 
     rows = 6
     probe_columns = 6
 
-    def __init__(self, positions, rotations):
-        self.positions, self.rotations = positions, rotations
+    def __init__(self, positions, rotations, batched: bool = True):
+        self.positions, self.rotations, self.batched = positions, rotations, batched
 
     def residuals(self, T_pred, poses) -> np.ndarray:
+        if not self.batched:
+            return np.array([np.r_[T[:3, 3] - self.positions[k], rotation_vector(T[:3, :3] @ self.rotations[k].T)]
+                             for T, k in zip(T_pred, poses)]).reshape(-1, 6)
         out = np.zeros((len(poses), 6))  # _pose_difference, the rotation vectors of all poses in one call
         for t, k in enumerate(poses):
             out[t, :3] = T_pred[t][:3, 3] - self.positions[k]
@@ -259,15 +267,20 @@ class PoseMeasurement(MeasurementModel):
 
     def jacobians(self, T_pred, poses, D) -> np.ndarray:
         # d log(R_pred R_measᵀ) = J_l⁻¹(residual) dω
+        if not self.batched:
+            for t, (T, k) in enumerate(zip(T_pred, poses)):
+                D[t, 3:] = left_jacobian_inverse(rotation_vector(T[:3, :3] @ self.rotations[k].T)) @ D[t, 3:]
+            return D
         Rp = np.array([T[:3, :3] for T in T_pred])
         es = rotation_vectors(Rp @ np.swapaxes(self.rotations[poses], 1, 2))
         D[:, 3:] = np.linalg.solve(left_jacobians(es), D[:, 3:])
         return D
 
 
-def measurement_model(positions, rotations=None) -> MeasurementModel:
-    """The measurement model of measured ``positions`` (N, 3) and, unless position only, ``rotations`` (N, 3, 3)."""
-    return PositionMeasurement(positions) if rotations is None else PoseMeasurement(positions, rotations)
+def measurement_model(positions, rotations=None, batched: bool = True) -> MeasurementModel:
+    """The measurement model of measured ``positions`` (N, 3) and, unless position only, ``rotations`` (N, 3, 3)
+    (``batched``: see :class:`PoseMeasurement`)."""
+    return PositionMeasurement(positions) if rotations is None else PoseMeasurement(positions, rotations, batched)
 
 
 __all__ = ["MeasurementModel", "PoseMeasurement", "PositionMeasurement", "measurement_model", "MachineState", "label_name", "label_unit", "nominal_target", "pose_jacobian", "pose_jacobians"]
