@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-from symcal.calibration.settings import MAX_ERROR_SCALE
+from symcal.calibration.measurements import Measurements
+from symcal.calibration.settings import LOSSES, MAX_ERROR_SCALE
 from symcal.errors import SpecError
 
 
@@ -52,4 +53,13 @@ def _check_int(name, v, lo, hi=None):
     return int(v)
 
 
-__all__ = ["MAX_NOISE", "MIN_NOISE", "check_error_scale", "check_noise"]
+def check_data_and_loss(data, loss: str) -> None:
+    """A calibration's ``data`` must be :class:`~symcal.calibration.measurements.Measurements` and its ``loss``
+    one of :data:`~symcal.calibration.settings.LOSSES` (SpecError)."""
+    if not isinstance(data, Measurements):
+        raise SpecError(f"data must be Measurements, got {type(data).__name__}")
+    if loss not in LOSSES:
+        raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
+
+
+__all__ = ["check_data_and_loss", "MAX_NOISE", "MIN_NOISE", "check_error_scale", "check_noise"]

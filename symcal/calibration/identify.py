@@ -45,7 +45,7 @@ import time
 
 import numpy as np
 
-from symcal.calibration.checks import _check_number, check_noise
+from symcal.calibration.checks import check_data_and_loss, _check_number, check_noise
 from symcal.calibration.closures import measured_poses, nominal_closures
 from symcal.calibration.fit import _fit, _Problem, stage_record
 from symcal.calibration.measurements import check_readings, Measurements
@@ -55,7 +55,7 @@ from symcal.calibration.registration import register
 from symcal.calibration.result import Calibration, spec_fingerprint
 from symcal.calibration.selection import (_labels, combined_selection, ModelSelection, nominal_is_special,
                                           refine_selection, selection_sample)
-from symcal.calibration.settings import (COARSE_EVALUATIONS, COARSE_TOL, LOSSES, MAX_VALIDATION_FRACTION, MODELS,
+from symcal.calibration.settings import (COARSE_EVALUATIONS, COARSE_TOL, MAX_VALIDATION_FRACTION, MODELS,
                                          SELECTION_CONFIGS, SELECTION_RTOL, VALIDATION_SPLIT)
 from symcal.calibration.statistics import (correlated_pairs, fit_metrics, fit_warnings, flag_outliers,
                                            held_out_outliers, outlier_metrics, restore_consistent, uncertainty,
@@ -144,10 +144,7 @@ def _check_arguments(mechanism, data, noise_position, noise_orientation, validat
     """The checked noise figures and validation fraction of :func:`calibrate_measurements` (SpecError)."""
     if not isinstance(mechanism, Mechanism):
         raise SpecError(f"calibrate needs a mechanism, got {type(mechanism).__name__}")
-    if not isinstance(data, Measurements):
-        raise SpecError(f"data must be Measurements, got {type(data).__name__}")
-    if loss not in LOSSES:
-        raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
+    check_data_and_loss(data, loss)
     if model not in MODELS:
         raise SpecError(f"unknown model {model!r}; use 'minimal' or 'eq18'")
     _check_eq18_defined(mechanism, model)

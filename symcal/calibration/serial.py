@@ -38,14 +38,14 @@ import time
 import numpy as np
 
 from symcal.calibration.chain import _candidates, _check_limits, _Model, _Problem, _sample_readings
-from symcal.calibration.checks import check_error_scale, check_noise
+from symcal.calibration.checks import check_data_and_loss, check_error_scale, check_noise
 from symcal.calibration.fit import stage_record
 from symcal.calibration.measurements import Measurements, quaternions_from_rotations
 from symcal.calibration.model import _weights, label_name
 from symcal.calibration.registration import register
 from symcal.calibration.result import Calibration, errors_by_limb, robot_chain, robot_fingerprint, SerialCalibration
 from symcal.calibration.selection import greedy_selection
-from symcal.calibration.settings import (FRAME_DISTANCE, LOSSES, MAX_VALIDATION_FRACTION, PROBE_OFFSET,
+from symcal.calibration.settings import (FRAME_DISTANCE, MAX_VALIDATION_FRACTION, PROBE_OFFSET,
                                          SELECTION_CONFIGS, SELECTION_RTOL, VALIDATION_SPLIT)
 from symcal.calibration.simulate import draw_true_errors
 from symcal.calibration.statistics import (correlated_pairs, fit_metrics, fit_warnings, flag_outliers,
@@ -220,10 +220,7 @@ def _check_serial_arguments(robot, data, noise_position, noise_orientation, vali
 
     if not isinstance(robot, SerialRobot):
         raise SpecError(f"calibrate_serial needs a SerialRobot, got {type(robot).__name__}")
-    if not isinstance(data, Measurements):
-        raise SpecError(f"data must be Measurements, got {type(data).__name__}")
-    if loss not in LOSSES:
-        raise SpecError(f"unknown loss {loss!r}; use one of {', '.join(LOSSES)}")
+    check_data_and_loss(data, loss)
     if not isinstance(reject_outliers, bool):
         raise SpecError(f"reject_outliers must be True or False, got {reject_outliers!r}")
     if target is not None:
