@@ -152,8 +152,8 @@ def mechanism(target_text, target=None):
 
 
 def check_noise_options(args):
-    """``--noise-position`` and ``--noise-orientation``, refused by option name (:func:`symcal.calibration.core.check_noise`)."""
-    from symcal.calibration.core import check_noise
+    """``--noise-position`` and ``--noise-orientation``, refused by option name (:func:`symcal.calibration.checks.check_noise`)."""
+    from symcal.calibration.checks import check_noise
 
     check_noise("--noise-position", args.noise_position)
     check_noise("--noise-orientation", args.noise_orientation)

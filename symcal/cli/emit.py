@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import json
-import os
 
 from symcal import calibration
+from symcal.calibration.result import read_calibration
 from symcal.cli.common import check_output, load_target, write
-from symcal.errors import SpecError, SymcalError, escape_text
+from symcal.errors import SymcalError, escape_text
 
 
 def run(args, say):
@@ -24,14 +23,14 @@ def _emit_limb(args, limb, out, say):
 
 
 def _emit_mechanism(args, target, out, say):
-    from symcal.calibration.core import legacy_fingerprints
+    from symcal.calibration import legacy_fingerprints
     from symcal.emit.module import render_module
     from symcal.errors import located
     from symcal.rank.report import analyze_located
 
     cal = spec_hash = None
     if args.calibration:
-        cal = _read_calibration(args.calibration)
+        cal = read_calibration(args.calibration)
         spec_hash = calibration.spec_fingerprint(args.target)
         recorded = cal.get("spec", {}).get("hash") if isinstance(cal.get("spec"), dict) else None
         if recorded in legacy_fingerprints(args.target):  # the built-in, written before names were canonical
@@ -53,33 +52,12 @@ def _emit_serial(args, robot, out, say):
         raise SymcalError(f"--backend {args.backend} is for mechanisms; a serial robot's module has the numpy code only")
     cal = None
     if args.calibration:
-        cal = _read_calibration(args.calibration)
+        cal = read_calibration(args.calibration)
     say(f"generating the serial module for {robot.name}" + (f" calibrated by {args.calibration}" if cal else ""))
     text = render_serial_module(robot, source=args.target, calibration=cal,
                                 spec_hash=calibration.robot_fingerprint(args.target, robot) if cal else None,
                                 calibration_source=args.calibration)
     write(out, text, args.output)
-
-
-def _read_calibration(path):
-    """The parsed calibration.json at ``path``; one-line SpecError on a missing file or bad JSON."""
-    if not os.path.exists(path):
-        raise SpecError(f"{escape_text(path)}: calibration file does not exist")
-    if not os.path.isfile(path):
-        raise SpecError(f"{escape_text(path)}: not a regular file")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            calibration = json.load(fh)
-    except UnicodeDecodeError:
-        raise SpecError(f"{escape_text(path)}: not UTF-8 text (expected a calibration.json)") from None
-    except json.JSONDecodeError as exc:
-        raise SpecError(f"{escape_text(path)}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    except RecursionError:  # json recurses once per level: a hostile or broken file, not a calibration
-        raise SpecError(f"{escape_text(path)}: JSON nested too deeply (a calibration.json is a few levels deep)") from None
-    if not isinstance(calibration, dict):  # `null` would read as no calibration: an uncalibrated module
-        raise SpecError(f"{escape_text(path)}: expected a JSON object (a calibration.json written by symcal calibrate), "
-                        f"got {type(calibration).__name__ if calibration is not None else 'null'}")
-    return calibration
 
 
 #: The module of each kind of target (:func:`symcal.targets.kind`).
