@@ -24,7 +24,8 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from symcal.rank.identification import minimal_selection, preference_order, stacked_matrix, stacked_rank
+from symcal.rank.selection import minimal_selection, preference_order
+from symcal.rank.stacked import stacked_matrix, stacked_rank
 from symcal.numeric.instance import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.mechanisms import catalog_mechanism

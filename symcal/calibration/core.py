@@ -77,7 +77,8 @@ import numpy as np
 from symcal.numeric.closure import float_closure
 from symcal.errors import DataError, SingularError, SpecError, SymcalError
 from symcal.numeric.instance import FLOAT, Instance, build_instance, check_seed, limb_frames, rotation_from_vector
-from symcal.rank.identification import LIMB_RCOND, W_COND_MAX, minimal_selection
+from symcal.rank.identification import LIMB_RCOND, W_COND_MAX
+from symcal.rank.selection import minimal_selection
 from symcal.numeric.kinematics import is_overconstrained, parallel_fk, parallel_fk_many
 from symcal.model.mechanisms import ALIASES, Mechanism, canonical_name
 from symcal.calibration.measurements import Measurements, check_readings, quaternions_from_rotations

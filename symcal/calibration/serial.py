@@ -53,7 +53,8 @@ from symcal.calibration.core import (CALIBRATION_FORMAT, FIT_TOL, FRAME_DISTANCE
                           draw_true_errors, errors_by_limb, evaluation_limit, fit_warnings, greedy_selection, register)
 from symcal.errors import DataError, SpecError
 from symcal.numeric.instance import FLOAT, inverse_transform, limb_frames, rotation_from_vector
-from symcal.rank.identification import error_twist, minimal_selection
+from symcal.rank.identification import error_twist
+from symcal.rank.selection import minimal_selection
 from symcal.calibration.measurements import Measurements, quaternions_from_rotations
 from symcal.model.parameters import Parameter, all_parameters
 

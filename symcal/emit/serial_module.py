@@ -140,7 +140,7 @@ def independent_parameters(robot, params) -> tuple:
     drops it (``dependent``) and adds the parameters that restore the rank (``added``, a numeric
     decision).  ``kept`` is in model order; for the robots of the README ``dependent == added == ()``.
     """
-    from symcal.rank.identification import minimal_selection
+    from symcal.rank.selection import minimal_selection
     from symcal.serial.analysis import RTOL
     from symcal.serial.model import identification_matrix
     from symcal.serial.referee import referee_samples

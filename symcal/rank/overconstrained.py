@@ -25,7 +25,7 @@ wrenches are redundant) is declared an *assembly error*: it is taken up in
 assembly (stress, clearance) and moves the platform by zero.  A combination of
 errors is *identifiable* when it changes this ξ at some configuration, and the
 true rank is the rank of ``(Wᵀ)⁺ Λ`` stacked over the motion.  The referee
-(:class:`~symcal.rank.identification.Referee`) solves its own overdetermined closure
+(:class:`~symcal.rank.referee.Referee`) solves its own overdetermined closure
 system ``ξ − J_{p,i} δq_i = C_i η_i`` (all limbs) in the same least-squares
 sense, independently of MDH.  The metric is the Euclidean one on
 ``(linear; angular)`` twist coordinates about the platform point in metres and

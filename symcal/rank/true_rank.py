@@ -8,7 +8,7 @@ mechanism can make.  This module measures the truth on a numeric instance:
    twist per parameter error, actuated joints fixed, passive joints free) stacked
    over sampled configurations, computed twice and independently: (a) from
    symcal's certified minimal model (the Eq. 8 projection) and (b) from the
-   complete, redundant POE referee of :class:`~symcal.rank.identification.Referee`.
+   complete, redundant POE referee of :class:`~symcal.rank.referee.Referee`.
 2. **Truly minimal model** — per limb, the columns kept greedily in preference
    order (encoder offset first, then the paper's identifiable structural errors
    base to end), and how each dropped parameter regroups into kept ones.
@@ -41,7 +41,8 @@ import numpy as np
 from symcal.exact.ring import fnullspace, product_relations, ratio, readable
 from symcal.derive.frames import exact_frames
 from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
-from symcal.rank.identification import minimal_selection, stacked_matrix, stacked_rank
+from symcal.rank.selection import minimal_selection
+from symcal.rank.stacked import stacked_matrix, stacked_rank
 from symcal.errors import GeometryError, SampleSizeError, SpecError
 from symcal.numeric.instance import build_instance
 from symcal.numeric.sampling import ConfigurationSampler
@@ -317,12 +318,14 @@ def _settings() -> tuple:
     """The module-level settings a true rank depends on (read at call time, so that a
     changed setting is a different cache key)."""
     import symcal.rank.identification as identification
+    import symcal.rank.selection as selection
+    import symcal.rank.stacked as stacked
     import symcal.numeric.kinematics as kinematics
     import symcal.numeric.sampling as sampling
 
     return (RANK_MARGIN_CONFIGS, MAX_CONFIGS, MIN_CONFIGS, NUMERIC_LENGTHS, identification.LIMB_RCOND,
-            identification.W_COND_MAX, identification.CLOSURE_TOL, identification.RTOL_DOUBLE,
-            identification.COEF_RTOL, sampling.COND_MAX, repr(sampling.TARGET_RANGE), kinematics.SINGULAR_COND,
+            identification.W_COND_MAX, identification.CLOSURE_TOL, stacked.RTOL_DOUBLE,
+            selection.COEF_RTOL, sampling.COND_MAX, repr(sampling.TARGET_RANGE), kinematics.SINGULAR_COND,
             kinematics.SURE_COND, kinematics.MAX_STEP)
 
 

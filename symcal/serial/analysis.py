@@ -42,7 +42,8 @@ from symcal.derive.error_model import minimal_model, serial_check
 from symcal.figures import resolved_gap, significant
 from symcal.model.parameters import all_parameters
 from symcal.numeric.instance import limb_frames
-from symcal.rank.identification import error_twist, minimal_selection
+from symcal.rank.identification import error_twist
+from symcal.rank.selection import minimal_selection
 from symcal.numeric.sampling import sample_configurations
 from symcal.serial.referee import referee_rank
 

@@ -158,7 +158,7 @@ def test_paper_model_is_already_minimal_elsewhere(name):
 @pytest.mark.parametrize("name", ["6R arm", "SCARA", "two prismatic (RPRP)", "RPS", "UPS", "SPR", "UPR"])
 def test_certified_model_against_the_independent_referee(name):
     """Numeric, independent path: POE referee with 6 errors on every link."""
-    from symcal.rank.identification import stacked_rank
+    from symcal.rank.stacked import stacked_rank
     from symcal.numeric.instance import build_instance
     from symcal.numeric.sampling import sample_configurations
 

@@ -22,7 +22,7 @@ from symcal.cli.app import main
 from symcal.errors import ContradictionError, GeometryError, NotSupportedError, SpecError
 from symcal.numeric.instance import FLOAT, build_instance, limb_frames
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
-from symcal.rank.identification import stacked_matrix
+from symcal.rank.stacked import stacked_matrix
 from symcal.model.limbs import CATALOG, Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.derive.variety import check_motion, limb_variety

@@ -5,16 +5,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from symcal.errors import GeometryError, SingularError, SpecError
-from symcal.rank.identification import (
-    Referee,
-    identification_matrix,
-    joint_twists,
-    limb_error_twists,
-    minimal_selection,
-    preference_order,
-    stacked_matrix,
-    stacked_rank,
-)
+from symcal.rank.identification import identification_matrix, joint_twists, limb_error_twists
+from symcal.rank.referee import Referee
+from symcal.rank.selection import minimal_selection, preference_order
+from symcal.rank.stacked import stacked_matrix, stacked_rank
 from symcal.numeric.instance import build_instance
 from symcal.numeric.kinematics import limb_fk, parallel_fk
 from symcal.numeric.sampling import configuration, sample_configurations

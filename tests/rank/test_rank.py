@@ -6,7 +6,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from symcal.errors import SingularError
-from symcal.rank.identification import stacked_rank
+from symcal.rank.stacked import stacked_rank
 from symcal.numeric.instance import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.limbs import Limb
