@@ -14,7 +14,8 @@ from symcal.derive.error_model import minimal_model, serial_check  # noqa: E402
 from symcal.derive.frames import local_frames  # noqa: E402
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism  # noqa: E402
 from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
-from symcal.rank.true_rank import limb_dependencies, true_rank  # noqa: E402
+from symcal.rank.dependencies import limb_dependencies  # noqa: E402
+from symcal.rank.true_rank import true_rank  # noqa: E402
 from symcal.derive.wrenches import limb_wrenches  # noqa: E402
 
 

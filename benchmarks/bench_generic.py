@@ -61,7 +61,7 @@ CLI = ["RRRRR", "6-UPS-generic", "3-RPS-generic", "6-RRRRRR", "6-UPS", "3-RPS"]
 def _child_limb(joints: str, actuated):
     from symcal.derive.identifiability import analyze_limb
     from symcal.model.limbs import Limb
-    from symcal.rank.true_rank import limb_dependencies
+    from symcal.rank.dependencies import limb_dependencies
 
     limb = Limb.define(joints, actuated, name=joints)
     t0 = time.perf_counter()

@@ -49,7 +49,7 @@ _LIMB = r"""
 import sys
 from symcal.derive.identifiability import analyze_limb
 from symcal.model.limbs import Limb
-from symcal.rank.true_rank import limb_dependencies
+from symcal.rank.dependencies import limb_dependencies
 limb = Limb.define(sys.argv[1], int(sys.argv[2]), name=sys.argv[1])
 a = analyze_limb(limb)
 cols, basis, rank = limb_dependencies(limb)

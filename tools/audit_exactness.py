@@ -94,7 +94,7 @@ def audit_limb(args):
     from symcal.derive.frames import local_frames
     from symcal.derive.identifiability import analyze_limb
     from symcal.model.limbs import Limb, catalog_limb
-    from symcal.rank.true_rank import limb_dependencies
+    from symcal.rank.dependencies import limb_dependencies
 
     counts = collections.Counter()
     bad = []

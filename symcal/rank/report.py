@@ -213,24 +213,7 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
     say = progress or (lambda msg: None)
     rep = {"symcal_version": symcal_version()}
     if isinstance(target, Limb):
-        say(f"deriving limb {target.name}")
-        a = analyze_located(target, algorithm)
-        entry = limb_entry(a, target.name, limb=target)
-        measured = len(a.check.certified)
-        rep.update(
-            name=target.name,
-            kind="limb",
-            dof=None,
-            limbs=[entry],
-            counts={
-                "non_redundant": (1 if target.actuated else 0) + a.N,
-                "eq18": a.eq18,
-                "serial": measured,
-                "rank": measured,
-                "serial_upper_bound": a.check.full,
-            },
-        )
-        return rep
+        return _limb_report(rep, target, algorithm, say)
     say(f"deriving {len(target.distinct_limbs())} distinct limb(s) of {target.name}")
     ma: MechanismAnalysis = analyze_located(target, algorithm)
     tr = None
@@ -254,40 +237,68 @@ def build_report(target: Mechanism | Limb, rank: bool = True, seed: int = 0, con
         rep["counts"]["eq18_defined"] = False
         rep["overconstrained"] = {"model": "least-squares closure (Moore-Penrose solution of the stacked Eq. 8)"}
     if tr is not None:
-        from symcal.rank.true_rank import gap_text
-
-        rep["counts"]["rank"] = tr.rank
-        rep["rank_check"] = {
-            "referee_rank": tr.referee_rank,
-            "agree": tr.agree,
-            "gap": significant(tr.gap),
-            "referee_gap": significant(tr.referee_gap),
-            "gap_mp": significant(tr.gap_mp),
-            "threshold": tr.threshold,
-            "configurations": tr.configs,
-            "precision": tr.precision,
-            "seed": seed,
-            "geometry": tr.instance.geometry,
-            "configurations_compared": tr.configs_compared,
-            "configurations_requested": tr.configs_requested,
-            "automatic": tr.automatic,
-            "rows": tr.rows,
-            "columns": tr.columns,
-            "full_column_rank": tr.full_column_rank,
-            "sigma_min_ratio": significant(tr.sigma_min_ratio),
-            "evidence": gap_text(tr.gap) if not tr.full_column_rank else
-            f"full column rank: all {tr.columns} columns independent, sigma_min/sigma_max = {tr.sigma_min_ratio:.1e}",
-        }
-        if tr.motion_check is not None:
-            rep["motion"].update(checked=_with_figures(tr.motion_check))
-        if tr.held_check is not None:
-            rep["held_check"] = tr.held_check
-        if tr.constraints is not None:
-            rep["overconstrained"].update(_with_figures(tr.constraints))
-        if timing:
-            rep["rank_check"]["seconds"] = round(tr.seconds, 3)
-        rep["instance"] = tr.instance.to_json()["instance"]
+        _add_true_rank(rep, tr, seed, timing)
     return rep
+
+
+def _limb_report(rep: dict, limb: Limb, algorithm: str, say) -> dict:
+    """:func:`build_report` of a lone limb: ``rep`` completed with its entry and counts."""
+    say(f"deriving limb {limb.name}")
+    a = analyze_located(limb, algorithm)
+    entry = limb_entry(a, limb.name, limb=limb)
+    measured = len(a.check.certified)
+    rep.update(
+        name=limb.name,
+        kind="limb",
+        dof=None,
+        limbs=[entry],
+        counts={
+            "non_redundant": (1 if limb.actuated else 0) + a.N,
+            "eq18": a.eq18,
+            "serial": measured,
+            "rank": measured,
+            "serial_upper_bound": a.check.full,
+        },
+    )
+    return rep
+
+
+def _add_true_rank(rep: dict, tr, seed: int, timing: bool) -> None:
+    """Add the true rank ``tr`` to a mechanism's report: the count, ``rank_check``, the
+    instance's motion, held-condition and overconstraint checks, and the instance."""
+    from symcal.rank.true_rank import gap_text
+
+    rep["counts"]["rank"] = tr.rank
+    rep["rank_check"] = {
+        "referee_rank": tr.referee_rank,
+        "agree": tr.agree,
+        "gap": significant(tr.gap),
+        "referee_gap": significant(tr.referee_gap),
+        "gap_mp": significant(tr.gap_mp),
+        "threshold": tr.threshold,
+        "configurations": tr.configs,
+        "precision": tr.precision,
+        "seed": seed,
+        "geometry": tr.instance.geometry,
+        "configurations_compared": tr.configs_compared,
+        "configurations_requested": tr.configs_requested,
+        "automatic": tr.automatic,
+        "rows": tr.rows,
+        "columns": tr.columns,
+        "full_column_rank": tr.full_column_rank,
+        "sigma_min_ratio": significant(tr.sigma_min_ratio),
+        "evidence": gap_text(tr.gap) if not tr.full_column_rank else
+        f"full column rank: all {tr.columns} columns independent, sigma_min/sigma_max = {tr.sigma_min_ratio:.1e}",
+    }
+    if tr.motion_check is not None:
+        rep["motion"].update(checked=_with_figures(tr.motion_check))
+    if tr.held_check is not None:
+        rep["held_check"] = tr.held_check
+    if tr.constraints is not None:
+        rep["overconstrained"].update(_with_figures(tr.constraints))
+    if timing:
+        rep["rank_check"]["seconds"] = round(tr.seconds, 3)
+    rep["instance"] = tr.instance.to_json()["instance"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -308,37 +319,7 @@ def format_report(rep: dict) -> str:
     lines = [f"symcal {rep['symcal_version']} -- {rep['kind']} {rep['name']}" + (f" (DOF {rep['dof']})" if rep["dof"] else "")]
     shown = {}
     for e in rep["limbs"]:
-        key = (e["joints"], tuple(e["conditions"]), e["actuated"], tuple(e["structural"]),
-               tuple(sorted((k, v["value"]) for k, v in e["nominal_fixed"].items())))
-        if key in shown:
-            lines.append(f"\n{e['name']}: same definition as {shown[key]}" + (f"; rank {e['rank']}" if "rank" in e else ""))
-            continue
-        shown[key] = e["name"]
-        act = f"actuated joint {e['actuated']}, encoder offset {e['encoder_offset']}" if e["actuated"] else "passive"
-        lines.append(f"\n{e['name']}: {e['joints']}  n={e['n']} (n_r={e['n_r']}, n_p={e['n_p']}), {act}")
-        lines.append(f"  conditions: {', '.join(e['conditions']) or 'none'}")
-        lines.append(f"  COINCIDENCES (fixed nominal lengths): {_by_source(e.get('coincidences', {})) or 'none'}")
-        angles = {k: v for k, v in e["nominal_fixed"].items() if k not in e.get("coincidences", {})}
-        lines.append(f"  fixed angles: {_by_source(angles) or 'none'}")
-        for note in e.get("notes", []):
-            lines.append(f"  NOTE: {note}")
-        if e.get("variety"):
-            lines.append(f"  held by the mechanism: {', '.join(e['held']) or 'none'}"
-                         + (f"; motion {e['motion']}" if e.get("motion") else ""))
-            lines.append("  exact tests on the variety: " + "; ".join(
-                f"{r['relation']} ({r['why']})" for r in e["variety"]))
-        for w in e["wrenches"]:
-            lines.append(f"  {w['kind']:<10} {w['type']:<6} in {w['frame']}: ({', '.join(w['plucker'][:3])}; {', '.join(w['plucker'][3:])})")
-        rows = [[p, v["role"] + (" (added)" if v["added"] else ""), v["verdict"]] for p, v in e["verdicts"].items()]
-        lines.append(_table(rows, ["parameter", "role", "verdict"]).replace("\n", "\n  ").join(["  ", ""]))
-        sc = e["serial_check"]
-        if not sc["minimal"]:
-            lines.append(f"  serial check: the §2.2 set has rank {sc['rank']} (upper bound {sc['full']}): " + "; ".join(sc["dependencies"]))
-            lines.append(f"  certified serial model ({sc['measured_rank']} columns, measured): removed "
-                         f"{', '.join(sc['removed']) or 'none'}, added {', '.join(sc['added']) or 'none'}")
-        for d in e.get("dependencies", []):
-            rhs = " + ".join(f"({c})*{k}" for k, c in d["combination"].items()) or "0"
-            lines.append(f"  dependency [{d['decided']}]: {d['parameter']} = {rhs}")
+        lines += _limb_lines(e, shown)
     c = rep["counts"]
     lines.append("")
     eq18 = c["eq18"] if c.get("eq18_defined", True) else f"({c['eq18']}: not defined, overconstrained)"
@@ -348,30 +329,83 @@ def format_report(rep: dict) -> str:
         rows.append([label, c["rank"]])
     lines.append(_table(rows, ["count", "value"]))
     if "rank_check" in rep:
-        rc = rep["rank_check"]
-        verdict = "agree" if rc["agree"] else "DISAGREE"
-        if rc.get("full_column_rank"):
-            evidence = f"full column rank (all {rc['columns']} columns independent, sigma_min/sigma_max {rc['sigma_min_ratio']:.1e})"
-        else:
-            evidence = f"singular-value gap {rc['gap']:.1e}"
-        gap = f", mp gap {rc['gap_mp']:.1e}" if rc.get("gap_mp") else ""
-        how = "chosen automatically" if rc.get("automatic", False) else "as requested"
+        lines += _rank_check_lines(rep)
+    lines += _check_lines(rep)
+    return "\n".join(lines)
+
+
+def _limb_lines(e: dict, shown: dict) -> list:
+    """The lines of limb entry ``e``; a definition already in ``shown`` (key -> limb name) is
+    named, not repeated."""
+    lines = []
+    key = (e["joints"], tuple(e["conditions"]), e["actuated"], tuple(e["structural"]),
+           tuple(sorted((k, v["value"]) for k, v in e["nominal_fixed"].items())))
+    if key in shown:
+        return [f"\n{e['name']}: same definition as {shown[key]}" + (f"; rank {e['rank']}" if "rank" in e else "")]
+    shown[key] = e["name"]
+    act = f"actuated joint {e['actuated']}, encoder offset {e['encoder_offset']}" if e["actuated"] else "passive"
+    lines.append(f"\n{e['name']}: {e['joints']}  n={e['n']} (n_r={e['n_r']}, n_p={e['n_p']}), {act}")
+    lines.append(f"  conditions: {', '.join(e['conditions']) or 'none'}")
+    lines.append(f"  COINCIDENCES (fixed nominal lengths): {_by_source(e.get('coincidences', {})) or 'none'}")
+    angles = {k: v for k, v in e["nominal_fixed"].items() if k not in e.get("coincidences", {})}
+    lines.append(f"  fixed angles: {_by_source(angles) or 'none'}")
+    for note in e.get("notes", []):
+        lines.append(f"  NOTE: {note}")
+    if e.get("variety"):
+        lines.append(f"  held by the mechanism: {', '.join(e['held']) or 'none'}"
+                     + (f"; motion {e['motion']}" if e.get("motion") else ""))
+        lines.append("  exact tests on the variety: " + "; ".join(
+            f"{r['relation']} ({r['why']})" for r in e["variety"]))
+    for w in e["wrenches"]:
+        lines.append(f"  {w['kind']:<10} {w['type']:<6} in {w['frame']}: ({', '.join(w['plucker'][:3])}; {', '.join(w['plucker'][3:])})")
+    rows = [[p, v["role"] + (" (added)" if v["added"] else ""), v["verdict"]] for p, v in e["verdicts"].items()]
+    lines.append(_table(rows, ["parameter", "role", "verdict"]).replace("\n", "\n  ").join(["  ", ""]))
+    sc = e["serial_check"]
+    if not sc["minimal"]:
+        lines.append(f"  serial check: the §2.2 set has rank {sc['rank']} (upper bound {sc['full']}): " + "; ".join(sc["dependencies"]))
+        lines.append(f"  certified serial model ({sc['measured_rank']} columns, measured): removed "
+                     f"{', '.join(sc['removed']) or 'none'}, added {', '.join(sc['added']) or 'none'}")
+    for d in e.get("dependencies", []):
+        rhs = " + ".join(f"({c})*{k}" for k, c in d["combination"].items()) or "0"
+        lines.append(f"  dependency [{d['decided']}]: {d['parameter']} = {rhs}")
+    return lines
+
+
+def _rank_check_lines(rep: dict) -> list:
+    """The rank check of a mechanism: both paths' ranks and their evidence, per-limb ranks,
+    overconstraint."""
+    c = rep["counts"]
+    lines = []
+    rc = rep["rank_check"]
+    verdict = "agree" if rc["agree"] else "DISAGREE"
+    if rc.get("full_column_rank"):
+        evidence = f"full column rank (all {rc['columns']} columns independent, sigma_min/sigma_max {rc['sigma_min_ratio']:.1e})"
+    else:
+        evidence = f"singular-value gap {rc['gap']:.1e}"
+    gap = f", mp gap {rc['gap_mp']:.1e}" if rc.get("gap_mp") else ""
+    how = "chosen automatically" if rc.get("automatic", False) else "as requested"
+    lines.append(
+        f"rank check: symcal model {c['rank']} vs complete referee {rc['referee_rank']} ({verdict}); "
+        f"{evidence}{gap}; {rc['configurations']} configurations, {how} (the same rank with "
+        f"{rc['configurations_compared']}), seed {rc['seed']}"
+        + ("; on the given geometry" if rc.get("geometry") == "given" else "")
+        + (f", {rc['seconds']} s" if "seconds" in rc else "")
+    )
+    per = ", ".join(f"{e['name']} {e['rank']}" for e in rep["limbs"])
+    lines.append(f"per-limb rank: {per}")
+    if "overconstrained" in rep and "rank" in rep["overconstrained"]:
+        o = rep["overconstrained"]
         lines.append(
-            f"rank check: symcal model {c['rank']} vs complete referee {rc['referee_rank']} ({verdict}); "
-            f"{evidence}{gap}; {rc['configurations']} configurations, {how} (the same rank with "
-            f"{rc['configurations_compared']}), seed {rc['seed']}"
-            + ("; on the given geometry" if rc.get("geometry") == "given" else "")
-            + (f", {rc['seconds']} s" if "seconds" in rc else "")
+            f"overconstrained: {o['constraint_wrenches']} constraint wrenches of rank {o['rank']}: {o['redundant']} "
+            f"redundant (Dai-Huang-Lipkin), mobility {o['mobility']}, G-K count {o['gk']}; model: {o['model']}; "
+            f"per-limb ranks are the ranks of each limb's columns (they need not add up)"
         )
-        per = ", ".join(f"{e['name']} {e['rank']}" for e in rep["limbs"])
-        lines.append(f"per-limb rank: {per}")
-        if "overconstrained" in rep and "rank" in rep["overconstrained"]:
-            o = rep["overconstrained"]
-            lines.append(
-                f"overconstrained: {o['constraint_wrenches']} constraint wrenches of rank {o['rank']}: {o['redundant']} "
-                f"redundant (Dai-Huang-Lipkin), mobility {o['mobility']}, G-K count {o['gk']}; model: {o['model']}; "
-                f"per-limb ranks are the ranks of each limb's columns (they need not add up)"
-            )
+    return lines
+
+
+def _check_lines(rep: dict) -> list:
+    """The held conditions and the claimed motion as checked on the instance."""
+    lines = []
     if "held_check" in rep:
         h = rep["held_check"]
         lines.append(f"held conditions checked on the instance: deviation {h['deviation']:.1e} over "
@@ -387,7 +421,7 @@ def format_report(rep: dict) -> str:
                 + (f", gap {ip['gap']:.1e}" if ip["gap"] else ", full column rank")
                 + ("" if ip["saturated"] else "; NOT saturated: the rank still grows with the configurations")
             )
-    return "\n".join(lines)
+    return lines
 
 
 def _by_source(fixed: dict) -> str:

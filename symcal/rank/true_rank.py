@@ -33,23 +33,18 @@ import math
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
-from functools import lru_cache
 from types import SimpleNamespace
 
 import numpy as np
 
-from symcal.exact.ring import fnullspace, product_relations, ratio, readable
-from symcal.derive.frames import exact_frames
-from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_limb, analyze_mechanism
+from symcal.derive.identifiability import LimbAnalysis, MechanismAnalysis, analyze_mechanism
+from symcal.rank.dependencies import _exact_relation, limb_dependencies, model_columns
 from symcal.rank.selection import minimal_selection
 from symcal.rank.stacked import stacked_matrix, stacked_rank
 from symcal.errors import GeometryError, SampleSizeError, SpecError
 from symcal.numeric.instance import build_instance
 from symcal.numeric.sampling import ConfigurationSampler
-from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism
-from symcal.model.parameters import Parameter
-from symcal.resources import stage
 
 
 @dataclass(frozen=True)
@@ -192,7 +187,7 @@ class _Stack:
 
     def prefix(self, k: int):
         """``(stacked_a, stacked_b)`` of the first ``k`` configurations, in the
-        form :func:`~symcal.rank.identification.stacked_rank` reuses."""
+        form :func:`~symcal.rank.stacked.stacked_rank` reuses."""
         rows_i = [L.shape[0] // self.count for L in self.lams]
         a = (self.A[: 6 * k], self.labels_a, self.slices_a, [L[: r * k] for L, r in zip(self.lams, rows_i)])
         b = (self.B[: 6 * k], self.labels_b, self.slices_b, None)
@@ -215,13 +210,6 @@ def _uncapped(rep_a, k: int, rows_i) -> bool:
     return 6 * k >= rep_a.rank + 6 * m and all(r * k >= ri + r * m for r, ri in zip(rows_i, rep_a.per_limb))
 
 
-def model_columns(analysis: LimbAnalysis) -> tuple:
-    """Columns of model (a) for a limb: the actuated encoder offset and the
-    certified structural errors (passive offsets are design freedoms)."""
-    off = (analysis.model.actuated_offset,) if analysis.limb.actuated else ()
-    return off + tuple(analysis.check.certified_structural)
-
-
 def _preference(analysis: LimbAnalysis, cols) -> list[int]:
     paper_ok = [p for p in analysis.model.structural if p not in analysis.unidentifiable]
 
@@ -234,74 +222,6 @@ def _preference(analysis: LimbAnalysis, cols) -> list[int]:
         return (2, p.sort_key)
 
     return sorted(range(len(cols)), key=key)
-
-
-@lru_cache(maxsize=128)
-def limb_dependencies(limb: Limb) -> tuple:
-    """Exact limb-level null space of the Eq. (8) projection.
-
-    Columns are :func:`model_columns`; returns ``(columns, basis, rank)`` where
-    each basis vector holds exact ring coefficients (polynomials in the nominal
-    dimensions) of a combination that does no work on the limb's wrenches at
-    every configuration of the limb.
-
-    Computed by :func:`~symcal.exact.ring.product_relations`: the rank is bounded
-    from below at random configurations over a prime field, each candidate
-    null vector is verified as an identity in all variables, and the basis is
-    the reduced-row-echelon one (pivot columns from the left) — it does not
-    depend on how it was found."""
-    a = analyze_limb(limb)
-    cols = model_columns(a)
-    L = exact_frames(limb)
-    R = L.ring
-    stage(f"limb {limb.name}: exact dependencies")
-    joint_names = {f"s_q{j}" for j in range(1, limb.n + 1)} | {f"c_q{j}" for j in range(1, limb.n + 1)} \
-        | {f"q{j}" for j in range(1, limb.n + 1)}
-    joint_idx = [i for i, nm in enumerate(R.names) if nm in joint_names]
-    basis, rank = product_relations(R, [w.flint_vector() for w in a.wrenches.all],
-                                    [L.ferror_twist(p) for p in cols], joint_idx)
-    return cols, tuple(tuple(R.from_flint(e) for e in b) for b in basis), rank
-
-
-def _exact_relation(limb: Limb, kept: list, p: Parameter):
-    """Exact coefficients c (strings) with col_p = Σ c_k col_k over the limb's
-    motion, or None when no such identity exists.
-
-    The coefficients are ratios of ring elements with their common factors
-    cancelled exactly (:func:`~symcal.exact.ring.ratio`), printed as
-    :func:`~symcal.exact.ring.readable` does (a cosmetic ``trigsimp`` of short
-    expressions).  Cached per limb definition, kept set and parameter."""
-    out = _exact_relation_cached(limb, tuple(kept), p)
-    return dict(out) if out is not None else None
-
-
-@lru_cache(maxsize=1024)
-def _exact_relation_cached(limb: Limb, kept: tuple, p: Parameter):
-    cols, basis, _ = limb_dependencies(limb)
-    if not basis:
-        return None
-    R = exact_frames(limb).ring
-    fb = [[R.to_flint(e) for e in b] for b in basis]
-    idx = {q: i for i, q in enumerate(cols)}
-    # find a combination of basis vectors with zero weight outside kept ∪ {p} and non-zero at p
-    sub = [q for q in cols if q not in kept and q != p]
-    rows = [[b[idx[q]] for b in fb] for q in sub] if sub else []
-    if rows:
-        lam, _ = fnullspace(R, rows)
-    else:
-        lam = [[R.fone if i == j else R.fzero for i in range(len(fb))] for j in range(len(fb))]
-    for l in lam:
-        v = [R.freduce(sum((l[t] * fb[t][i] for t in range(len(fb)) if l[t] != 0), R.fzero)) for i in range(len(cols))]
-        cp = v[idx[p]]
-        if cp == 0:
-            continue
-        out = {}
-        for q in kept:
-            c = v[idx[q]]
-            if c != 0:
-                out[q.name] = readable(ratio(R, -c, cp))
-        return tuple(out.items())
-    return None
 
 
 #: Results of :func:`true_rank` kept per process (least recently used beyond this many).
@@ -458,40 +378,9 @@ def _true_rank(mechanism, seed, configs, precision, analysis, exact_dependencies
     start = configs if configs is not None else min(MAX_CONFIGS, max(MIN_CONFIGS, -(-(n_cols + 6) // 6)))
     stack = _Stack(inst, ConfigurationSampler(inst, seed), params, say)
 
-    k = start
-    history = []
-    while True:
-        k2 = k + _growth(k)
-        if k2 > MAX_CONFIGS and (grow or history):  # a fixed count is checked even at the limit
-            k2 = MAX_CONFIGS
-            if k2 <= k:
-                raise SampleSizeError(
-                    f"{mechanism.name}: the rank still grows with the number of configurations "
-                    f"({history[-1][1]} at {history[-1][0]}, {history[-1][3]} at {history[-1][2]}); "
-                    f"at most {MAX_CONFIGS} are sampled"
-                )
-        stack.extend(k2)
-        say(f"rank over {k} and {k2} configurations: model (a), symcal's minimal model, and (b), the complete POE referee")
-        rep_a, rep_b, stacked, rows_i = stack.ranks(k)
-        rep_a2, rep_b2, stacked2, _ = stack.ranks(k2)
-        same = _signature(rep_a, rep_b) == _signature(rep_a2, rep_b2)
-        history.append((k, rep_a.rank, k2, rep_a2.rank, same))
-        stable = same and _uncapped(rep_a, k, rows_i)
-        if stable:
-            break
-        k = min(k2, MAX_CONFIGS)
+    k, k2, history, (rep_a, rep_b, stacked), (rep_a2, rep_b2, stacked2) = _saturate(mechanism, stack, start, grow, say)
     if not grow and k != configs:
-        needed = _fewest(stack, rep_a, rep_b, k)
-        first = history[0]
-        why = (f"the sample caps the rank ({first[1]} with {first[0]} configurations, {first[3]} with {first[2]})"
-               if not first[4] else
-               f"they leave no configuration's worth of rows beyond the rank {first[1]} (for the whole matrix "
-               f"or a limb), so a cap cannot be ruled out")
-        raise SampleSizeError(
-            f"{configs} configurations are too few for {mechanism.name}: {why}; the rank stops growing at "
-            f"{rep_a.rank}, which {needed} configurations reach with that margin: use at least {needed} "
-            f"(--configs {needed}), or let symcal choose (omit --configs)"
-        )
+        _too_few(mechanism, configs, stack, rep_a, rep_b, k, history)
     if grow:  # measure on everything drawn; the rank is the same
         rep_a, rep_b, stacked = rep_a2, rep_b2, stacked2
         used, compared = k2, k
@@ -504,89 +393,18 @@ def _true_rank(mechanism, seed, configs, precision, analysis, exact_dependencies
         gap_mp = stacked_rank(inst, samples, params, model="mdh", precision="mp").gap
         gap_mp = None if not math.isfinite(gap_mp) else gap_mp
     projections = stacked[3]
-    motion_check = held_check = None
-    if any(l.held for l in mechanism.limbs):
-        say("checking the held conditions on the instance")
-        from symcal.derive.variety import check_held
-
-        held_check = check_held(inst, samples, where=mechanism.origin or mechanism.name)
-    if mechanism.motion:
-        say(f"checking the claimed motion '{mechanism.motion}' on the instance")
-        from symcal.derive.variety import check_motion
-
-        motion_check = check_motion(inst, mechanism.motion, samples, where=mechanism.origin or mechanism.name)
-        if mechanism.motion == "planar":  # the same two paths, analysed in the plane (3-component twists)
-            from symcal.derive.variety import in_plane_rank
-
-            a_all, b_all, _ = stack.prefix(used)
-            motion_check = dict(motion_check, in_plane=in_plane_rank(
-                a_all[0], b_all[0], motion_check["normal"], min(compared, used), rep_a.threshold))
+    held_check, motion_check = _instance_checks(mechanism, inst, samples, stack, used, compared, rep_a, say)
     constraint_count = None
     global_sel = None
     if mechanism.overconstrained:
         from symcal.rank.overconstrained import redundant_constraints
 
         constraint_count = redundant_constraints(inst, samples)
-        # cross-limb dependencies exist under the least-squares closure: one selection over all columns
-        A_all, labels_all = stacked[0], stacked[1]
-        ranks = {}
-        for i, a in enumerate(analysis.limbs):  # encoder offsets of every limb first, then the paper's set
-            for pos, k in enumerate(_preference(a, params[i])):
-                p = params[i][k]
-                cls = 0 if a.limb.is_joint_variable(p) else (1 if p in a.model.structural and p not in a.unidentifiable else 2)
-                ranks[labels_all.index((i, p))] = (cls, i, pos)
-        order = sorted(ranks, key=ranks.get)
-        global_sel = minimal_selection(A_all, labels_all, order, rtol=rep_a.threshold)
+        global_sel = _global_selection(analysis, params, stacked, rep_a)
     limbs = []
     for i, a in enumerate(analysis.limbs):
-        limb_name = mechanism.limbs[i].name
-        say(f"truly minimal set of limb {limb_name}")
-        cols = params[i]
-        lam = projections[i]
-        if global_sel is None:
-            sel = minimal_selection(lam, cols, _preference(a, cols), rtol=rep_a.threshold)
-            kept = [p for p in cols if p in sel.kept]
-            dropped = [p for p in cols if p in sel.dropped]
-        else:
-            kept_g = {p for (j, p) in global_sel.kept if j == i}
-            kept = [p for p in cols if p in kept_g]
-            dropped = [p for p in cols if p not in kept_g]
-            # this limb's view of the global selection: numeric coefficients by name, "L<k>.name" for other limbs
-            sel = SimpleNamespace(coefficients={
-                p: {(f"L{j + 1}." if j != i else "") + q.name: v
-                    for (j, q), v in global_sel.coefficients.get((i, p), {}).items()}
-                for p in dropped})
-        passing = set(cols) - set(a.unidentifiable_certified)
-        dependent = tuple(p.name for p in dropped if p in passing)
-        exact_rank = None
-        deps = []
-        if exact_dependencies:
-            _, basis, _ = limb_dependencies(a.limb)
-            exact_rank = len(cols) - len(basis)
-        for p in dropped:
-            if p not in passing:
-                continue
-            combo = _exact_relation(a.limb, kept, p) if exact_dependencies else None
-            if combo is not None:
-                how = ("identity on the limb's variety (the relations its mechanism holds), exact in the dimensions "
-                       "and the relations' constants" if a.limb.has_variety else
-                       "identity at every limb configuration, exact in the dimensions")
-                deps.append(Dependency(p.name, combo, "exact", how))
-            else:
-                coeffs = {(k if isinstance(k, str) else k.name): f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
-                deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, {gap_text(rep_a.gap)}"))
-        limbs.append(
-            LimbRank(
-                name=limb_name,
-                rank=rep_a.per_limb[i],
-                referee_rank=rep_b.per_limb[i],
-                exact_rank=exact_rank,
-                columns=tuple(cols),
-                minimal=tuple(p.name for p in sorted(kept, key=lambda p: p.sort_key)),
-                dependent=dependent,
-                dependencies=tuple(deps),
-            )
-        )
+        limbs.append(_limb_rank(mechanism, i, a, params[i], projections[i], global_sel, rep_a, rep_b,
+                                exact_dependencies, say))
     s = rep_a.singular_values
     full = rep_a.rank == n_cols
     return TrueRank(
@@ -612,6 +430,139 @@ def _true_rank(mechanism, seed, configs, precision, analysis, exact_dependencies
         motion_check=motion_check,
         constraints=constraint_count,
         held_check=held_check,
+    )
+
+
+def _saturate(mechanism, stack: _Stack, start: int, grow: bool, say) -> tuple:
+    """Compare the ranks at ``k`` and ``k + _growth(k)`` configurations from ``k = start`` on,
+    until both paths' ranks (whole and per limb) agree and the row margin holds at ``k``
+    (a fixed count is checked once, even at :data:`MAX_CONFIGS`).
+
+    Returns ``(k, k2, history, (rep_a, rep_b, stacked) at k, (rep_a2, rep_b2, stacked2) at k2)``;
+    ``history`` holds ``(k, rank at k, k2, rank at k2, same)`` per comparison."""
+    k = start
+    history = []
+    while True:
+        k2 = k + _growth(k)
+        if k2 > MAX_CONFIGS and (grow or history):  # a fixed count is checked even at the limit
+            k2 = MAX_CONFIGS
+            if k2 <= k:
+                raise SampleSizeError(
+                    f"{mechanism.name}: the rank still grows with the number of configurations "
+                    f"({history[-1][1]} at {history[-1][0]}, {history[-1][3]} at {history[-1][2]}); "
+                    f"at most {MAX_CONFIGS} are sampled"
+                )
+        stack.extend(k2)
+        say(f"rank over {k} and {k2} configurations: model (a), symcal's minimal model, and (b), the complete POE referee")
+        rep_a, rep_b, stacked, rows_i = stack.ranks(k)
+        rep_a2, rep_b2, stacked2, _ = stack.ranks(k2)
+        same = _signature(rep_a, rep_b) == _signature(rep_a2, rep_b2)
+        history.append((k, rep_a.rank, k2, rep_a2.rank, same))
+        stable = same and _uncapped(rep_a, k, rows_i)
+        if stable:
+            break
+        k = min(k2, MAX_CONFIGS)
+    return k, k2, history, (rep_a, rep_b, stacked), (rep_a2, rep_b2, stacked2)
+
+
+def _too_few(mechanism, configs: int, stack: _Stack, rep_a, rep_b, k: int, history) -> None:
+    """Raise the :class:`SampleSizeError` of a fixed ``configs`` that the ranks saturated beyond (at ``k``)."""
+    needed = _fewest(stack, rep_a, rep_b, k)
+    first = history[0]
+    why = (f"the sample caps the rank ({first[1]} with {first[0]} configurations, {first[3]} with {first[2]})"
+           if not first[4] else
+           f"they leave no configuration's worth of rows beyond the rank {first[1]} (for the whole matrix "
+           f"or a limb), so a cap cannot be ruled out")
+    raise SampleSizeError(
+        f"{configs} configurations are too few for {mechanism.name}: {why}; the rank stops growing at "
+        f"{rep_a.rank}, which {needed} configurations reach with that margin: use at least {needed} "
+        f"(--configs {needed}), or let symcal choose (omit --configs)"
+    )
+
+
+def _instance_checks(mechanism, inst, samples, stack: _Stack, used: int, compared: int, rep_a, say) -> tuple:
+    """``(held_check, motion_check)``: the held conditions and the claimed motion checked on the
+    instance's samples (None where the mechanism declares none)."""
+    motion_check = held_check = None
+    if any(l.held for l in mechanism.limbs):
+        say("checking the held conditions on the instance")
+        from symcal.derive.variety import check_held
+
+        held_check = check_held(inst, samples, where=mechanism.origin or mechanism.name)
+    if mechanism.motion:
+        say(f"checking the claimed motion '{mechanism.motion}' on the instance")
+        from symcal.derive.variety import check_motion
+
+        motion_check = check_motion(inst, mechanism.motion, samples, where=mechanism.origin or mechanism.name)
+        if mechanism.motion == "planar":  # the same two paths, analysed in the plane (3-component twists)
+            from symcal.derive.variety import in_plane_rank
+
+            a_all, b_all, _ = stack.prefix(used)
+            motion_check = dict(motion_check, in_plane=in_plane_rank(
+                a_all[0], b_all[0], motion_check["normal"], min(compared, used), rep_a.threshold))
+    return held_check, motion_check
+
+
+def _global_selection(analysis, params, stacked, rep_a):
+    """One minimal selection over all columns of an overconstrained mechanism: cross-limb
+    dependencies exist under the least-squares closure."""
+    A_all, labels_all = stacked[0], stacked[1]
+    ranks = {}
+    for i, a in enumerate(analysis.limbs):  # encoder offsets of every limb first, then the paper's set
+        for pos, k in enumerate(_preference(a, params[i])):
+            p = params[i][k]
+            cls = 0 if a.limb.is_joint_variable(p) else (1 if p in a.model.structural and p not in a.unidentifiable else 2)
+            ranks[labels_all.index((i, p))] = (cls, i, pos)
+    order = sorted(ranks, key=ranks.get)
+    return minimal_selection(A_all, labels_all, order, rtol=rep_a.threshold)
+
+
+def _limb_rank(mechanism, i: int, a, cols, lam, global_sel, rep_a, rep_b, exact_dependencies, say) -> LimbRank:
+    """Limb ``i``'s truly minimal set (from its own projections ``lam``, or its view of the
+    overconstrained ``global_sel``) and how every dropped parameter regroups."""
+    limb_name = mechanism.limbs[i].name
+    say(f"truly minimal set of limb {limb_name}")
+    if global_sel is None:
+        sel = minimal_selection(lam, cols, _preference(a, cols), rtol=rep_a.threshold)
+        kept = [p for p in cols if p in sel.kept]
+        dropped = [p for p in cols if p in sel.dropped]
+    else:
+        kept_g = {p for (j, p) in global_sel.kept if j == i}
+        kept = [p for p in cols if p in kept_g]
+        dropped = [p for p in cols if p not in kept_g]
+        # this limb's view of the global selection: numeric coefficients by name, "L<k>.name" for other limbs
+        sel = SimpleNamespace(coefficients={
+            p: {(f"L{j + 1}." if j != i else "") + q.name: v
+                for (j, q), v in global_sel.coefficients.get((i, p), {}).items()}
+            for p in dropped})
+    passing = set(cols) - set(a.unidentifiable_certified)
+    dependent = tuple(p.name for p in dropped if p in passing)
+    exact_rank = None
+    deps = []
+    if exact_dependencies:
+        _, basis, _ = limb_dependencies(a.limb)
+        exact_rank = len(cols) - len(basis)
+    for p in dropped:
+        if p not in passing:
+            continue
+        combo = _exact_relation(a.limb, kept, p) if exact_dependencies else None
+        if combo is not None:
+            how = ("identity on the limb's variety (the relations its mechanism holds), exact in the dimensions "
+                   "and the relations' constants" if a.limb.has_variety else
+                   "identity at every limb configuration, exact in the dimensions")
+            deps.append(Dependency(p.name, combo, "exact", how))
+        else:
+            coeffs = {(k if isinstance(k, str) else k.name): f"{v:.6g}" for k, v in sel.coefficients.get(p, {}).items()}
+            deps.append(Dependency(p.name, coeffs, "numeric", f"over the mechanism's motion, {gap_text(rep_a.gap)}"))
+    return LimbRank(
+        name=limb_name,
+        rank=rep_a.per_limb[i],
+        referee_rank=rep_b.per_limb[i],
+        exact_rank=exact_rank,
+        columns=tuple(cols),
+        minimal=tuple(p.name for p in sorted(kept, key=lambda p: p.sort_key)),
+        dependent=dependent,
+        dependencies=tuple(deps),
     )
 
 

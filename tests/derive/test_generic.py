@@ -31,7 +31,7 @@ from symcal.derive.frames import local_frames
 from symcal.derive.identifiability import analyze_limb
 from symcal.model.limbs import Limb
 from symcal.model.parameters import Parameter, all_parameters
-from symcal.rank.true_rank import limb_dependencies
+from symcal.rank.dependencies import limb_dependencies
 from symcal.derive.wrenches import limb_wrenches
 
 GENERIC = [

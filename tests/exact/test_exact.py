@@ -120,7 +120,7 @@ def test_product_relations_fast_path_equals_the_full_split():
     from symcal.derive.frames import local_frames
     from symcal.derive.identifiability import analyze_limb
     from symcal.model.limbs import catalog_limb
-    from symcal.rank.true_rank import model_columns
+    from symcal.rank.dependencies import model_columns
 
     limb = catalog_limb("UPS")
     a = analyze_limb(limb)

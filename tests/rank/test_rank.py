@@ -11,7 +11,8 @@ from symcal.numeric.instance import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
-from symcal.rank.true_rank import limb_dependencies, true_rank
+from symcal.rank.dependencies import limb_dependencies
+from symcal.rank.true_rank import true_rank
 
 
 @pytest.fixture(scope="module")
