@@ -134,6 +134,46 @@ def analyze_robot(robot, configs: int | None = None, seed: int = 0, position_onl
     params = tuple(check.certified)
     say("numeric ranks on the URDF geometry")
     inst = robot.instance(seed)
+    configs = _robot_configs(robot, configs)
+    samples = sample_configurations(inst, configs, seed)
+    full = symcal_rank(robot, params, inst, samples)
+    complete = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples)  # 5n + 7 columns: a gap to judge
+    ref = referee_rank(robot, configs, seed)
+    n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
+    exact, lower = check.certified_rank, len(check.certified)
+    warnings = _warnings(check, full, complete, ref)
+    rep = {
+        **_chain_entry(robot, model, check, algorithm),
+        "counts": {
+            "expected": 4 * n_r + 2 * n_p + 6,
+            "exact": exact,
+            "exact_lower_bound": lower,
+            "symcal": full["rank"],
+            "referee": ref.rank,
+        },
+        "rank_check": {"agree": exact is not None and exact == full["rank"] == complete["rank"] == ref.rank,
+                       "symcal_complete_rank": complete["rank"], "symcal_complete_columns": complete["columns"],
+                       "symcal_complete_gap": _finite(complete["gap"]),
+                       "symcal_gap": _finite(full["gap"]), "referee_gap": _finite(ref.gap), "referee_columns": ref.columns,
+                       "configurations": configs, "seed": seed, "rtol": RTOL},
+        "frames": {
+            "base": "the URDF base link frame (the MDH+beta K_0 is a generic frame mounted in it: six base errors)",
+            "tool": [[float(x) for x in row] for row in robot.tool],
+            "measured_frame_in_tool": [[float(x) for x in row] for row in robot.tool_offset],
+        },
+        "instance": inst.to_json()["instance"],
+        "warnings": warnings,
+    }
+    if position_only:
+        rep["position_only"] = _position_only(robot, params, inst, samples, configs, seed, target, say)
+    if timing:
+        rep["seconds"] = {"exact": round(t_exact, 3), "total": round(time.perf_counter() - t0, 3),
+                          "referee": round(ref.seconds, 3)}
+    return rep
+
+
+def _robot_configs(robot, configs: int | None) -> int:
+    """The number of sampled configurations: ``configs``, or the default 40."""
     # every count has at most 6 (n + 2) columns (the referee's): enough configurations that 6 rows
     # each can never cap a rank, with one configuration to spare
     needed = robot.limb.n + 3
@@ -144,27 +184,14 @@ def analyze_robot(robot, configs: int | None = None, seed: int = 0, position_onl
 
         raise SampleSizeError(f"--configs {configs} is too few to measure the rank of a {robot.limb.n}-joint robot: "
                               f"use at least {needed} (--configs {needed})")
-    samples = sample_configurations(inst, configs, seed)
-    full = symcal_rank(robot, params, inst, samples)
-    complete = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples)  # 5n + 7 columns: a gap to judge
-    ref = referee_rank(robot, configs, seed)
+    return configs
+
+
+def _chain_entry(robot, model, check, algorithm: str) -> dict:
+    """The report's description of the chain and its certified model (``name`` .. ``serial_check``)."""
+    limb = robot.limb
     n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
-    exact, lower = check.certified_rank, len(check.certified)
-    warnings = []
-    if exact is None:
-        warnings.append(
-            f"the exact count is not certified: the MDH+beta columns are proven to reach {lower} only, below the upper "
-            f"bound 4R+2P+6 = {check.full}, and MDH+beta is not complete at every geometry (coaxial revolute joints), "
-            "so the chain may have more")
-    if full["rank"] < lower:
-        warnings.append(
-            f"the certified set has rank {full['rank']} (not {lower}) on this robot's geometry: "
-            f"{', '.join(full['lost'])} depend on the other parameters here. The numbers have a coincidence "
-            "that the detected conditions do not express, so do not calibrate with this set as it is")
-    if not lower == complete["rank"] == ref.rank:
-        warnings.append(f"the counts disagree: exact {exact if exact is not None else f'at least {lower}'}, "
-                        f"symcal (all parameters) {complete['rank']}, referee {ref.rank}")
-    rep = {
+    return {
         "name": robot.name,
         "kind": "serial",
         "source": robot.source,
@@ -188,63 +215,64 @@ def analyze_robot(robot, configs: int | None = None, seed: int = 0, position_onl
         "serial_check": {"rank": check.rank, "full": check.full, "complete": check.complete, "minimal": check.minimal,
                          "removed": [p.name for p in check.removed], "added": [p.name for p in check.added],
                          "dependencies": list(check.dependencies)},
-        "counts": {
-            "expected": 4 * n_r + 2 * n_p + 6,
-            "exact": exact,
-            "exact_lower_bound": lower,
-            "symcal": full["rank"],
-            "referee": ref.rank,
-        },
-        "rank_check": {"agree": exact is not None and exact == full["rank"] == complete["rank"] == ref.rank,
-                       "symcal_complete_rank": complete["rank"], "symcal_complete_columns": complete["columns"],
-                       "symcal_complete_gap": _finite(complete["gap"]),
-                       "symcal_gap": _finite(full["gap"]), "referee_gap": _finite(ref.gap), "referee_columns": ref.columns,
-                       "configurations": configs, "seed": seed, "rtol": RTOL},
-        "frames": {
-            "base": "the URDF base link frame (the MDH+beta K_0 is a generic frame mounted in it: six base errors)",
-            "tool": [[float(x) for x in row] for row in robot.tool],
-            "measured_frame_in_tool": [[float(x) for x in row] for row in robot.tool_offset],
-        },
-        "instance": inst.to_json()["instance"],
-        "warnings": warnings,
     }
-    if position_only:
-        tgt = tuple(float(x) for x in (target if target is not None else (0.0, 0.0, 0.0)))
-        say(f"position-only counts at {tgt}")
-        # the count from all 5n + 7 parameters (a complete model); the lost ones named from the certified set
-        pos = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples, position_only=True, target=tgt)
-        pos["lost"] = symcal_rank(robot, params, inst, samples, position_only=True, target=tgt)["lost"]
-        pref = referee_rank(robot, configs, seed, position_only=True, target=tgt)
-        dist = robot.on_axis(tgt)
-        tol = robot_length_tol(robot)
-        on = [j for j, d in enumerate(dist, 1) if d <= tol]
-        expected = 4 * n_r + 2 * n_p + 3
-        why = ["position only: the three rotations of the tool are not measured (4R + 2P + 3 = "
-               f"{expected} for a point off the last axis)"]
-        if robot.n in on and robot.joints[-1] == "R":
-            why.append(f"the target lies on the axis of the last joint {robot.n} (distance {dist[-1]:.2e} m): rotations about "
-                       "the point do not move it, neither after the last joint (the tool orientation, 3) nor before it (3); "
-                       "the rotation about the axis itself is the same before and after the joint (it commutes with the "
-                       f"joint's motion), so 3 + 3 - 1 = 5 are lost instead of 3: 4R + 2P + 1 = {expected - 2} "
-                       f"(measured {pos['rank']})")
-        elif pos["rank"] != expected:
-            why.append(f"{expected - pos['rank']} fewer than 4R + 2P + 3 (see 'lost')")
-        rep["position_only"] = {
-            "target": list(tgt),
-            "on_axes": on,
-            "axis_distances_m": dist,
-            "expected_off_axis": expected,
-            "symcal": pos["rank"],
-            "referee": pref.rank,
-            "symcal_gap": _finite(pos["gap"]),
-            "referee_gap": _finite(pref.gap),
-            "lost": pos["lost"],
-            "why": why,
-        }
-    if timing:
-        rep["seconds"] = {"exact": round(t_exact, 3), "total": round(time.perf_counter() - t0, 3),
-                          "referee": round(ref.seconds, 3)}
-    return rep
+
+
+def _warnings(check, full: dict, complete: dict, ref) -> list:
+    """What the reader must know before trusting the counts."""
+    exact, lower = check.certified_rank, len(check.certified)
+    warnings = []
+    if exact is None:
+        warnings.append(
+            f"the exact count is not certified: the MDH+beta columns are proven to reach {lower} only, below the upper "
+            f"bound 4R+2P+6 = {check.full}, and MDH+beta is not complete at every geometry (coaxial revolute joints), "
+            "so the chain may have more")
+    if full["rank"] < lower:
+        warnings.append(
+            f"the certified set has rank {full['rank']} (not {lower}) on this robot's geometry: "
+            f"{', '.join(full['lost'])} depend on the other parameters here. The numbers have a coincidence "
+            "that the detected conditions do not express, so do not calibrate with this set as it is")
+    if not lower == complete["rank"] == ref.rank:
+        warnings.append(f"the counts disagree: exact {exact if exact is not None else f'at least {lower}'}, "
+                        f"symcal (all parameters) {complete['rank']}, referee {ref.rank}")
+    return warnings
+
+
+def _position_only(robot, params, inst, samples, configs: int, seed: int, target, say) -> dict:
+    """The position-only counts at ``target`` (tool frame, default the tool origin) and why they are what they are."""
+    n_r, n_p = robot.joints.count("R"), robot.joints.count("P")
+    tgt = tuple(float(x) for x in (target if target is not None else (0.0, 0.0, 0.0)))
+    say(f"position-only counts at {tgt}")
+    # the count from all 5n + 7 parameters (a complete model); the lost ones named from the certified set
+    pos = symcal_rank(robot, tuple(all_parameters(robot.n)), inst, samples, position_only=True, target=tgt)
+    pos["lost"] = symcal_rank(robot, params, inst, samples, position_only=True, target=tgt)["lost"]
+    pref = referee_rank(robot, configs, seed, position_only=True, target=tgt)
+    dist = robot.on_axis(tgt)
+    tol = robot_length_tol(robot)
+    on = [j for j, d in enumerate(dist, 1) if d <= tol]
+    expected = 4 * n_r + 2 * n_p + 3
+    why = ["position only: the three rotations of the tool are not measured (4R + 2P + 3 = "
+           f"{expected} for a point off the last axis)"]
+    if robot.n in on and robot.joints[-1] == "R":
+        why.append(f"the target lies on the axis of the last joint {robot.n} (distance {dist[-1]:.2e} m): rotations about "
+                   "the point do not move it, neither after the last joint (the tool orientation, 3) nor before it (3); "
+                   "the rotation about the axis itself is the same before and after the joint (it commutes with the "
+                   f"joint's motion), so 3 + 3 - 1 = 5 are lost instead of 3: 4R + 2P + 1 = {expected - 2} "
+                   f"(measured {pos['rank']})")
+    elif pos["rank"] != expected:
+        why.append(f"{expected - pos['rank']} fewer than 4R + 2P + 3 (see 'lost')")
+    return {
+        "target": list(tgt),
+        "on_axes": on,
+        "axis_distances_m": dist,
+        "expected_off_axis": expected,
+        "symcal": pos["rank"],
+        "referee": pref.rank,
+        "symcal_gap": _finite(pos["gap"]),
+        "referee_gap": _finite(pref.gap),
+        "lost": pos["lost"],
+        "why": why,
+    }
 
 
 def robot_angle_tol(robot) -> float:
