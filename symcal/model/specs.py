@@ -742,7 +742,7 @@ def _serial_spec(data: dict, tables: list, name: str, source: str):
     (R and P), ``axes`` (one list of ``{point, direction}``, as in the general form) and
     ``[platform]`` = the tool frame at home.  Conditions are detected from the axes
     (:func:`symcal.serial.urdf.detect_conditions`); returns a :class:`symcal.serial.urdf.SerialRobot`."""
-    from symcal.serial.urdf import UrdfError, serial_robot_from_axes
+    from symcal.serial.robot import UrdfError, serial_robot_from_axes
 
     if len(tables) != 1:
         raise _error(source, "limbs", f'a serial robot (actuated = "all") is one [[limbs]] table, got {len(tables)}')

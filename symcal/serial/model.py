@@ -1,10 +1,10 @@
 """The numeric model of a serial robot: forward kinematics, identification matrix, readings.
 
-Two independent forward kinematics of a :class:`symcal.serial.urdf.SerialRobot`:
+Two independent forward kinematics of a :class:`symcal.serial.robot.SerialRobot`:
 
 * :func:`forward_kinematics` — symcal's model: the fitted MDH+β instance
   (:meth:`SerialRobot.instance`, Eq. 1) with parameter deviations, whose end frame is
-  the *measured frame* ``tool · X`` (:data:`symcal.serial.urdf.TOOL_OFFSET`); the tool frame
+  the *measured frame* ``tool · X`` (:data:`symcal.serial.robot.TOOL_OFFSET`); the tool frame
   is that end frame times ``X⁻¹``;
 * :func:`poe_forward_kinematics` — the URDF's own product of fixed placements and
   joint motions (``T = Π_j A_j exp(ŝ_j q_j) · A_tool``), the referee's kinematics

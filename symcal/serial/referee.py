@@ -1,6 +1,6 @@
 """An independent, complete and redundant referee for serial robots.
 
-Written from scratch on the URDF's own numbers (:class:`symcal.serial.urdf.SerialRobot`:
+Written from scratch on the URDF's own numbers (:class:`symcal.serial.robot.SerialRobot`:
 fixed placements, joint axes in their joint frames), without MDH, without the
 given-geometry fit and without any code of :mod:`symcal.rank.identification`.  The
 forward kinematics is the URDF product
@@ -58,6 +58,8 @@ class RefereeRank:
     seconds: float = 0.0
 
 
+# The referee's own hat, exp and adjoint, deliberately not symcal.runtime.so3 nor
+# symcal.model.screws: an independent oracle must not share code with what it checks.
 def _hat(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 

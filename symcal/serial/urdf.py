@@ -1,4 +1,4 @@
-"""Serial robots from URDF: the chain, its joint axes at home, and the exact conditions.
+"""Serial robots from URDF: reading the file, the chain from base to tip and its joint axes at home.
 
 A URDF file is read with `yourdfpy <https://github.com/clemense/yourdfpy>`_ (no ROS;
 meshes are never loaded).  The chain runs from the ``base`` link (default: the URDF's
@@ -12,31 +12,8 @@ naming the joint).  Everything is evaluated at ``q = 0``:
   positive sense);
 * the tip link's frame, the *tool frame* of the report.
 
-The exact analysis (:mod:`symcal.derive.error_model`) needs the coincidences the numbers
-only approximate.  :func:`detect_conditions` finds them within the stated
-tolerances :data:`ANGLE_TOL` (radians) and :data:`LENGTH_TOL` × size (metres; size
-is the largest distance of a joint-axis point or the tool origin from the base
-origin) — the tolerances of the given-geometry fit
-(:data:`symcal.numeric.instance.GEOMETRY_ATOL`, :data:`~symcal.numeric.instance.GEOMETRY_RTOL`), so
-that the fit accepts exactly what was detected:
-
-* adjacent axes ``j``, ``j+1`` perpendicular (``wj perp wj+1``), parallel in the same
-  sense (``wj = wj+1``) or antiparallel (``alpha_j = 180`` degrees);
-* adjacent axes that meet, or are coaxial (``a_j = 0``);
-* axes ``j-1`` and ``j+1`` across a prismatic joint ``j``: perpendicular or parallel
-  (the directions are then related by constants only);
-* after the fit, the chain's constant MDH values at a special number: an angle at a
-  multiple of 90 degrees (``theta_j`` of a prismatic joint), a length 0 (``d_j`` of a
-  revolute joint), so that the certificate is proved where the robot is.
-
-Base and tool frames never cost parameters: the MDH+β frame ``K_0`` of the fit is a
-generic frame (:data:`symcal.numeric.instance.FIT_BASE`), and the measured frame is the tool
-frame moved by the fixed generic offset :data:`TOOL_OFFSET` (a frame rigidly attached
-to the tip link; its pose error determines the tool frame's).  The MDH+β base (5)
-and tool (2) transforms then express all six base and all six tool errors; placing
-``K_0`` on a URDF base frame whose z axis is joint 1's axis, or ``K_{n+2}`` on a
-tool frame on the last axis, would lose one sideways translation each (a UR5 would
-certify 28 instead of 30).
+The chain becomes a :class:`~symcal.serial.robot.SerialRobot` with the exact conditions
+its numbers show (:mod:`symcal.serial.conditions`).
 
 >>> robot = parse_urdf(TWO_LINK, tip="tip")
 >>> robot.joints, [str(c) for c in robot.limb.conditions]
@@ -51,31 +28,17 @@ import logging
 import math
 import os
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from symcal.errors import ContradictionError, SpecError, escape_text
-from symcal.numeric.instance import GEOMETRY_ATOL, GEOMETRY_RTOL, serial_instance_from_axes
-from symcal.model.limbs import MAX_SERIAL_JOINTS, Limb
+from symcal.errors import escape_text
+from symcal.model.limbs import MAX_SERIAL_JOINTS
+from symcal.serial.conditions import ANGLE_TOL, LENGTH_TOL
+from symcal.serial.robot import SerialRobot, UrdfError, _one_line, _robot, check_tolerances
 
-__all__ = ["ANGLE_TOL", "LENGTH_TOL", "MAX_TOL", "check_tolerances", "TOOL_OFFSET", "UrdfError", "SerialRobot", "Detected", "load_urdf", "parse_urdf",
-           "detect_conditions", "example_robot_data_path", "MAX_URDF_BYTES", "serial_robot_from_axes"]
+__all__ = ["load_urdf", "parse_urdf", "example_robot_data_path", "MAX_URDF_BYTES", "TWO_LINK"]
 
-#: Angle tolerance (radians) of the detected conditions (= the given-geometry fit's).
-ANGLE_TOL = GEOMETRY_ATOL
-#: Largest distance of a joint axis point or the tip from the base origin (m) of a URDF or an axes
-#: spec: beyond it the file is not a robot's geometry (a length in mm read as metres stays far below
-#: it; 1e300 m overflowed the numbers with a message about a 4x4 matrix).
-MAX_SIZE = 1e6
-#: Length tolerance of the detected coincidences, as a fraction of the robot's size.
-LENGTH_TOL = GEOMETRY_RTOL
-#: The measured frame is the tool frame times this fixed transform (rotation vector in
-#: radians, translation as a fraction of the size): generic, so that the MDH+β tool
-#: transform is complete whatever the URDF's tool frame (see the module docstring).
-TOOL_OFFSET = ((0.31, -0.47, 0.23), (0.07, 0.05, 0.09))
 MAX_URDF_BYTES = 16 << 20
 
 TWO_LINK = """<robot name="two_link">
@@ -87,134 +50,6 @@ TWO_LINK = """<robot name="two_link">
 
 _MOVING = {"revolute": "R", "continuous": "R", "prismatic": "P"}
 _KNOWN = set(_MOVING) | {"fixed", "floating", "planar"}
-
-
-class UrdfError(SpecError):
-    """A URDF that cannot be read or does not give a serial chain (one line)."""
-
-
-@dataclass(frozen=True)
-class Detected:
-    """One exact condition detected in the URDF's numbers.
-
-    ``kind`` is ``"perpendicular"``, ``"parallel"``, ``"antiparallel"``,
-    ``"intersecting"``, ``"coaxial"``, ``"quarter angle"`` or ``"zero offset"`` (the
-    last two: a fitted constant MDH value at a special number, ``theta_j``/``d_j`` with
-    axes ``j-1, j+1``, ``alpha_j``/``a_j`` with ``j, j+1``); ``deviation`` the measured
-    deviation from exactness (radians for directions, metres for lengths); ``tolerance``
-    the tolerance it passed; ``spec`` what the exact analysis is given (a condition or
-    a fixed nominal value)."""
-
-    i: int
-    k: int
-    kind: str
-    deviation: float
-    tolerance: float
-    spec: str
-
-    def to_json(self) -> dict:
-        return {"axes": [self.i, self.k], "kind": self.kind, "deviation": self.deviation,
-                "tolerance": self.tolerance, "assumed": self.spec}
-
-
-@dataclass(frozen=True, eq=False)
-class SerialRobot:
-    """A serial robot read from a URDF.
-
-    Attributes
-    ----------
-    name : str
-        The URDF robot name.
-    source : str
-        Where it was read from (for messages).
-    base, tip : str
-        Link names.
-    joint_names : tuple of str
-        The moving joints base to tip (URDF names).
-    joints : str
-        Their types, ``R``/``P``.
-    axes : tuple
-        Per moving joint ``(point, direction)`` in base coordinates at ``q = 0``.
-    tool : ndarray, shape (4, 4)
-        The tip link's frame at ``q = 0`` in base coordinates.
-    placements : tuple of ndarray (4, 4)
-        The fixed transform before each moving joint (fixed joints merged; the
-        moving joint's own origin included), then the one from the last moving
-        joint's child link to the tip: ``n + 1`` transforms.
-    local_axes : tuple of ndarray (3,)
-        Each moving joint's unit axis in its own joint frame (URDF ``axis``).
-    limits : tuple
-        Per moving joint ``(lower, upper)`` or None (continuous / not given).
-    detected : tuple of Detected
-    limb : Limb
-        The chain with its detected conditions (every joint measured).
-    mimic : tuple of str
-        Mimic joints of the URDF that are not on the chain (ignored, reported).
-    merged : tuple of str
-        Fixed joints merged into placements.
-    size : float
-        The robot's size (metres) used for the length tolerance.
-    notes : tuple of str
-    """
-
-    name: str
-    source: str
-    base: str
-    tip: str
-    joint_names: tuple
-    joints: str
-    axes: tuple
-    tool: np.ndarray
-    placements: tuple
-    local_axes: tuple
-    limits: tuple
-    detected: tuple
-    limb: Limb
-    mimic: tuple = ()
-    merged: tuple = ()
-    size: float = 1.0
-    notes: tuple = field(default=())
-    angle_tol: float = ANGLE_TOL
-    length_tol: float = LENGTH_TOL
-
-    @property
-    def n(self) -> int:
-        return len(self.joints)
-
-    @cached_property
-    def measured_frame(self) -> np.ndarray:
-        """The frame whose pose the analysis measures at home: ``tool · X`` with the
-        fixed generic offset ``X`` of :data:`TOOL_OFFSET` (4×4)."""
-        return self.tool @ self.tool_offset
-
-    @cached_property
-    def tool_offset(self) -> np.ndarray:
-        """``X``, the pose of the measured frame in the tool frame (4×4)."""
-        return _tool_offset(self.size)
-
-    def instance(self, seed: int = 0):
-        """The numeric serial instance (:func:`symcal.numeric.instance.serial_instance_from_axes`):
-        the URDF geometry, readings = URDF joint values (0 at home); lengths are checked
-        against the detection's tolerance (``LENGTH_TOL * size``)."""
-        return serial_instance_from_axes(self.limb, [(p, u) for p, u in self.axes], self.measured_frame,
-                                         np.zeros(self.n), seed, name=self.name, size=self.size,
-                                         tolerances=(self.angle_tol, self.length_tol))
-
-    def on_axis(self, target) -> list:
-        """Distances (metres) of a point fixed to the tip link (tool-frame coordinates)
-        from every joint axis at home, base to tip."""
-        t = self.tool[:3, :3] @ np.asarray(target, dtype=float) + self.tool[:3, 3]
-        return [float(np.linalg.norm(np.cross(t - p, u))) for p, u in self.axes]
-
-
-def _tool_offset(size: float) -> np.ndarray:
-    """The fixed generic transform :data:`TOOL_OFFSET` (translation scaled by ``size``), 4×4."""
-    from scipy.spatial.transform import Rotation
-
-    X = np.eye(4)
-    X[:3, :3] = Rotation.from_rotvec(TOOL_OFFSET[0]).as_matrix()
-    X[:3, 3] = np.array(TOOL_OFFSET[1]) * size
-    return X
 
 
 # --------------------------------------------------------------------------------------
@@ -253,10 +88,6 @@ def load_urdf(path, tip: str, base: str | None = None, angle_tol: float = ANGLE_
     """
     data, source = _read_bytes(path)
     return parse_urdf(data, tip, base, source=source, angle_tol=angle_tol, length_tol=length_tol)
-
-
-def _one_line(text) -> str:
-    return " ".join(str(text).split())
 
 
 def _check_names(source, root) -> None:
@@ -303,7 +134,7 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
     checked with ``yourdfpy`` (no meshes).  Joint origins, axes and limits are
     read from the XML.  ``angle_tol`` (radians) and ``length_tol`` (× size) are the
     tolerances of the detected conditions (default :data:`ANGLE_TOL`, :data:`LENGTH_TOL`;
-    at most :data:`MAX_TOL`); the fitted instance then uses the exact values.
+    at most :data:`~symcal.serial.robot.MAX_TOL`); the fitted instance then uses the exact values.
 
     Raises
     ------
@@ -315,6 +146,29 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
     """
     tols = check_tolerances(angle_tol, length_tol)
     data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    root = _parse_xml(data, source)
+    links, joints, parent_of = _tree(root, source)
+    base, chain = _chain(source, links, joints, parent_of, tip, base)
+    # mimic joints off the chain are only reported
+    mimic_all = [n for n, (el, *_rest) in joints.items() if el.find("mimic") is not None]
+    names, kinds, placements, local_axes, limits, merged = _moving_joints(source, joints, chain)
+    if not kinds:
+        raise UrdfError(f"{source}: no moving joint between {base!r} and {tip!r}")
+    if len(kinds) > MAX_SERIAL_JOINTS:
+        raise UrdfError(f"{source}: {len(kinds)} moving joints from {base!r} to {tip!r}; at most {MAX_SERIAL_JOINTS} are supported")
+    _check_with_yourdfpy(data, source)  # after symcal's own checks, whose messages name the joint
+    # geometry at q = 0
+    axes, T = [], np.eye(4)
+    for Pj, u in zip(placements[:-1], local_axes):
+        T = T @ Pj
+        axes.append((T[:3, 3].copy(), T[:3, :3] @ u))
+    tool = T @ placements[-1]
+    return _robot(root.get("name") or "robot", source, base, tip, names, "".join(kinds), axes, tool, placements,
+                  local_axes, limits, tuple(m for m in mimic_all if m not in chain), tuple(merged), tols)
+
+
+def _parse_xml(data: bytes, source: str):
+    """The ``<robot>`` element of strictly parsed XML, its names checked."""
     try:
         root = ET.fromstring(data)
     except ET.ParseError as e:
@@ -324,6 +178,12 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
     if root.tag != "robot":
         raise UrdfError(f"{source}: the root element is <{root.tag}>, expected <robot>")
     _check_names(source, root)
+    return root
+
+
+def _tree(root, source: str) -> tuple:
+    """``(links, joints, parent_of)``: the link names, ``joint name -> (element, type, parent, child)``
+    and ``child link -> joint name``, checked to be a tree."""
     links = [el.get("name") for el in root.findall("link")]
     if any(not name for name in links):
         raise UrdfError(f"{source}: a <link> has no name")
@@ -352,6 +212,11 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
                             "a kinematic loop or a second tree; a URDF must be a tree")
         parent_of[child] = name
         joints[name] = (el, jtype, parent, child)
+    return links, joints, parent_of
+
+
+def _chain(source: str, links, joints, parent_of, tip, base) -> tuple:
+    """``(base, chain)``: the base link (default the one root) and the joint names from it to ``tip``."""
     roots = [ln for ln in links if ln not in parent_of]
     if not roots:
         raise UrdfError(f"{source}: every link has a parent joint: the joints form a kinematic loop")
@@ -378,8 +243,12 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
         chain.append(jn)
         ln = joints[jn][2]
     chain.reverse()
-    # mimic joints off the chain are only reported
-    mimic_all = [n for n, (el, *_rest) in joints.items() if el.find("mimic") is not None]
+    return base, chain
+
+
+def _moving_joints(source: str, joints, chain) -> tuple:
+    """``(names, kinds, placements, local_axes, limits, merged)`` of the chain's moving joints,
+    fixed joints merged into the next placement (``n + 1`` placements)."""
     names, kinds, placements, local_axes, limits, merged = [], [], [], [], [], []
     T_acc = np.eye(4)
     for jn in chain:
@@ -400,18 +269,7 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
         nu = float(np.linalg.norm(u))
         if nu < 1e-12:
             raise UrdfError(f"{source}: joint {jn!r}: zero axis")
-        lim = el.find("limit")
-        lo_hi = None
-        if jtype != "continuous" and lim is not None and lim.get("lower") is not None and lim.get("upper") is not None:
-            try:
-                lo_hi = (float(lim.get("lower")), float(lim.get("upper")))
-            except ValueError:
-                raise UrdfError(f"{source}: joint {jn!r}: limit lower/upper must be numbers") from None
-            if not all(math.isfinite(v) for v in lo_hi):
-                raise UrdfError(f"{source}: joint {jn!r}: limit lower/upper must be finite, got "
-                                f"{lim.get('lower')!r:.20} / {lim.get('upper')!r:.20}")
-            if lo_hi[0] > lo_hi[1]:
-                raise UrdfError(f"{source}: joint {jn!r}: limit lower {lo_hi[0]:g} is above upper {lo_hi[1]:g}")
+        lo_hi = _limits(el, jtype, source, jn)
         names.append(jn)
         kinds.append(_MOVING[jtype])
         placements.append(T_acc)
@@ -419,187 +277,24 @@ def parse_urdf(text, tip: str, base: str | None = None, source: str = "<urdf>", 
         limits.append(lo_hi)
         T_acc = np.eye(4)
     placements.append(T_acc)
-    if not kinds:
-        raise UrdfError(f"{source}: no moving joint between {base!r} and {tip!r}")
-    if len(kinds) > MAX_SERIAL_JOINTS:
-        raise UrdfError(f"{source}: {len(kinds)} moving joints from {base!r} to {tip!r}; at most {MAX_SERIAL_JOINTS} are supported")
-    _check_with_yourdfpy(data, source)  # after symcal's own checks, whose messages name the joint
-    # geometry at q = 0
-    axes, T = [], np.eye(4)
-    for Pj, u in zip(placements[:-1], local_axes):
-        T = T @ Pj
-        axes.append((T[:3, 3].copy(), T[:3, :3] @ u))
-    tool = T @ placements[-1]
-    return _robot(root.get("name") or "robot", source, base, tip, names, "".join(kinds), axes, tool, placements,
-                  local_axes, limits, tuple(m for m in mimic_all if m not in chain), tuple(merged), tols)
+    return names, kinds, placements, local_axes, limits, merged
 
 
-#: Largest accepted detection tolerances (angle in radians, length relative to the size).
-MAX_TOL = (1e-2, 1e-2)
-
-
-def check_tolerances(angle_tol, length_tol) -> tuple:
-    """``(angle_tol, length_tol)`` validated: finite, positive, at most :data:`MAX_TOL`."""
-    out = []
-    for name, v, top in (("angle tolerance", angle_tol, MAX_TOL[0]), ("length tolerance", length_tol, MAX_TOL[1])):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) or not 0 < v <= top:
-            raise UrdfError(f"the {name} must be a number in (0, {top:g}], got {v!r}")
-        out.append(float(v))
-    return tuple(out)
-
-
-def _robot(name, source, base, tip, names, joints, axes, tool, placements, local_axes, limits, mimic=(), merged=(),
-           tols=(ANGLE_TOL, LENGTH_TOL)):
-    with np.errstate(over="ignore", invalid="ignore"):
-        size = max([float(np.linalg.norm(tool[:3, 3]))] + [float(np.linalg.norm(p)) for p, _ in axes])
-    if not size > 0:
-        raise UrdfError(f"{source}: every joint and the tip are at the base origin; the robot has no size")
-    if not size <= MAX_SIZE:
-        far = "more than 1e308" if math.isinf(size) else f"{size:.3g}"
-        raise UrdfError(f"{source}: a joint or the tip is {far} m from the base origin (at most {MAX_SIZE:g} m): "
-                        "not a robot's geometry (URDF lengths are metres)")
-    detected, conditions, nominal, notes = detect_conditions(joints, axes, size, *tols)
-    limb = _limb(joints, conditions, nominal, name, axes, tool @ _tool_offset(size), source, detected, notes, size, tols)
-    return SerialRobot(
-        name=name, source=source, base=base, tip=tip, joint_names=tuple(names), joints=joints,
-        axes=tuple((tuple(map(float, p)), tuple(map(float, u))) for p, u in axes), tool=tool,
-        placements=tuple(placements), local_axes=tuple(local_axes), limits=tuple(limits), detected=tuple(detected),
-        limb=limb, mimic=tuple(mimic), merged=tuple(merged), size=size, notes=tuple(notes),
-        angle_tol=tols[0], length_tol=tols[1],
-    )
-
-
-def serial_robot_from_axes(name: str, joints: str, axes, tool, source: str = "<axes>", angle_tol: float = ANGLE_TOL,
-                           length_tol: float = LENGTH_TOL) -> SerialRobot:
-    """A serial robot from its joint axes at home (the TOML form of :mod:`symcal.model.specs`).
-
-    Parameters
-    ----------
-    name : str
-    joints : str
-        ``R``/``P`` per joint (at most :data:`~symcal.model.limbs.MAX_SERIAL_JOINTS`).
-    axes : sequence of (point, direction)
-        Base coordinates at home; the direction's sense is the joint's positive sense.
-    tool : array_like, shape (4, 4)
-        The tool frame at home, base coordinates (a rigid transform).
-
-    The referee's placements are built from the axes: joint frame ``j`` at home has
-    its origin at the given point and its z axis along the direction (its x axis is
-    any perpendicular; the counts do not depend on it).  Joint names are ``q1 .. qn``.
-
-    Raises
-    ------
-    UrdfError
-        A joint letter other than R/P, a wrong axis count, a zero or non-finite axis.
-    """
-    from symcal.numeric.instance import check_platform_frame
-
-    if not isinstance(joints, str) or not joints or set(joints) - {"R", "P"}:
-        raise UrdfError(f"{source}: a serial robot's joints are a string of R and P, got {joints!r}")
-    if len(joints) > MAX_SERIAL_JOINTS:
-        raise UrdfError(f"{source}: {len(joints)} joints; at most {MAX_SERIAL_JOINTS} are supported")
-    if len(axes) != len(joints):
-        raise UrdfError(f"{source}: {len(joints)} joints need {len(joints)} axes, got {len(axes)}")
-    T_tool = check_platform_frame(tool)
-    lines, frames = [], []
-    for j, (p, u) in enumerate(axes, 1):
-        p, u = np.asarray(p, float), np.asarray(u, float)
-        if p.shape != (3,) or u.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(u))):
-            raise UrdfError(f"{source}: axis {j}: point and direction must be 3 finite numbers each")
-        nu = float(np.linalg.norm(u))
-        if nu < 1e-12:
-            raise UrdfError(f"{source}: axis {j}: zero direction")
-        z = u / nu
-        e = np.eye(3)[int(np.argmin(np.abs(z)))]
-        x = e - (e @ z) * z
-        x /= np.linalg.norm(x)
-        F = np.eye(4)
-        F[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-        F[:3, 3] = p
-        lines.append((p, z))
-        frames.append(F)
-    placements, prev = [], np.eye(4)
-    for F in frames + [T_tool]:
-        placements.append(np.linalg.solve(prev, F))
-        prev = F
-    local = [np.array([0.0, 0.0, 1.0])] * len(joints)
-    return _robot(name, source, "base", "tool", [f"q{j}" for j in range(1, len(joints) + 1)], joints, lines, T_tool,
-                  placements, local, [None] * len(joints), tols=check_tolerances(angle_tol, length_tol))
-
-
-def _limb(joints, conditions, nominal, name, axes, measured, source, detected, notes, size, tols) -> Limb:
-    """The chain with its detected conditions, checked by the given-geometry fit.
-
-    A condition across a prismatic joint (non-adjacent axes) is solved for the constant
-    angles in between over multiples of 90 degrees (:meth:`Limb.define`); where that
-    fails or does not match the numbers, those conditions are dropped (generic) and a
-    note says so.  The fitted constant values at a special number are then fixed too
-    (:func:`_coincident_values`)."""
-    from symcal.numeric.instance import GivenGeometryError
-
-    far = [c for c in conditions if abs(int(c.split()[0][1:]) - int(c.split()[-1][1:])) > 1]
-    near = [c for c in conditions if c not in far]
-    for conds in ([near + far, near] if far else [near]):
+def _limits(el, jtype: str, source: str, jn: str):
+    """A moving joint's ``(lower, upper)``, or None (continuous, or not given)."""
+    lim = el.find("limit")
+    lo_hi = None
+    if jtype != "continuous" and lim is not None and lim.get("lower") is not None and lim.get("upper") is not None:
         try:
-            limb = Limb.define(joints, actuated=None, conditions=conds, nominal=nominal, name=name, serial=True)
-            inst = serial_instance_from_axes(limb, axes, measured, size=size, tolerances=tols)  # as analyze builds it
-        except (ContradictionError, GivenGeometryError) as e:
-            if conds is near:
-                raise UrdfError(f"{source}: the detected conditions cannot be fitted exactly: {_one_line(e)}") from None
-            continue
-        if conds is near and far:
-            notes.append("conditions across prismatic joints (" + ", ".join(far) + ") are not multiples of 90 degrees "
-                         "in MDH terms; treated as generic")
-            detected[:] = [d for d in detected if d.spec not in far]
-        special = _coincident_values(limb, inst, size, tols)
-        if special:
-            values = {key: value for key, value, _ in special}
-            try:
-                exact = Limb.define(joints, actuated=None, conditions=conds, nominal={**nominal, **values}, name=name,
-                                    serial=True)
-                serial_instance_from_axes(exact, axes, measured, size=size, tolerances=tols)
-            except (ContradictionError, GivenGeometryError) as e:
-                notes.append(f"the special values {', '.join(d.spec for _, _, d in special)} cannot be fixed exactly "
-                             f"({_one_line(e)}); treated as generic")
-            else:
-                limb = exact
-                detected.extend(d for _, _, d in special)
-        return limb
-    raise AssertionError("unreachable")  # pragma: no cover
-
-
-def _coincident_values(limb, inst, size, tols) -> list:
-    """The robot's constant MDH values that are exactly special: angles at a multiple of
-    90 degrees, lengths 0 (within the tolerances), which the conditions do not fix yet.
-
-    The certificate (:func:`symcal.derive.error_model.serial_check`) is proved at a random
-    point of the nominal values left symbolic.  A value the robot has at a special
-    number there (``theta_j`` of a prismatic joint at 0: axes ``j-1, j, j+1`` in one
-    plane; ``d_j = 0`` on a revolute axis: its two common normals meet it at one point)
-    can make certified columns dependent on the robot (an RPPR chain at ``theta_2 = 0``
-    had 18 certified columns of rank 17 on its numbers), so it is fixed as well.  The
-    base and tool values (index 0 and ``n + 1``) and the fit's free choices at joint 1
-    are generic by construction and are not looked at.
-    """
-    from symcal.model.parameters import Parameter
-
-    found = []
-    for name, value in inst.limbs[0].nominal.items():
-        p = Parameter.parse_nominal(name)
-        choice = p.index == 1 and p.kind in ("theta", "d")  # the fit's free choices of K_1
-        if p.kind == "beta" or name in limb.fixed or not 1 <= p.index <= limb.n or choice:
-            continue
-        axes = (p.index, p.index + 1) if p.kind in ("a", "alpha") else (p.index - 1, p.index + 1)
-        if p.kind in ("theta", "alpha"):
-            quarter = round(value / (math.pi / 2))
-            dev = abs(value - quarter * math.pi / 2)
-            if dev <= tols[0]:
-                deg = 90 * quarter % 360
-                found.append((name, deg, Detected(*axes, "quarter angle", dev, tols[0], f"{name} = {deg} deg")))
-        elif abs(value) <= tols[1] * size:
-            kind = "intersecting" if p.kind == "a" else "zero offset"
-            found.append((name, 0, Detected(*axes, kind, abs(value), tols[1] * size, f"{name} = 0")))
-    return found
+            lo_hi = (float(lim.get("lower")), float(lim.get("upper")))
+        except ValueError:
+            raise UrdfError(f"{source}: joint {jn!r}: limit lower/upper must be numbers") from None
+        if not all(math.isfinite(v) for v in lo_hi):
+            raise UrdfError(f"{source}: joint {jn!r}: limit lower/upper must be finite, got "
+                            f"{lim.get('lower')!r:.20} / {lim.get('upper')!r:.20}")
+        if lo_hi[0] > lo_hi[1]:
+            raise UrdfError(f"{source}: joint {jn!r}: limit lower {lo_hi[0]:g} is above upper {lo_hi[1]:g}")
+    return lo_hi
 
 
 def _check_with_yourdfpy(data: bytes, source: str) -> None:
@@ -620,91 +315,6 @@ def _check_with_yourdfpy(data: bytes, source: str) -> None:
         raise UrdfError(f"{source}: not a valid URDF ({type(e).__name__}: {_one_line(e)})") from None
     finally:
         log.setLevel(level)
-
-
-# --------------------------------------------------------------------------------------
-# exact conditions from the numbers
-# --------------------------------------------------------------------------------------
-
-def _angle(u, v) -> float:
-    """Angle between unit vectors, accurate near 0 and π (atan2, not acos)."""
-    return math.atan2(float(np.linalg.norm(np.cross(u, v))), float(np.dot(u, v)))
-
-
-def detect_conditions(joints: str, axes, size: float, angle_tol: float = ANGLE_TOL, length_tol: float = LENGTH_TOL):
-    """Exact conditions between joint axes, within :data:`ANGLE_TOL` and :data:`LENGTH_TOL` × size.
-
-    Parameters
-    ----------
-    joints : str
-        ``R``/``P`` per joint.
-    axes : sequence of (point, unit direction), base coordinates at home.
-    size : float
-        Metres; the length tolerance is ``length_tol * size``.
-    angle_tol, length_tol : float
-        Radians; relative to the size (default :data:`ANGLE_TOL`, :data:`LENGTH_TOL`).
-
-    Returns
-    -------
-    detected : list of Detected
-    conditions : list of str
-        For :meth:`symcal.model.limbs.Limb.define` (``"w1 perp w2"``, ``"w2 = w3"``).
-    nominal : dict
-        Fixed nominal values (``alpha_j = 180`` for antiparallel axes, ``a_j = 0``
-        where adjacent axes meet or are coaxial).
-    notes : list of str
-    """
-    n = len(joints)
-    tol_len = length_tol * size
-    det, conds, nominal, notes = [], [], {}, []
-    Z = [None] + [np.asarray(u, float) / np.linalg.norm(u) for _, u in axes]
-    Pt = [None] + [np.asarray(p, float) for p, _ in axes]
-
-    def direction(i, k):
-        ang = _angle(Z[i], Z[k])
-        if abs(ang - math.pi / 2) <= angle_tol:
-            return "perpendicular", abs(ang - math.pi / 2), f"w{i} perp w{k}"
-        if ang <= angle_tol:
-            return "parallel", ang, f"w{i} = w{k}"
-        if math.pi - ang <= angle_tol:
-            return "antiparallel", math.pi - ang, None
-        return None, ang, None
-
-    for j in range(1, n):
-        k = j + 1
-        kind, dev, cond = direction(j, k)
-        if kind == "perpendicular" or kind == "parallel":
-            conds.append(cond)
-            det.append(Detected(j, k, kind, dev, angle_tol, cond))
-        elif kind == "antiparallel":
-            nominal[f"alpha{j}"] = 180
-            det.append(Detected(j, k, kind, dev, angle_tol, f"alpha{j} = 180 deg"))
-        # do the axes meet (or coincide)?
-        r = Pt[k] - Pt[j]
-        w = np.cross(Z[j], Z[k])
-        if kind in ("parallel", "antiparallel"):
-            dist = float(np.linalg.norm(r - (r @ Z[j]) * Z[j]))
-            what = "coaxial"
-        else:
-            dist = abs(float(r @ w)) / float(np.linalg.norm(w))
-            what = "intersecting"
-        if dist <= tol_len and not (joints[j - 1] == "P" or joints[k - 1] == "P"):
-            nominal[f"a{j}"] = 0
-            det.append(Detected(j, k, what, dist, tol_len, f"a{j} = 0"))
-            if what == "coaxial":
-                notes.append(f"revolute joints {j} and {k} are coaxial: they make the same motion at every configuration "
-                             "(their offsets are one parameter; the MDH+beta certificate may fall short here)")
-    # across a prismatic joint the directions of its neighbours are related by constants
-    for j in range(2, n):
-        if joints[j - 1] != "P":
-            continue
-        kind, dev, cond = direction(j - 1, j + 1)
-        if cond is not None:
-            conds.append(cond)
-            det.append(Detected(j - 1, j + 1, kind, dev, angle_tol, cond))
-        elif kind == "antiparallel":
-            notes.append(f"axes {j - 1} and {j + 1} are antiparallel across prismatic joint {j}; treated as generic")
-    return det, conds, nominal, notes
 
 
 def example_robot_data_path(relative: str | None = None) -> Path:

@@ -20,7 +20,9 @@ from symcal.model.limbs import MAX_JOINTS, Limb  # noqa: E402
 from symcal.model.mechanisms import Mechanism  # noqa: E402
 from symcal.serial.analysis import OFF_AXIS_TARGET, analyze_robot  # noqa: E402
 from symcal.serial.referee import referee_rank  # noqa: E402
-from symcal.serial.urdf import ANGLE_TOL, UrdfError, load_urdf, parse_urdf  # noqa: E402
+from symcal.serial.conditions import ANGLE_TOL  # noqa: E402
+from symcal.serial.robot import UrdfError  # noqa: E402
+from symcal.serial.urdf import load_urdf, parse_urdf  # noqa: E402
 
 
 def urdf(joints, links=None, name="t"):
@@ -417,7 +419,7 @@ def test_random_chains_never_disagree_silently(seed):
 
 @pytest.mark.parametrize("factor, meet", [(0.0, True), (0.5, True), (0.9, True), (1.2, False), (5.0, False)])
 def test_nearly_intersecting_axes_at_the_length_tolerance(factor, meet):
-    from symcal.serial.urdf import LENGTH_TOL
+    from symcal.serial.conditions import LENGTH_TOL
 
     def text(offset):
         return urdf([
