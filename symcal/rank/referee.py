@@ -22,6 +22,8 @@ from symcal.errors import GeometryError, SingularError, SpecError
 from symcal.rank.identification import W_COND_MAX
 
 
+# The referee's own hat, exp, adjoint and shift, deliberately not symcal.runtime.so3 nor
+# symcal.model.screws (see the module docstring).
 def _ref_hat(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 

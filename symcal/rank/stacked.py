@@ -242,20 +242,30 @@ def stacked_rank(
     if precision not in ("double", "mp"):
         raise SpecError(f"unknown precision {precision!r}; use 'double' or 'mp'")
     if precision == "double":
-        rt = RTOL_DOUBLE if rtol is None else float(rtol)
-        A, labels, slices, projections = stacked or stacked_matrix(instance, samples, params, model)
-        s = np.linalg.svd(A, compute_uv=False)
-        r, gap = _rank_of(s, rt, A.shape)
-        if projections is None:
-            blocks = [A[:, sl] for sl in slices]
-        else:
-            blocks = list(projections)
-        parts = [(np.linalg.svd(L, compute_uv=False) if L.size else np.zeros(0), L.shape) for L in blocks]
-        pl = [_rank_of(p, rt, shape) if p.size else (0, math.inf) for p, shape in parts]
-        return RankReport(
-            r, s, gap, rt, tuple(x[0] for x in pl), tuple(x[1] for x in pl), r == sum(x[0] for x in pl),
-            A.shape, model, precision, None, time.perf_counter() - t0,
-        )
+        return _double_rank(instance, samples, params, model, rtol, stacked, t0)
+    return _mp_rank(instance, samples, params, model, dps, rtol, t0)
+
+
+def _double_rank(instance, samples, params, model: str, rtol, stacked, t0: float) -> RankReport:
+    """:func:`stacked_rank` in double precision (``t0``: the call's start)."""
+    rt = RTOL_DOUBLE if rtol is None else float(rtol)
+    A, labels, slices, projections = stacked or stacked_matrix(instance, samples, params, model)
+    s = np.linalg.svd(A, compute_uv=False)
+    r, gap = _rank_of(s, rt, A.shape)
+    if projections is None:
+        blocks = [A[:, sl] for sl in slices]
+    else:
+        blocks = list(projections)
+    parts = [(np.linalg.svd(L, compute_uv=False) if L.size else np.zeros(0), L.shape) for L in blocks]
+    pl = [_rank_of(p, rt, shape) if p.size else (0, math.inf) for p, shape in parts]
+    return RankReport(
+        r, s, gap, rt, tuple(x[0] for x in pl), tuple(x[1] for x in pl), r == sum(x[0] for x in pl),
+        A.shape, model, "double", None, time.perf_counter() - t0,
+    )
+
+
+def _mp_rank(instance, samples, params, model: str, dps: int, rtol, t0: float) -> RankReport:
+    """:func:`stacked_rank` in mpmath at ``dps`` digits (``t0``: the call's start)."""
     if model != "mdh":
         raise SpecError("the mp mode is implemented for model 'mdh' only")
     if isinstance(dps, bool) or not isinstance(dps, int) or dps < 20:
@@ -276,7 +286,7 @@ def stacked_rank(
         pl.append(_rank_of(sl, rt, L.shape, eps) if sl else (0, math.inf))
     return RankReport(
         r, s, float(gap), rt, tuple(x[0] for x in pl), tuple(float(x[1]) for x in pl), r == sum(x[0] for x in pl),
-        A.shape, model, precision, dps, time.perf_counter() - t0, list(sv),
+        A.shape, model, "mp", dps, time.perf_counter() - t0, list(sv),
     )
 
 
