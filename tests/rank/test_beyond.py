@@ -626,7 +626,7 @@ def test_planar_closure_in_plane_is_exact_out_of_plane_is_the_limb_mean():
         c = F[0][-1][:3, 3]
         G = identification_matrix(inst, q, params)
         # the square planar model: in-plane twists, one actuation wrench per limb
-        Wp, lam, col = [], [], 0
+        Wp, col = [], 0
         blocks = []
         for i, (li, Fi) in enumerate(zip(inst.limbs, F)):
             Jp = inp @ np.array([joint_twist(Fi, "R", j, c) for j in li.passive]).T  # (3, 2)
