@@ -93,9 +93,9 @@ def audit_limb(args):
     from symcal.errors import GeometryError, SpecError
     from symcal.derive.frames import local_frames
     from symcal.derive.identifiability import analyze_limb
-    from symcal.model.catalog import catalog_limb
     from symcal.model.limbs import Limb
-    from symcal.rank.true_rank import limb_dependencies
+    from symcal.model.catalog import catalog_limb
+    from symcal.rank.dependencies import limb_dependencies
 
     counts = collections.Counter()
     bad = []

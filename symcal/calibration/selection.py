@@ -16,7 +16,7 @@ from symcal.calibration.settings import (PIVOT_TIE, REFINE_PASSES, REFINE_TAIL, 
 from symcal.model.parameters import all_parameters
 from symcal.numeric.instance import Instance
 from symcal.numeric.newton import is_overconstrained
-from symcal.rank.identification import minimal_selection
+from symcal.rank.selection import minimal_selection
 
 
 def _labels(inst: Instance, position_only: bool, machine=None) -> list:

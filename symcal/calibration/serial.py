@@ -55,7 +55,7 @@ from symcal.errors import DataError, SpecError
 from symcal.model.parameters import Parameter
 from symcal.numeric.instance import inverse_transform
 from symcal.runtime.so3 import rotation_from_vector
-from symcal.rank.identification import minimal_selection
+from symcal.rank.selection import minimal_selection
 from symcal.runtime.so3 import rotation_vector
 
 __all__ = ["SerialCalibration", "calibrate_serial", "simulate_serial"]

@@ -9,7 +9,8 @@ import re
 from symcal.model.limbs import MAX_SERIAL_JOINTS, Limb
 from symcal.model.specs import _check_name, _describe, _error, _unknown_key
 from symcal.numeric.spec_geometry import general_axes, platform_home
-from symcal.serial.urdf import UrdfError, serial_robot_from_axes
+from symcal.serial.urdf import UrdfError
+from symcal.serial.robot import serial_robot_from_axes
 
 __all__ = ["SERIAL_LIMB_KEYS", "serial_spec"]
 

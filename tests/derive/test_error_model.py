@@ -5,8 +5,8 @@ import pytest
 
 from symcal.derive.error_model import minimal_model, serial_check
 from symcal.derive.frames import local_frames
-from symcal.model.catalog import catalog_limb
 from symcal.model.limbs import Limb
+from symcal.model.catalog import catalog_limb
 from symcal.model.parameters import Parameter
 
 P = Parameter.parse
@@ -159,7 +159,7 @@ def test_paper_model_is_already_minimal_elsewhere(name):
 @pytest.mark.parametrize("name", ["6R arm", "SCARA", "two prismatic (RPRP)", "RPS", "UPS", "SPR", "UPR"])
 def test_certified_model_against_the_independent_referee(name):
     """Numeric, independent path: POE referee with 6 errors on every link."""
-    from symcal.rank.identification import stacked_rank
+    from symcal.rank.stacked import stacked_rank
     from symcal.numeric.build import build_instance
     from symcal.numeric.sampling import sample_configurations
 
@@ -180,8 +180,8 @@ def test_modular_error_twists_are_the_ring_elements_at_the_point(name):
     every error twist (LocalFrames about K_0) at the same point of the variety."""
     import numpy as np
 
-    from symcal.exact.modular import evaluate_mod, flint_point, modular_point
     from symcal.exact.ring import TrigRing
+    from symcal.exact.modular import evaluate_mod, flint_point, modular_point
     from symcal.derive.frames import LocalFrames, frame_variables, modular_error_twists
     from symcal.model.parameters import all_parameters
 

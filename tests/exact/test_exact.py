@@ -9,10 +9,10 @@ import flint
 import pytest
 import sympy as sp
 
+from symcal.exact.ring import PRIME, TrigRing, _variety_point
 from symcal.exact.linalg import fnullspace, in_span, nullspace, rank
-from symcal.exact.modular import PRIME, _echelon_mod, _mod_value, _variety_point
+from symcal.exact.modular import _echelon_mod, _mod_value
 from symcal.exact.relations import product_relations, ratio, readable, split_by_monomials, trigsimp_keeps
-from symcal.exact.ring import TrigRing
 
 
 def _random_poly(R: TrigRing, rng: random.Random, terms: int = 12, deg: int = 3):
@@ -122,7 +122,7 @@ def test_product_relations_fast_path_equals_the_full_split():
     from symcal.derive.frames import local_frames
     from symcal.derive.identifiability import analyze_limb
     from symcal.model.catalog import catalog_limb
-    from symcal.rank.true_rank import model_columns
+    from symcal.rank.dependencies import model_columns
 
     limb = catalog_limb("UPS")
     a = analyze_limb(limb)

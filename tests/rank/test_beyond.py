@@ -20,12 +20,12 @@ import pytest
 
 from symcal.cli.app import main
 from symcal.errors import ContradictionError, GeometryError, NotSupportedError, SpecError
-from symcal.numeric.build import build_instance
 from symcal.numeric.instance import FLOAT, limb_frames
+from symcal.numeric.build import build_instance
 from symcal.derive.identifiability import analyze_limb, analyze_mechanism
-from symcal.rank.identification import stacked_matrix
-from symcal.model.catalog import CATALOG
+from symcal.rank.stacked import stacked_matrix
 from symcal.model.limbs import Limb
+from symcal.model.catalog import CATALOG
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
 from symcal.derive.variety import limb_variety
 from symcal.numeric.motion import check_motion
@@ -471,8 +471,8 @@ def test_parallel_fk_is_the_least_squares_closure(example):
     in the errors equal (W^T)^+ Λ; (4) the nominal machine closes exactly."""
     from symcal.numeric.instance import errors_per_limb
     from symcal.rank.identification import identification_matrix
-    from symcal.numeric.forward import parallel_fk
     from symcal.numeric.kinematics import _system, closure_residual
+    from symcal.numeric.forward import parallel_fk
     from symcal.numeric.newton import LS_GRADIENT_TOL
     from symcal.model.parameters import all_parameters
 
@@ -631,7 +631,7 @@ def test_planar_closure_in_plane_is_exact_out_of_plane_is_the_limb_mean():
         c = F[0][-1][:3, 3]
         G = identification_matrix(inst, q, params)
         # the square planar model: in-plane twists, one actuation wrench per limb
-        Wp, lam, col = [], [], 0
+        Wp, col = [], 0
         blocks = []
         for i, (li, Fi) in enumerate(zip(inst.limbs, F)):
             Jp = inp @ np.array([joint_twist(Fi, "R", j, c) for j in li.passive]).T  # (3, 2)

@@ -6,12 +6,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from symcal.errors import SingularError
-from symcal.rank.identification import stacked_rank
+from symcal.rank.stacked import stacked_rank
 from symcal.numeric.build import build_instance
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.limbs import Limb
 from symcal.model.mechanisms import Mechanism, catalog_mechanism
-from symcal.rank.true_rank import limb_dependencies, true_rank
+from symcal.rank.dependencies import limb_dependencies
+from symcal.rank.true_rank import true_rank
 
 
 @pytest.fixture(scope="module")
