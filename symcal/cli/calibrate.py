@@ -39,7 +39,7 @@ def _check_files(args):
     for o in outputs:  # before the fit, not after it
         check_output(o, inputs)
     if args.report:
-        from symcal.calibration.report import check_report_requirements
+        from symcal.emit.report import check_report_requirements
 
         check_report_requirements()
 
@@ -155,7 +155,7 @@ def _calibration_outputs(args, result, format_result, printed=None):
         calibration.write_json(args.output, result.to_json())
         print(f"wrote {args.output}", file=sys.stderr)
     if args.report:
-        from symcal.calibration.report import render_report
+        from symcal.emit.report import render_report
 
         write(args.report, render_report(result))
     sys.stderr.flush()

@@ -370,7 +370,7 @@ def test_gross_blunder_warns_that_the_calibration_is_not_usable():
     assert [p["name"] for p in sans.parameters] == [p["name"] for p in fixed0.parameters]
     for p, q in zip(fixed0.parameters, sans.parameters):
         assert abs(p["value"] - q["value"]) <= 1e-3 * q["std"]
-    from symcal.calibration.report import render_report
+    from symcal.emit.report import render_report
 
     page = render_report(cal)
     assert page.count('<p class="warning"><strong>Warning:</strong> ') == len(cal.metrics["warnings"])

@@ -17,6 +17,7 @@ import numpy as np
 
 from symcal.calibration.result import Calibration
 from symcal.calibration.settings import REGROUPING_NOTE
+from symcal.emit.environment import html_environment
 from symcal.errors import SymcalError
 
 
@@ -138,8 +139,6 @@ def _spectrum_figure(plt, cal) -> dict:
 
 def render_report(cal: Calibration) -> str:
     """The HTML page of a :class:`~symcal.calibration.result.Calibration` (a mechanism's or a serial robot's), as text."""
-    from symcal.emit.environment import html_environment
-
     plt = _figures()
     po = cal.position_only
     figures = _residual_figures(plt, cal)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from symcal import calibration as C
-from symcal.calibration.report import render_report
+from symcal.emit.report import render_report
 from symcal.numeric.build import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 
