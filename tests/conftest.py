@@ -45,7 +45,7 @@ def calibrated_3rps_modules(tmp_path_factory):
     """``(numpy module, numba module)`` of ``emit 3-RPS --calibration`` for one simulated calibration
     (``calibrate 3-RPS --simulate``), made and compiled once for test_module_numba.py and
     test_module_numba_fk.py (which skip without numba)."""
-    from generated import load_module
+    from helpers import load_module
 
     from symcal.cli.app import main
 
@@ -58,6 +58,28 @@ def calibrated_3rps_modules(tmp_path_factory):
         assert main(["emit", "3-RPS", "--calibration", str(cal), "--backend", backend, "-o", str(out)]) == 0
         modules.append(load_module(out.read_text(encoding="utf-8"), d / f"calibrated_{backend}.py"))
     return tuple(modules)
+
+
+@pytest.fixture(scope="session")
+def robot_data():
+    """The robots folder of the example-robot-data package (the test skips without it or yourdfpy)."""
+    pytest.importorskip("yourdfpy")
+    from symcal.serial.urdf import UrdfError, example_robot_data_path
+
+    try:
+        return example_robot_data_path()
+    except UrdfError as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture(scope="session")
+def ur5(robot_data):
+    """The UR5 of example-robot-data up to its tool0 link (a SerialRobot)."""
+    from helpers import UR5
+
+    from symcal.serial.urdf import load_urdf
+
+    return load_urdf(robot_data / UR5[0], UR5[1])
 
 
 # pytest-xdist (``-n auto`` in pyproject.toml): each test file goes to one worker whole, as

@@ -99,17 +99,6 @@ def test_the_evaluation_limit_grows_with_the_unknowns():
     assert C.evaluation_limit(100) == 100 * C.EVALUATIONS_PER_PARAMETER > C.MAX_EVALUATIONS
 
 
-@pytest.fixture(scope="module")
-def ur5():
-    pytest.importorskip("yourdfpy")
-    from symcal.serial.urdf import UrdfError, example_robot_data_path, load_urdf
-
-    try:
-        return load_urdf(example_robot_data_path() / "ur_description/urdf/ur5_robot.urdf", "tool0")
-    except UrdfError as e:
-        pytest.skip(str(e))
-
-
 @pytest.mark.parametrize("loss", ["soft_l1", "cauchy"])
 def test_serial_robust_loss_on_clean_data_is_as_good_as_the_linear_one(ur5, loss):
     """The serial calibration shares the stages: on clean UR5 data a robust loss is within 2x of the linear

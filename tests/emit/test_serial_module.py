@@ -9,12 +9,12 @@ against the true robot of the simulation.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 
 import numpy as np
 import pytest
+from helpers import EXAMPLES, import_file
 
 pytest.importorskip("yourdfpy")
 
@@ -37,23 +37,6 @@ ROBOTS = {
 NOISE_P, NOISE_O = 1e-5, 2e-6
 
 
-def _load(path, name):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def robot_data():
-    from symcal.serial.urdf import UrdfError, example_robot_data_path
-
-    try:
-        return example_robot_data_path()
-    except UrdfError as e:
-        pytest.skip(str(e))
-
-
 @pytest.fixture(scope="module")
 def emitted(robot_data, tmp_path_factory):
     cache = {}
@@ -65,7 +48,7 @@ def emitted(robot_data, tmp_path_factory):
             out = tmp_path_factory.mktemp("serialmod") / "model.py"
             args = ["emit", str(robot_data / path), "--tip", tip, "-o", str(out)] + (["--base", base] if base else [])
             assert main(args) == 0
-            cache[name] = (robot, robot_data / path, _load(out, f"serial_{name.replace('-', '_')}"), out)
+            cache[name] = (robot, robot_data / path, import_file(out, f"serial_{name.replace('-', '_')}"), out)
         return cache[name]
 
     return get
@@ -119,7 +102,7 @@ def test_prismatic_fixed_and_mimic_chain_agrees_with_yourdfpy(tmp_path):
     assert robot.joints == "PRR" and robot.merged == ("fx", "fx2") and robot.mimic == ("grip",)
     out = tmp_path / "mixed_model.py"
     assert main(["emit", str(path), "--tip", "tip", "-o", str(out)]) == 0
-    m = _load(out, "mixed_model")
+    m = import_file(out, "mixed_model")
     Q = referee_samples(robot, 20, seed=1)
     np.testing.assert_allclose(m.forward_kinematics(Q), _yourdfpy_fk(path, robot, Q), atol=1e-13)
     assert m.LIMITS == ((-0.2, 0.4), (-2.0, 2.0), None)
@@ -211,14 +194,12 @@ def test_emitted_module_is_deterministic_and_numpy_only(emitted, robot_data, tmp
     assert imports == {"numpy"}
 
 
-def test_emit_from_the_serial_toml(robot_data, tmp_path):
-    from pathlib import Path
-
-    toml = Path(__file__).resolve().parents[2] / "examples" / "ur5_serial.toml"
+def test_emit_from_the_serial_toml(ur5, tmp_path):
+    toml = EXAMPLES / "ur5_serial.toml"
     out = tmp_path / "ur5_toml.py"
     assert main(["emit", str(toml), "-o", str(out)]) == 0
-    m = _load(out, "ur5_toml")
-    urdf = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    m = import_file(out, "ur5_toml")
+    urdf = ur5
     Q = referee_samples(urdf, 10, seed=3)
     # the TOML's numbers are the URDF's rounded to 1e-9
     np.testing.assert_allclose(m.forward_kinematics(Q), sm.poe_forward_kinematics(urdf, Q), atol=1e-8)
@@ -239,7 +220,7 @@ def ur5_calibration(robot_data, tmp_path_factory):
     module = d / "ur5_calibrated.py"
     assert main(["emit", urdf, "--tip", "tool0", "--calibration", str(cal), "-o", str(module), "--quiet"]) == 0
     return {"urdf": urdf, "data": data, "truth": json.loads(truth.read_text()), "cal": json.loads(cal.read_text()),
-            "calibration": cal, "module": _load(module, "ur5_calibrated"), "dir": d}
+            "calibration": cal, "module": import_file(module, "ur5_calibrated"), "dir": d}
 
 
 def test_ur5_calibration_from_a_data_file(ur5_calibration, capsys):
@@ -291,8 +272,8 @@ def test_ur5_calibration_predicts_the_true_robot(ur5_calibration, robot_data):
     np.testing.assert_allclose(m.calibrated_forward_kinematics(qi), targets, atol=1e-9)
 
 
-def test_position_only_calibration(robot_data):
-    robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+def test_position_only_calibration(ur5):
+    robot = ur5
     data, truth = simulate_serial(robot, 60, seed=1, position_only=True)
     assert data.quaternions is None
     cal = calibrate_serial(robot, data, NOISE_P, NOISE_O)
@@ -357,8 +338,8 @@ def test_data_with_the_wrong_column_count(ur5_calibration, robot_data, tmp_path,
     _one_line_error(capsys, "fields, the header has")
 
 
-def test_readings_beyond_the_limits_and_too_few_poses(robot_data, tmp_path, capsys):
-    robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+def test_readings_beyond_the_limits_and_too_few_poses(robot_data, ur5, tmp_path, capsys):
+    robot = ur5
     data, _ = simulate_serial(robot, 40, seed=2)
     bad = data.readings.copy()
     bad[3, 2] = 4.0  # elbow limits are +-pi
@@ -387,9 +368,7 @@ def test_emit_refuses_another_robots_calibration(ur5_calibration, robot_data, tm
                  "-o", str(out)]) == 2
     _one_line_error(capsys, "chain")
     # the TOML form of the UR5 is another file
-    from pathlib import Path
-
-    toml = Path(__file__).resolve().parents[2] / "examples" / "ur5_serial.toml"
+    toml = EXAMPLES / "ur5_serial.toml"
     assert main(["emit", str(toml), "--calibration", str(cal_path), "-o", str(out)]) == 2
     _one_line_error(capsys, "refusing")
     # a parallel machine's calibration for a serial robot, and the other way round
@@ -513,7 +492,7 @@ def test_hostile_names_reach_the_module_as_literals(tmp_path):
     robot = load_urdf(path, "t\"'")
     out = tmp_path / "hostile_model.py"
     assert main(["emit", str(path), "--tip", "t\"'", "-o", str(out)]) == 0
-    m = _load(out, "hostile_model")
+    m = import_file(out, "hostile_model")
     assert m.ROBOT == robot.name == name and m.JOINTS[0] == 'j """' and m.TIP_LINK == "t\"'"
     np.testing.assert_allclose(m.forward_kinematics([[0.5]]), sm.poe_forward_kinematics(robot, [[0.5]]), atol=1e-14)
     path.write_text(text.replace("#x", "#&#10;x"))
@@ -545,7 +524,7 @@ def test_a_certified_column_dependent_on_the_geometry_is_left_out(tmp_path):
     assert rep["counts"]["symcal"] == rep["counts"]["exact"] - 1 and rep["warnings"]
     out = tmp_path / "rppr_model.py"
     assert main(["emit", str(path), "--tip", "tip", "--angle-tol", "1e-16", "--length-tol", "1e-16", "-o", str(out)]) == 0
-    m = _load(out, "rppr_model")
+    m = import_file(out, "rppr_model")
     assert len(m.DEPENDENT) == len(m.ADDED) == 1 and len(m.PARAMETERS) == rep["counts"]["referee"] == 18
     assert m.DEPENDENT[0] not in m.PARAMETERS and m.ADDED[0] in m.PARAMETERS
     A = np.vstack(list(m.identification_matrix(referee_samples(robot, 30, seed=8))))

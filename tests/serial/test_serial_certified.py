@@ -19,6 +19,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from helpers import random_chain_joints
 
 pytest.importorskip("yourdfpy")
 flint = pytest.importorskip("flint")
@@ -179,25 +180,8 @@ def test_rppr_coincidence_is_detected_and_the_certified_set_holds_on_the_robot()
 
 
 def _random_chain(seed: int) -> str:
-    """test_urdf.py's random chains (rpy at multiples of 90 deg with probability 0.7, lengths 0 with 0.4)."""
-    rng = np.random.default_rng(1000 + seed)
-    n = int(rng.integers(2, 8))
-    kinds = "".join(rng.choice(["R", "R", "R", "P"]) for _ in range(n))
-    quarter = [0.0, math.pi / 2, -math.pi / 2, math.pi]
-
-    def ang():
-        return float(rng.choice(quarter)) if rng.random() < 0.7 else float(rng.uniform(-3, 3))
-
-    def length():
-        return 0.0 if rng.random() < 0.4 else float(rng.uniform(-0.4, 0.4))
-
-    joints = []
-    for j in range(n):
-        kind = "revolute" if kinds[j] == "R" else "prismatic"
-        joints.append((f"j{j + 1}", kind, f"l{j}", f"l{j + 1}", f"{length()} {length()} {length() if j else 0.1}",
-                       f"{ang()} {ang()} {ang()}"))
-    joints.append(("t", "fixed", f"l{n}", "tip", f"{length()} {length()} {length()}", f"{ang()} {ang()} {ang()}"))
-    return _urdf(joints)
+    """test_urdf.py's random chains (helpers.random_chain_joints)."""
+    return _urdf(random_chain_joints(seed))
 
 
 @pytest.mark.parametrize("seed", [5, 12, 14, 44, 49, 57, 94, 134, 168, 172, 185, 193, 208, 228, 251, 259, 268, 277, 318, 320, 354])

@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+from helpers import EXAMPLES, random_chain_joints
 
 pytest.importorskip("yourdfpy")
 
@@ -276,16 +277,6 @@ ROBOTS = {
 }
 
 
-@pytest.fixture(scope="module")
-def robot_data():
-    from symcal.serial.urdf import example_robot_data_path
-
-    try:
-        return example_robot_data_path()
-    except UrdfError as e:
-        pytest.skip(str(e))
-
-
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_example_robot_data_counts_equal_the_referee(name, robot_data):
     path, tip, base, full, pos_tool, pos_off = ROBOTS[name]
@@ -321,11 +312,9 @@ def test_referee_sees_a_point_on_the_last_axis(robot_data):
 # -- the TOML form of a serial robot ----------------------------------------------------
 
 def test_toml_serial_robot_equals_its_urdf(robot_data):
-    from pathlib import Path
-
     from symcal.model.specs import load_spec
 
-    spec = load_spec(Path(__file__).resolve().parents[2] / "examples" / "ur5_serial.toml")
+    spec = load_spec(EXAMPLES / "ur5_serial.toml")
     urdf_robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
     assert spec.joints == urdf_robot.joints == "RRRRRR"
     assert [str(c) for c in spec.limb.conditions] == [str(c) for c in urdf_robot.limb.conditions]
@@ -369,22 +358,9 @@ def test_toml_serial_robot_two_limbs_refused(tmp_path, capsys):
 
 # -- random chains: the three numbers agree, or the report says they do not ---------------
 
-def _random_chain(rng, n, kinds):
-    quarter = [0.0, math.pi / 2, -math.pi / 2, math.pi]
-
-    def ang():
-        return float(rng.choice(quarter)) if rng.random() < 0.7 else float(rng.uniform(-3, 3))
-
-    def length():
-        return 0.0 if rng.random() < 0.4 else float(rng.uniform(-0.4, 0.4))
-
-    joints = []
-    for j in range(n):
-        t = "revolute" if kinds[j] == "R" else "prismatic"
-        joints.append((f"j{j + 1}", t, f"l{j}", f"l{j + 1}", f"{length()} {length()} {length() if j else 0.1}",
-                       f"{ang()} {ang()} {ang()}", "0 0 1"))
-    joints.append(("t", "fixed", f"l{n}", "tip", f"{length()} {length()} {length()}", f"{ang()} {ang()} {ang()}", "1 0 0"))
-    return urdf(joints)
+def _random_chain(seed):
+    """helpers.random_chain_joints, the moving joints about z, the fixed one's axis x."""
+    return urdf([(*j, "1 0 0" if j[1] == "fixed" else "0 0 1") for j in random_chain_joints(seed)])
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -395,11 +371,8 @@ def test_random_chains_never_disagree_silently(seed):
     prismatic joints: MDH+beta is not complete there), the report has a warning."""
     from symcal.errors import SingularError
 
-    rng = np.random.default_rng(1000 + seed)
-    n = int(rng.integers(2, 8))
-    kinds = "".join(rng.choice(["R", "R", "R", "P"]) for _ in range(n))
     try:
-        robot = parse_urdf(_random_chain(rng, n, kinds), tip="tip")
+        robot = parse_urdf(_random_chain(seed), tip="tip")
         rep = analyze_robot(robot, configs=30, position_only=True, target=OFF_AXIS_TARGET)
     except SingularError:
         pytest.skip("no well-conditioned configuration (a degenerate random chain)")
