@@ -1,41 +1,23 @@
 """Generated modules for the tests of the numba backend (test_module_numba.py,
-test_module_numba_fk.py): a module loaded from its source file, and the numpy and
-numba modules of one mechanism."""
+test_module_numba_fk.py): the numpy and numba modules of one mechanism (written and
+imported with helpers.load_module)."""
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
+
+from helpers import ROOT, load_module
 
 from symcal.emit.module import render_module
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.rank.true_rank import true_rank
 from symcal.model.specs import load_spec
 
-ROOT = Path(__file__).resolve().parent.parent
-
 
 def target(name: str):
     """A catalog mechanism, or a spec by its path in the repository (``examples/...toml``)."""
     return load_spec(ROOT / name) if name.endswith(".toml") else catalog_mechanism(name)
-
-
-def load_module(source: str, path: Path, register: bool = False):
-    """Write ``source`` to ``path`` and import it as ``numba_<stem>``; ``register``: in
-    sys.modules while it is imported (numba then caches its machine code)."""
-    path.write_text(source, encoding="utf-8")
-    spec = importlib.util.spec_from_file_location(f"numba_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    if register:
-        sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        if register:
-            del sys.modules[spec.name]
-    return module
 
 
 def stem(name: str) -> str:

@@ -3,11 +3,11 @@ round trips, outliers and failed closures, calibration.json, the CLI."""
 
 import io
 import json
-from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2
 import pytest
+from helpers import ROOT
 
 import symcal.calibration.core as C
 from symcal.cli.app import main
@@ -28,7 +28,6 @@ EXAMPLES = ("examples/tripod_rps.toml", "examples/tripod_rps_axes.toml", "exampl
             "examples/hexapod_ups.toml", "examples/hexapod_pus.toml", "examples/hexapod_rus.toml")
 TARGETS = {"3-RPS": (60, 120), "3-PRS": (60, 120), "6-UPS": (100, 120),
            **{e: (150 if "pus" in e else 100, 120) for e in EXAMPLES}}  # poses: full pose, position only
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _target(name):

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import ROOT
 
 import symcal.calibration.core as C
 from symcal.cli.app import main
@@ -13,9 +14,7 @@ from symcal.errors import SpecError
 from symcal.numeric.instance import build_instance
 from symcal.model.mechanisms import catalog_mechanism
 from symcal.model.specs import resolve
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
 NOISE_P, NOISE_O = 1e-5, 2e-6
 
 

@@ -25,11 +25,11 @@ from contextlib import redirect_stdout
 from pathlib import Path
 
 import pytest
+from helpers import GOLDEN
 from golden_compare import assert_matches, differences
 
 from symcal.cli.app import main
 
-GOLDEN = Path(__file__).resolve().parents[1] / "golden"
 TARGETS = ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-UPU", "RPS", "UPS", "UP", "SPR", "PRS", "PUS", "UPR", "UPU"]
 
 

@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 import json
 import os
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import EXAMPLES, import_file
 
 import symcal.calibration.core as C
 from symcal.cli.app import main
@@ -23,8 +22,6 @@ from symcal.calibration.measurements import (QUATERNION_NORMALIZE_TOL, check_rea
                                  read_measurements)
 from symcal.model.specs import load_spec, resolve
 
-ROOT = Path(__file__).resolve().parents[2]
-EXAMPLES = ROOT / "examples"
 TRIPOD = EXAMPLES / "tripod_rps.toml"
 
 
@@ -364,9 +361,7 @@ def test_identification_matrix_refuses_joints_out_of_range(tmp_path):
 
     path = tmp_path / "rps_module.py"
     path.write_text(render_module(catalog_mechanism("3-RPS"), seed=0, backend="numba"), encoding="utf-8")
-    spec = importlib.util.spec_from_file_location("rps_module_messages", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = import_file(path, "rps_module_messages")
     q = np.repeat(np.array(module.HOME_JOINTS, dtype=float)[None], 3, axis=0)
     q[2, 4] = 1e300
     for function in (module._numpy_identification_matrix, module._numba_identification_matrix):

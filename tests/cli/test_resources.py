@@ -4,30 +4,17 @@ No test asserts a time."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
+from helpers import child_env, run_symcal
 
 from symcal import resources
 from symcal.errors import BudgetError
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
-
-
-def _symcal(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "symcal", *args], capture_output=True, text=True, env=_env(),
-                          cwd=cwd, timeout=300)
 
 
 def test_checkpoint_is_free_outside_a_guard():
@@ -69,21 +56,21 @@ def test_exact_derivations_stop_inside_the_budget():
 
 
 def test_cli_budget_is_one_line_and_exit_2():
-    r = _symcal("analyze", "3-RPS", "--budget-seconds", "0.01")
+    r = run_symcal("analyze", "3-RPS", "--budget-seconds", "0.01")
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "time budget of 0.01 s exceeded" in r.stderr
-    r = _symcal("analyze", "UPS", "--budget-memory", "1M")
+    r = run_symcal("analyze", "UPS", "--budget-memory", "1M")
     assert r.returncode == 2 and "memory budget of 1 MB exceeded" in r.stderr
-    r = _symcal("analyze", "UPS", "--budget-memory", "64K")  # was "memory budget of 0 MB"
+    r = run_symcal("analyze", "UPS", "--budget-memory", "64K")  # was "memory budget of 0 MB"
     assert r.returncode == 2 and "memory budget of 64 kB exceeded" in r.stderr
     for bad in (["--budget-seconds", "-1"], ["--budget-memory", "lots"]):
-        r = _symcal("analyze", "UPS", *bad)
+        r = run_symcal("analyze", "UPS", *bad)
         assert r.returncode == 2 and r.stderr.startswith("symcal: error: argument --budget")
 
 
 def test_cli_without_budget_gives_the_same_report():
-    a = _symcal("analyze", "RPS", "--json")
-    b = _symcal("analyze", "RPS", "--json", "--budget-seconds", "0", "--budget-memory", "0")
+    a = run_symcal("analyze", "RPS", "--json")
+    b = run_symcal("analyze", "RPS", "--json", "--budget-seconds", "0", "--budget-memory", "0")
     assert a.returncode == b.returncode == 0 and a.stdout == b.stdout
 
 
@@ -94,7 +81,7 @@ def test_ctrl_c_interrupts_a_long_run(tmp_path):
     # interrupted at its first progress line (inside the work, about 3.5 s before its end on a fast
     # machine), not after a fixed sleep: the run got faster than the sleep on an idle machine
     p = subprocess.Popen([sys.executable, "-m", "symcal", "analyze", str(spec), "--budget-seconds", "0", "--progress"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
     first = p.stderr.readline()
     assert "deriving" in first, first
     assert p.poll() is None, "the run ended before it could be interrupted"
@@ -118,10 +105,10 @@ def test_isolated_run_stops_a_long_c_call():
         "    return 0\n"
         "sys.exit(resources.run_isolated(work, seconds=0.5))\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=child_env(), timeout=120)
     assert r.returncode == 2 and "time budget of 0.5 s exceeded" in r.stderr
     r = subprocess.run([sys.executable, "-c", "import sys\nfrom symcal import resources\n"
-                        "sys.exit(resources.run_isolated(lambda: 7))"], capture_output=True, text=True, env=_env())
+                        "sys.exit(resources.run_isolated(lambda: 7))"], capture_output=True, text=True, env=child_env())
     assert r.returncode == 7
 
 
@@ -155,7 +142,7 @@ ABORT = (
 def test_flint_allocation_failure_under_an_address_space_limit(work, text):
     """Growing by steps: stopped before an allocation fails (exit 2, one line).  One allocation beyond the
     limit cannot be pre-empted: the abort is named in one line after GMP's own, exit 2 (was 134)."""
-    env = dict(_env(), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    env = dict(child_env(), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     r = subprocess.run([sys.executable, "-c", ABORT.format(cap=640 << 20, work=work)], capture_output=True,
                        text=True, env=env, timeout=120)
     lines = r.stderr.strip().splitlines()

@@ -8,25 +8,19 @@ while symcal is imported and left as it was found."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from helpers import GOLDEN, child_env, run_symcal
 from golden_compare import assert_matches
 
 from symcal.cli.app import BLAS_THREAD_VARIABLES, limit_blas_threads
 
-ROOT = Path(__file__).resolve().parents[2]
-GOLDEN = ROOT / "tests" / "golden"
 
 
 def _env(**blas):
-    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARIABLES}
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env.update(blas)
-    return env
+    return child_env(drop=BLAS_THREAD_VARIABLES, **blas)
 
 
 def test_limit_sets_every_variable_when_none_is_set():
@@ -66,9 +60,8 @@ def test_the_program_limits_and_import_symcal_does_not():
 
 
 def _analyze_json(target: str, threads: str) -> str:
-    proc = subprocess.run([sys.executable, "-m", "symcal", "analyze", target, "--json", "--quiet"],
-                          capture_output=True, env=_env(OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads),
-                          timeout=300)
+    proc = run_symcal("analyze", target, "--json", "--quiet", env=_env(OPENBLAS_NUM_THREADS=threads,
+                                                                       OMP_NUM_THREADS=threads), text=False)
     assert proc.returncode == 0, proc.stderr
     return proc.stdout.decode("utf-8")
 

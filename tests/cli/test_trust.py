@@ -4,26 +4,23 @@ through user text, and Limb.define never failing in an unplanned way."""
 from __future__ import annotations
 
 import builtins
-import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from helpers import ROOT, child_env, load_module, run_symcal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from symcal.errors import SpecError
 from symcal.model.limbs import Limb
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _env(hashseed: str) -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["PYTHONHASHSEED"] = hashseed
+    env = child_env(PYTHONHASHSEED=hashseed)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env.setdefault("OMP_NUM_THREADS", "1")
     return env
@@ -137,12 +134,8 @@ def test_generated_module_does_not_execute_the_mechanism_name(tmp_path, monkeypa
     calls = []
     monkeypatch.setattr(os, "system", lambda *a, **k: calls.append(a) or 0)
     real_import = builtins.__import__
-    path = tmp_path / "inject_mod.py"
-    path.write_text(src, encoding="utf-8")
-    spec_ = importlib.util.spec_from_file_location("inject_mod", path)
-    module = importlib.util.module_from_spec(spec_)
     try:
-        spec_.loader.exec_module(module)
+        load_module(src, tmp_path / "inject_mod.py", "inject_mod")
     finally:
         builtins.__import__ = real_import
     assert calls == []
@@ -493,8 +486,7 @@ def test_ascii_stream_falls_back_to_ascii(tmp_path):
     env = _env("0")
     env["PYTHONIOENCODING"] = "ascii"
     for args in (["analyze", "RPS", "--no-rank"], ["analyze", "RPS", "--no-rank", "--json"], ["list"]):
-        p = subprocess.run([sys.executable, "-m", "symcal", *args], cwd=tmp_path, env=env, capture_output=True,
-                           timeout=120)
+        p = run_symcal(*args, cwd=tmp_path, env=env, timeout=120, text=False)
         assert p.returncode == 0, p.stderr.decode()
         text = p.stdout.decode("ascii")  # pure ASCII
         if "--json" in args:
@@ -639,10 +631,8 @@ def test_progress_writes_each_line_whole():
 def test_progress_on_a_pipe_and_quiet(tmp_path):
     env = _env("0")
     env["SYMCAL_PROGRESS_AFTER"] = "0"  # every run counts as long
-    loud = subprocess.run([sys.executable, "-m", "symcal", "analyze", "RPS", "--no-rank"], cwd=tmp_path, env=env,
-                          capture_output=True, timeout=120)
-    quiet = subprocess.run([sys.executable, "-m", "symcal", "analyze", "RPS", "--no-rank", "--quiet"], cwd=tmp_path,
-                           env=env, capture_output=True, timeout=120)
+    loud = run_symcal("analyze", "RPS", "--no-rank", cwd=tmp_path, env=env, timeout=120, text=False)
+    quiet = run_symcal("analyze", "RPS", "--no-rank", "--quiet", cwd=tmp_path, env=env, timeout=120, text=False)
     assert loud.returncode == quiet.returncode == 0
     assert b"deriving limb RPS" in loud.stderr and quiet.stderr == b""
     assert loud.stdout == quiet.stdout

@@ -5,11 +5,11 @@ simulate -> calibrate -> emit --calibration -> the module's compensate() against
 closure) and through the TRUE machine of the simulation; bad calibration files exit 2 in one line.
 """
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
+from helpers import import_file
 
 import symcal.calibration.core as C
 from symcal.cli.app import main
@@ -21,13 +21,6 @@ from symcal.numeric.sampling import sample_configurations
 
 NOISE_P, NOISE_O = 1e-5, 2e-6
 POSES = {"3-RPS": 60, "6-UPS": 100}
-
-
-def _load(path, name):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +39,7 @@ def calibrated(tmp_path_factory):
             out = d / "machine.py"
             assert main(["emit", name, "--calibration", str(d / "calibration.json"), "-o", str(out)]) == 0
             cache[name] = (mech, inst, truth, json.loads((d / "calibration.json").read_text()), out,
-                           _load(out, f"calibrated_{name.replace('-', '_')}"))
+                           import_file(out, f"calibrated_{name.replace('-', '_')}"))
         return cache[name]
 
     return get
@@ -236,7 +229,7 @@ def test_emit_takes_the_calibration_seed_and_refuses_another(seed3, tmp_path, ca
     mech, data, _, path = seed3
     out = tmp_path / "m.py"
     assert main(["emit", "3-RPS", "--calibration", str(path), "-o", str(out)]) == 0
-    m = _load(out, "calibrated_seed3")
+    m = import_file(out, "calibrated_seed3")
     assert m.SEED == 3
     poses, _, ok = m.calibrated_forward_kinematics(data.readings, return_ok=True)
     rms = np.sqrt(np.mean(np.sum((poses[ok, :3, 3] - data.positions[ok]) ** 2, axis=1)))

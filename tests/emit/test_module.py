@@ -11,15 +11,14 @@ deterministic bytes, home, input validation, and user text that cannot inject co
 from __future__ import annotations
 
 import ast
-import importlib.util
 import os
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ROOT, child_env, load_module
 
 from symcal.emit.module import render_module
 from symcal.rank.identification import identification_matrix as symcal_identification_matrix
@@ -31,15 +30,6 @@ from symcal.model.specs import load_spec, parse_spec
 
 MECHANISMS = ["3-RPS", "3-UPS&UP"]
 SEED = 0
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _load(source: str, path: Path):
-    path.write_text(source, encoding="utf-8")
-    spec = importlib.util.spec_from_file_location(f"generated_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +41,7 @@ def generated(tmp_path_factory):
         if (name, cse) not in cache:
             src = render_module(catalog_mechanism(name), seed=SEED, cse=cse, source=f"catalog:{name}")
             stem = re.sub(r"\W", "_", name) + ("_cse" if cse else "_plain")
-            cache[name, cse] = (src, _load(src, tmp_path_factory.mktemp("gen") / f"{stem}.py"))
+            cache[name, cse] = (src, load_module(src, tmp_path_factory.mktemp("gen") / f"{stem}.py"))
         return cache[name, cse]
 
     return get
@@ -206,7 +196,7 @@ def test_deterministic_bytes(generated):
         "from symcal.model.mechanisms import catalog_mechanism\n"
         "sys.stdout.write(render_module(catalog_mechanism('3-RPS'), seed=0, cse=True, source='catalog:3-RPS'))\n"
     )
-    env = dict(os.environ, PYTHONHASHSEED="12345", PYTHONPATH=str(ROOT))
+    env = child_env(PYTHONHASHSEED="12345")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout == src
 
@@ -257,7 +247,7 @@ def test_user_text_cannot_inject_code(tmp_path, monkeypatch):
         raise AssertionError(f"os.system called by the generated module: {args!r}")
 
     monkeypatch.setattr(os, "system", forbidden)
-    mod = _load(src, tmp_path / "injected.py")
+    mod = load_module(src, tmp_path / "injected.py")
     assert mod.MECHANISM == mech.name
     assert mod.SOURCE == source
     assert mod.LIMBS == tuple(limb.name for limb in mech.limbs)
@@ -309,7 +299,7 @@ def machine_modules(tmp_path_factory):
                 inst = tr.instance if kind == "random" else per_copy_instance(mech)
                 src = render_module(mech, seed=SEED, source=f"test:{name}", rank=replace(tr, instance=inst))
             stem = re.sub(r"\W", "_", f"{name}_{kind}")
-            mod = _load(src, tmp_path_factory.mktemp("machine") / f"{stem}.py")
+            mod = load_module(src, tmp_path_factory.mktemp("machine") / f"{stem}.py")
             cache[name, kind] = inst, sample_configurations(inst, 8, seed=3), src, mod
         return cache[name, kind]
 
@@ -411,14 +401,14 @@ def test_stale_nominal_is_refused(machine_modules, tmp_path):
     assert line in src
     edited = src.replace(line, f"            {name!r}: {value + 0.1!r},", 1)
     with pytest.raises(ValueError, match="fixes it to"):
-        _load(edited, tmp_path / "stale.py")
+        load_module(edited, tmp_path / "stale.py")
     free = next(k for k in mod.NOMINAL["L2"]["parameters"] if k not in mod.NOMINAL["L2"]["structural"])
     old = f"            {free!r}: {mod.NOMINAL['L2']['parameters'][free]!r},"
     start = src.index('    "L2": {')
     assert old in src[start:]
     edited = src[:start] + src[start:].replace(old, f"            {free!r}: {mod.NOMINAL['L2']['parameters'][free] + 0.01!r},", 1)
     with pytest.raises(ValueError, match="does not meet limb L1 at home"):
-        _load(edited, tmp_path / "open.py")
+        load_module(edited, tmp_path / "open.py")
 
 
 def test_machine_module_failures_are_rows(machine_modules):
@@ -475,7 +465,7 @@ def test_forward_kinematics_start_is_cached_per_errors(generated, tmp_path):
     errors = [rng.normal(0.0, 1e-4, len(mod.PARAMETERS)) for _ in range(2)]
     fresh = []
     for k, e in enumerate(errors):
-        module = _load(src, tmp_path / f"fresh_{k}.py")
+        module = load_module(src, tmp_path / f"fresh_{k}.py")
         fresh.append(module.forward_kinematics(readings, e, return_ok=True))
     for e, expected in [(errors[0], fresh[0]), (errors[1], fresh[1]), (errors[0], fresh[0]), (errors[0], fresh[0])]:
         got = mod.forward_kinematics(readings, e, return_ok=True)

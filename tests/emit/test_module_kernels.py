@@ -15,18 +15,17 @@ Oracles:
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import GOLDEN as GOLDEN_FOLDER, load_module
 
 from symcal.emit.module import render_module
 from symcal.model.mechanisms import catalog_mechanism
 
-GOLDEN = json.loads((Path(__file__).resolve().parents[1] / "golden" / "module_numbers.json").read_text(encoding="utf-8"))
+GOLDEN = json.loads((GOLDEN_FOLDER / "module_numbers.json").read_text(encoding="utf-8"))
 MECHANISMS = list(GOLDEN["mechanisms"])
 
 
@@ -37,11 +36,8 @@ def modules(tmp_path_factory):
     def get(name):
         if name not in cache:
             path = tmp_path_factory.mktemp("kernels") / (re.sub(r"\W", "_", name) + ".py")
-            path.write_text(render_module(catalog_mechanism(name), seed=GOLDEN["seed"]), encoding="utf-8")
-            spec = importlib.util.spec_from_file_location(f"kernels_{path.stem}", path)
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
-            cache[name] = module
+            cache[name] = load_module(render_module(catalog_mechanism(name), seed=GOLDEN["seed"]), path,
+                                      f"kernels_{path.stem}")
         return cache[name]
 
     return get

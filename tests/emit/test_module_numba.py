@@ -17,10 +17,10 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ROOT
 
 numba = pytest.importorskip("numba", reason="the numba backend needs numba (pip install 'symcal[numba]')")
 
@@ -30,9 +30,8 @@ from symcal.errors import SpecError  # noqa: E402
 from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
 from symcal.rank.true_rank import true_rank  # noqa: E402
 from symcal.numeric.sampling import sample_configurations  # noqa: E402
-from generated import load_module  # noqa: E402
+from helpers import load_module  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 #: S-ending limbs with one (3-RPS, 3-PRS) and two (6-UPS, 6-RUS) free joints before the S,
 #: QR complements (the UP leg of 3-UPS&UP), an overconstrained mechanism (3-RRR).
 MECHANISMS = ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS", "3-RRR", "examples/hexapod_rus.toml"]

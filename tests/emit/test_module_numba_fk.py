@@ -30,7 +30,7 @@ pytest.importorskip("numba", reason="the numba backend needs numba (pip install 
 from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
 from symcal.rank.true_rank import true_rank  # noqa: E402
 from symcal.numeric.sampling import sample_configurations  # noqa: E402
-from generated import load_module  # noqa: E402
+from helpers import load_module  # noqa: E402
 
 #: The pose formulation's leg structures: RPS (P actuated, one free R), UPS (two free R,
 #: then the actuated P), RUS (R actuated, then two free R); 3-UPS&UP has a leg without

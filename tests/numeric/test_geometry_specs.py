@@ -12,10 +12,10 @@ the violated condition with its deviation (CLI exit code 2).
 import json
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import EXAMPLES
 
 from symcal.cli.app import main
 from symcal.errors import SingularError, SpecError
@@ -31,7 +31,6 @@ from symcal.rank.true_rank import true_rank
 from symcal.rank.report import build_report
 from symcal.model.specs import load_spec, parse_spec
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 MACHINES = {
     "hexapod_ups.toml": "6-UPS",
     "hexapod_pus.toml": None,  # no catalog 6-PUS: compared with a random 6 x PUS instance

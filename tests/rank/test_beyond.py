@@ -13,10 +13,10 @@ import io
 import json
 import math
 from contextlib import redirect_stdout
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import EXAMPLES, import_file
 
 from symcal.cli.app import main
 from symcal.errors import ContradictionError, GeometryError, NotSupportedError, SpecError
@@ -31,7 +31,6 @@ from symcal.rank.true_rank import true_rank
 from symcal.numeric.sampling import sample_configurations
 from symcal.model.specs import load_spec, parse_spec
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 UPU = CATALOG["UPU"]
 
 
@@ -272,15 +271,6 @@ def test_overconstrained_eq18_calibration_is_refused(capsys):
         calibrate(catalog_mechanism("3-RRR"), model="eq18")
 
 
-def _load_module(path, name):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _assert_module_is_symcal(mod, inst):
     """At 4 sampled configurations the module's identification matrix equals symcal's on its
     PARAMETERS, and its nominal forward kinematics of their readings reaches them; returns
@@ -316,7 +306,7 @@ def test_variety_module_matches_symcal(tmp_path, name):
     src = render_module(mech, seed=0, cse=True, source=f"catalog:{name}")
     path = tmp_path / "variety_mod.py"
     path.write_text(src, encoding="utf-8")
-    mod = _load_module(path, f"variety_mod_{name.replace('-', '_')}")
+    mod = import_file(path, f"variety_mod_{name.replace('-', '_')}")
     _assert_module_is_symcal(mod, build_instance(mech, seed=0))
 
 
@@ -511,7 +501,7 @@ def test_overconstrained_module_matches_symcal(tmp_path, capsys, example):
 
     out = tmp_path / "over_mod.py"
     assert main(["emit", str(EXAMPLES / example), "-o", str(out), "--quiet"]) == 0
-    mod = _load_module(out, f"over_{example.split('.')[0]}")
+    mod = import_file(out, f"over_{example.split('.')[0]}")
     mech = load_spec(EXAMPLES / example)
     inst = build_instance(mech, seed=0)
     tr = true_rank(mech)
@@ -583,7 +573,7 @@ def test_overconstrained_emit_calibration(over_calibrated, example, capsys):
     out = d / "machine.py"
     assert main(["emit", str(EXAMPLES / example), "--calibration", str(d / "calibration.json"), "-o", str(out),
                  "--quiet"]) == 0
-    m = _load_module(out, f"overcal_{example.split('.')[0]}")
+    m = import_file(out, f"overcal_{example.split('.')[0]}")
     inst = build_instance(mech, seed=0)
     S = sample_configurations(inst, 6, seed=4)
     qs = [[s[k] for s in S] for k in range(6)]

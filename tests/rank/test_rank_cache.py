@@ -11,9 +11,9 @@ whether or not an equal-looking one is cached.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import pytest
+from helpers import EXAMPLES
 
 import symcal.rank.true_rank as rank
 from symcal.errors import SpecError
@@ -21,7 +21,6 @@ from symcal.model.mechanisms import catalog_mechanism
 from symcal.rank.true_rank import clear_true_rank_cache, true_rank
 from symcal.model.specs import parse_spec
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 @pytest.fixture
