@@ -141,7 +141,9 @@ def main(argv=None):
     env = dict(os.environ)
     root = str(Path(args.root).resolve() if args.root else Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    budget_flag = "--budget-seconds" in Path(root, "symcal", "cli.py").read_text(encoding="utf-8")
+    cli = Path(root, "symcal", "cli.py")  # a tree before the packages (issue 24), or symcal/cli/*.py
+    sources = [cli] if cli.is_file() else sorted(Path(root, "symcal", "cli").glob("*.py"))
+    budget_flag = any("--budget-seconds" in p.read_text(encoding="utf-8") for p in sources)
     print(f"source tree: {root}")
     max_kb = int(args.max_gb * 2**20)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (wall times inflate with load; "
