@@ -6,7 +6,7 @@ per-limb ranks, the singular-value gap, the redundant constraints (Dai-Huang-
 Lipkin), the measured deviation of the claimed motion, the in-plane ranks of a
 planar mechanism, and the wall time of the exact analysis and of the rank check.
 
-    cd /work/main && PYTHONPATH=. python3 benchmarks/bench_beyond.py
+    PYTHONPATH=. python3 benchmarks/bench_beyond.py
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ expansion, MDH+β fit and validation), the closure residual at home, the counts
 then the same counts on a random instance of the same limb definitions, to show
 whether the machine's geometry is generic.
 
-    cd /work/main && PYTHONPATH=. python3 benchmarks/bench_given_geometry.py
+    PYTHONPATH=. python3 benchmarks/bench_given_geometry.py
 """
 
 from __future__ import annotations

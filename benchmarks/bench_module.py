@@ -23,7 +23,7 @@ For each mechanism (instance seed 0):
 Batches are closed configurations from ``sample_configurations`` tiled to the
 batch size (the throughput does not depend on the values).
 
-Run:  cd /work/main && PYTHONPATH=. python3 benchmarks/bench_module.py [--mechanisms 3-RPS 3-UPS&UP] [--loop 200]
+Run:  PYTHONPATH=. python3 benchmarks/bench_module.py [--mechanisms 3-RPS 3-UPS&UP] [--loop 200]
       [--fk-batches 1000 10000] [--ik-batches 1000 10000 100000] [--kinematics-only]
 """
 

@@ -10,7 +10,7 @@ configurations, and report
 * the minimal parameter set of each distinct limb (encoder offsets first),
 * the wall time of every step.
 
-Run:  cd /work/main && PYTHONPATH=. python3 benchmarks/bench_rank.py [--count 20] [--seed 0] [--dps 50] [--no-mp]
+Run:  PYTHONPATH=. python3 benchmarks/bench_rank.py [--count 20] [--seed 0] [--dps 50] [--no-mp]
 """
 
 from __future__ import annotations
