@@ -61,6 +61,23 @@ def calibrated_3rps_modules(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def prs_blunder():
+    """``(mechanism, instance, truth, measurements)``: 40 simulated poses (seed 2) of the 3-PRS (instance
+    seed 0) with a 0.5 mm blunder (50 sigma) on the sixth row (test_calibration_data.py's outlier test and
+    test_calibration_fit.py's robust loss)."""
+    from symcal.calibration import Measurements, simulate_measurements
+    from symcal.model.mechanisms import catalog_mechanism
+    from symcal.numeric.instance import build_instance
+
+    mech = catalog_mechanism("3-PRS")
+    inst = build_instance(mech, seed=0)
+    data, truth = simulate_measurements(mech, 40, seed=2, instance=inst)
+    pos = data.positions.copy()
+    pos[5] += [5e-4, 0, 0]
+    return mech, inst, truth, Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+
+
+@pytest.fixture(scope="session")
 def robot_data():
     """The robots folder of the example-robot-data package (the test skips without it or yourdfpy)."""
     pytest.importorskip("yourdfpy")

@@ -311,13 +311,8 @@ def test_combined_minimal_set_is_full_rank_and_gauge_free(trips):
     assert not names & set(cal.dropped)
 
 
-def test_outlier_flagged_and_excluded_on_request():
-    mech = catalog_mechanism("3-PRS")
-    inst = build_instance(mech, seed=0)
-    data, _ = C.simulate_measurements(mech, 40, seed=2, instance=inst)
-    pos = data.positions.copy()
-    pos[5] += [5e-4, 0, 0]  # a 0.5 mm blunder (50 sigma) on the sixth row
-    bad = Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+def test_outlier_flagged_and_excluded_on_request(prs_blunder):
+    mech, inst, _, bad = prs_blunder  # a 0.5 mm blunder (50 sigma) on the sixth row
     cal = C.calibrate_measurements(mech, bad, validation_fraction=0.0, instance=inst)
     assert [o["row"] for o in cal.metrics["outliers"]] == [6] and cal.poses["excluded"] == []
     cal2 = C.calibrate_measurements(mech, bad, validation_fraction=0.0, instance=inst, reject_outliers=True)

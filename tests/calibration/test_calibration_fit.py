@@ -46,16 +46,11 @@ def test_robust_loss_on_clean_data_is_as_good_as_the_linear_one(clean_rps, loss)
     assert all(c["status"] > 0 for c in robust.convergence if not c["step"].startswith("coarse"))
 
 
-def test_robust_loss_still_resists_a_blunder():
+def test_robust_loss_still_resists_a_blunder(prs_blunder):
     """The robust loss continues from the least-squares fit and still does its job: a 0.5 mm blunder
     (50 sigma) on one pose moves the soft_l1 fit less than the linear one (error against the truth at
     fresh configurations)."""
-    mech = catalog_mechanism("3-PRS")
-    inst = build_instance(mech, seed=0)
-    data, truth = C.simulate_measurements(mech, 40, seed=2, instance=inst)
-    pos = data.positions.copy()
-    pos[5] += [5e-4, 0, 0]
-    bad = C.Measurements(data.readings, pos, data.quaternions, "blunder.csv", data.rows)
+    mech, inst, truth, bad = prs_blunder
     errs = {loss: _error_vs_truth(inst, truth, C.calibrate_measurements(mech, bad, validation_fraction=0.0,
                                                                           instance=inst, loss=loss))
             for loss in ("linear", "soft_l1")}

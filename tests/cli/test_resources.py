@@ -16,7 +16,6 @@ from symcal import resources
 from symcal.errors import BudgetError
 
 
-
 def test_checkpoint_is_free_outside_a_guard():
     resources.checkpoint()
     resources.stage("nothing to report")

@@ -18,7 +18,6 @@ from golden_compare import assert_matches
 from symcal.cli.app import BLAS_THREAD_VARIABLES, limit_blas_threads
 
 
-
 def _env(**blas):
     return child_env(drop=BLAS_THREAD_VARIABLES, **blas)
 

@@ -18,7 +18,6 @@ from symcal.errors import SpecError
 from symcal.model.limbs import Limb
 
 
-
 def _env(hashseed: str) -> dict:
     env = child_env(PYTHONHASHSEED=hashseed)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -22,7 +22,6 @@ from symcal.rank.true_rank import clear_true_rank_cache, true_rank
 from symcal.model.specs import parse_spec
 
 
-
 @pytest.fixture
 def computed(monkeypatch):
     """The list of (mechanism name, seed, configs) of every true rank actually computed."""

@@ -311,11 +311,11 @@ def test_referee_sees_a_point_on_the_last_axis(robot_data):
 
 # -- the TOML form of a serial robot ----------------------------------------------------
 
-def test_toml_serial_robot_equals_its_urdf(robot_data):
+def test_toml_serial_robot_equals_its_urdf(ur5):
     from symcal.model.specs import load_spec
 
     spec = load_spec(EXAMPLES / "ur5_serial.toml")
-    urdf_robot = load_urdf(robot_data / ROBOTS["UR5"][0], "tool0")
+    urdf_robot = ur5
     assert spec.joints == urdf_robot.joints == "RRRRRR"
     assert [str(c) for c in spec.limb.conditions] == [str(c) for c in urdf_robot.limb.conditions]
     assert spec.limb.fixed == urdf_robot.limb.fixed
