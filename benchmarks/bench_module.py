@@ -42,17 +42,17 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np
-import sympy as sp
+import numpy as np  # noqa: E402
+import sympy as sp  # noqa: E402
 
-from symcal.emit.environment import python_environment
-from symcal.emit.module import TEMPLATE, limb_twists, module_record, render_module
-from symcal.numeric.kinematics import forward_kinematics as library_fk
-from symcal.numeric.kinematics import inverse_kinematics as library_ik
-from symcal.numeric.sampling import sample_configurations
-from symcal.model.mechanisms import catalog_mechanism
-from symcal.model.parameters import Parameter
-from symcal.rank.true_rank import true_rank
+from symcal.emit.environment import python_environment  # noqa: E402
+from symcal.emit.module import TEMPLATE, limb_twists, module_record, render_module  # noqa: E402
+from symcal.numeric.kinematics import forward_kinematics as library_fk  # noqa: E402
+from symcal.numeric.kinematics import inverse_kinematics as library_ik  # noqa: E402
+from symcal.numeric.sampling import sample_configurations  # noqa: E402
+from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
+from symcal.model.parameters import Parameter  # noqa: E402
+from symcal.rank.true_rank import true_rank  # noqa: E402
 
 MECHANISMS = ["3-RPS", "3-UPS&UP"]
 BATCHES = [10_000, 100_000, 1_000_000]

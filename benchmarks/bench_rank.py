@@ -24,10 +24,10 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from symcal.rank.identification import minimal_selection, preference_order, stacked_matrix, stacked_rank
-from symcal.numeric.instance import build_instance
-from symcal.numeric.sampling import sample_configurations
-from symcal.model.mechanisms import catalog_mechanism
+from symcal.rank.identification import minimal_selection, preference_order, stacked_matrix, stacked_rank  # noqa: E402
+from symcal.numeric.instance import build_instance  # noqa: E402
+from symcal.numeric.sampling import sample_configurations  # noqa: E402
+from symcal.model.mechanisms import catalog_mechanism  # noqa: E402
 
 MECHANISMS = ["3-RPS", "3-UPS&UP", "6-UPS", "3-PRS"]
 
@@ -59,7 +59,9 @@ def main(argv=None) -> None:
         print(f"   (b) referee rank       {b.rank:3d}  of {b.shape[1]:3d} columns  gap {b.gap:.2e}  per limb {list(b.per_limb)}  {t_b:.2f} s")
         print(f"   (a) all 5n+7 params    {a.rank:3d}  of {a.shape[1]:3d} columns  gap {a.gap:.2e}  per limb {list(a.per_limb)}"
               f"  sum ok {a.decomposes}  {t_a:.2f} s")
-        print(f"       double: σ_r = {a.singular_values[a.rank - 1]:.3e}, σ_r+1 = {a.singular_values[a.rank]:.3e}"
+        # too few configurations (--count 3): the rank is the number of rows, no σ_r+1
+        after = f"{a.singular_values[a.rank]:.3e}" if a.rank < len(a.singular_values) else "none (rank = rows)"
+        print(f"       double: σ_r = {a.singular_values[a.rank - 1]:.3e}, σ_r+1 = {after}"
               f" (threshold {a.threshold:.0e}·σ_1)")
         if not args.no_mp:
             m, t_m = _timed(stacked_rank, inst, S, precision="mp", dps=args.dps)
