@@ -142,21 +142,9 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
     from dataclasses import replace
 
     tables = data["limbs"]
-    geo_keys = GENERAL_KEYS + COMPACT_KEYS + ("home_reading",)
-    has = [any(k in t for k in geo_keys) for t in tables]
-    if not any(has) and "platform" not in data:
+    P = _given_platform(mech, data, source)
+    if P is None:
         return mech
-    if "platform" not in data:
-        t = has.index(True) + 1
-        raise _error(source, f"limbs[{t}]", "geometry keys need the platform's home pose: add [platform] home = [[4x4]]")
-    P = platform_home(source, data)
-    if not any(has):
-        raise _error(source, "platform", "the platform's home pose is given but no limb's geometry: give axes "
-                     "(or base_joints and platform_joints) in every [[limbs]] table, or remove [platform]")
-    if not all(has):
-        t = has.index(False) + 1
-        raise _error(source, f"limbs[{t}]", "the machine's geometry is given for the other limbs: give axes "
-                     "(or base_joints and platform_joints) for this limb too")
     axes, readings, origin, forms = [], [], [], []
     k = 0
     for t, table in enumerate(tables, 1):
@@ -171,53 +159,102 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
             axes += general_axes(source, f"{where}.axes", table["axes"], limb, copies)
             forms.append("axes")
         else:
-            for key in ("base_joints", "platform_joints"):
-                if key not in table:
-                    raise _error(source, where, f'missing "{key}" (the compact form needs base_joints and platform_joints), or give axes')
-            if limb.joints not in COMPACT_FAMILIES:
-                raise _error(source, where, f"no compact form for {_quote(limb.joints)} (compact forms: "
-                             f"{', '.join(COMPACT_FAMILIES)}); give axes")
-            B = _vectors(source, f"{where}.base_joints", table["base_joints"], copies, "base joint centres")
-            S = _vectors(source, f"{where}.platform_joints", table["platform_joints"], copies, "platform joint centres")
-            A = _vectors(source, f"{where}.base_axes", table["base_axes"], copies, "directions") if "base_axes" in table else None
-            rods = None
-            if "rod_length" in table:
-                raw = table["rod_length"]
-                if isinstance(raw, list):
-                    if len(raw) != copies:
-                        raise _error(source, f"{where}.rod_length", f"expected {copies} lengths (one per copy), got {len(raw)}")
-                    rods = [float(_check_number(source, f"{where}.rod_length[{c}]", v)) for c, v in enumerate(raw, 1)]
-                else:
-                    rods = float(_check_number(source, f"{where}.rod_length", raw))
-                if limb.joints not in ("PUS", "PRS", "RUS"):
-                    raise _error(source, f"{where}.rod_length",
-                                 f"rod_length is for PUS, PRS and RUS limbs, not {_quote(limb.joints)}")
-            Cj = None
-            if limb.joints == "RUS":
-                if "crank_joints" not in table:
-                    raise _error(source, where, 'missing "crank_joints" (the U centres at home; the compact form of RUS needs them)')
-                Cj = _vectors(source, f"{where}.crank_joints", table["crank_joints"], copies, "U centres")
-            elif "crank_joints" in table:
-                raise _error(source, f"{where}.crank_joints", f"crank_joints is for RUS limbs, not {_quote(limb.joints)}")
-            try:
-                axes += axes_from_joints(limb.joints, B, S, P, A, rods, Cj)
-            except GivenGeometryError as e:
-                key = e.key or "platform_joints"
-                key = f"{where}.{key}" + (f"[{e.limb + 1}]" if key != "rod_length" or isinstance(rods, list) else "")
-                raise _error(source, f"{key} (copy {e.limb + 1})", e.problem) from None
+            axes += _compact_axes(source, where, table, limb, copies, P)
             forms.append(limb.joints)
-        if "home_reading" in table:
-            raw = table["home_reading"]
-            w = f"{where}.home_reading"
-            if limb.actuated is None:
-                raise _error(source, w, "a passive limb has no actuated reading")
-            if not isinstance(raw, list) or len(raw) != copies:
-                raise _error(source, w, f"expected {copies} numbers (one per copy), got {_describe(raw)}")
-            readings += [float(_check_number(source, f"{w}[{c}]", v)) for c, v in enumerate(raw, 1)]
-        else:
-            readings += [0.0 if limb.actuated else None] * copies
+        readings += _home_readings(source, where, table, limb, copies)
         origin += [(t, c, general) for c in range(1, copies + 1)]
         k += copies
+    _fit(mech, axes, P, readings, origin, source)
+    geometry = GivenGeometry(
+        platform=tuple(tuple(float(v) for v in row) for row in P),
+        axes=tuple(tuple((tuple(p), tuple(u)) for p, u in ls) for ls in axes),
+        home_reading=tuple(readings),
+        form="+".join(dict.fromkeys(forms)),
+    )
+    return replace(mech, geometry=geometry)
+
+
+def _given_platform(mech: Mechanism, data: dict, source: str):
+    """The platform's home pose of a spec that gives the geometry, None for a spec that gives none;
+    a geometry given for some limbs only, or without ``[platform]``, is refused."""
+    tables = data["limbs"]
+    geo_keys = GENERAL_KEYS + COMPACT_KEYS + ("home_reading",)
+    has = [any(k in t for k in geo_keys) for t in tables]
+    if not any(has) and "platform" not in data:
+        return None
+    if "platform" not in data:
+        t = has.index(True) + 1
+        raise _error(source, f"limbs[{t}]", "geometry keys need the platform's home pose: add [platform] home = [[4x4]]")
+    P = platform_home(source, data)
+    if not any(has):
+        raise _error(source, "platform", "the platform's home pose is given but no limb's geometry: give axes "
+                     "(or base_joints and platform_joints) in every [[limbs]] table, or remove [platform]")
+    if not all(has):
+        t = has.index(False) + 1
+        raise _error(source, f"limbs[{t}]", "the machine's geometry is given for the other limbs: give axes "
+                     "(or base_joints and platform_joints) for this limb too")
+    return P
+
+
+def _compact_axes(source: str, where: str, table: dict, limb: Limb, copies: int, P) -> list:
+    """The joint axes of a limb table in the compact form (joint centres), per copy."""
+    for key in ("base_joints", "platform_joints"):
+        if key not in table:
+            raise _error(source, where, f'missing "{key}" (the compact form needs base_joints and platform_joints), or give axes')
+    if limb.joints not in COMPACT_FAMILIES:
+        raise _error(source, where, f"no compact form for {_quote(limb.joints)} (compact forms: "
+                     f"{', '.join(COMPACT_FAMILIES)}); give axes")
+    B = _vectors(source, f"{where}.base_joints", table["base_joints"], copies, "base joint centres")
+    S = _vectors(source, f"{where}.platform_joints", table["platform_joints"], copies, "platform joint centres")
+    A = _vectors(source, f"{where}.base_axes", table["base_axes"], copies, "directions") if "base_axes" in table else None
+    rods = _rod_lengths(source, where, table, limb, copies)
+    Cj = None
+    if limb.joints == "RUS":
+        if "crank_joints" not in table:
+            raise _error(source, where, 'missing "crank_joints" (the U centres at home; the compact form of RUS needs them)')
+        Cj = _vectors(source, f"{where}.crank_joints", table["crank_joints"], copies, "U centres")
+    elif "crank_joints" in table:
+        raise _error(source, f"{where}.crank_joints", f"crank_joints is for RUS limbs, not {_quote(limb.joints)}")
+    try:
+        return axes_from_joints(limb.joints, B, S, P, A, rods, Cj)
+    except GivenGeometryError as e:
+        key = e.key or "platform_joints"
+        key = f"{where}.{key}" + (f"[{e.limb + 1}]" if key != "rod_length" or isinstance(rods, list) else "")
+        raise _error(source, f"{key} (copy {e.limb + 1})", e.problem) from None
+
+
+def _rod_lengths(source: str, where: str, table: dict, limb: Limb, copies: int):
+    """``rod_length`` of a compact PUS, PRS or RUS table: one number, one per copy, or None."""
+    if "rod_length" not in table:
+        return None
+    raw = table["rod_length"]
+    if isinstance(raw, list):
+        if len(raw) != copies:
+            raise _error(source, f"{where}.rod_length", f"expected {copies} lengths (one per copy), got {len(raw)}")
+        rods = [float(_check_number(source, f"{where}.rod_length[{c}]", v)) for c, v in enumerate(raw, 1)]
+    else:
+        rods = float(_check_number(source, f"{where}.rod_length", raw))
+    if limb.joints not in ("PUS", "PRS", "RUS"):
+        raise _error(source, f"{where}.rod_length",
+                     f"rod_length is for PUS, PRS and RUS limbs, not {_quote(limb.joints)}")
+    return rods
+
+
+def _home_readings(source: str, where: str, table: dict, limb: Limb, copies: int) -> list:
+    """``home_reading`` of a limb table, one per copy (0 for an actuated limb without it, None for a passive one)."""
+    if "home_reading" not in table:
+        return [0.0 if limb.actuated else None] * copies
+    raw = table["home_reading"]
+    w = f"{where}.home_reading"
+    if limb.actuated is None:
+        raise _error(source, w, "a passive limb has no actuated reading")
+    if not isinstance(raw, list) or len(raw) != copies:
+        raise _error(source, w, f"expected {copies} numbers (one per copy), got {_describe(raw)}")
+    return [float(_check_number(source, f"{w}[{c}]", v)) for c, v in enumerate(raw, 1)]
+
+
+def _fit(mech: Mechanism, axes: list, P, readings: list, origin: list, source: str) -> None:
+    """Fit and check the given axes (:func:`~symcal.numeric.given.instance_from_axes`); a violation names the spec key."""
     try:
         instance_from_axes(mech, axes, P, readings)
     except GivenGeometryError as e:
@@ -233,10 +270,3 @@ def attach_geometry(mech: Mechanism, data: dict, source: str) -> Mechanism:
         raise _error(source, f"{key} ({what})", e.problem) from None
     except SingularError as e:
         raise _error(source, "platform.home", str(e), type(e)) from None
-    geometry = GivenGeometry(
-        platform=tuple(tuple(float(v) for v in row) for row in P),
-        axes=tuple(tuple((tuple(p), tuple(u)) for p, u in ls) for ls in axes),
-        home_reading=tuple(readings),
-        form="+".join(dict.fromkeys(forms)),
-    )
-    return replace(mech, geometry=geometry)
