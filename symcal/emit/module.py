@@ -374,7 +374,7 @@ class ModuleRecord:
     numpy_functions: tuple
     ops: int
     ops_unsimplified: int
-    runtime_source: str  # symcal/runtime/subproblems.py, embedded verbatim
+    runtime_source: str  # symcal/runtime/subproblems.py, the whole file
     calibration: "CalibrationData | None" = None  # emit --calibration: the calibrated machine, baked as data
     #: Limbs whose kernels are the same code (copies of a limb type): per group the
     #: 0-based limb indices, the first one's kernel is emitted and evaluated for all.
@@ -388,6 +388,9 @@ class ModuleRecord:
     #: batch), or ``"numba"`` (scalar code per configuration, compiled by numba at the
     #: first call; ``module_numba.py.jinja``).
     backend: str = "numpy"
+    #: The runtime modules the template embeds verbatim, name -> their code below the marker
+    #: line (:func:`runtime_body`): symcal.runtime.closure, square or overconstrained, ...
+    runtime: dict = None
 
 
 @dataclass(frozen=True)
@@ -810,6 +813,7 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         ops=sum(k.ops for k in kernels),
         ops_unsimplified=sum(k.ops_unsimplified for k in kernels),
         runtime_source=runtime_source(),
+        runtime={name: runtime_body(name) for name in RUNTIME_MODULES},
         calibration=None if calibration is None else calibration_data(
             calibration, mechanism, inst, spec_hash=spec_hash, source=calibration_source),
     )
@@ -819,6 +823,23 @@ def runtime_source() -> str:
     """The text of :mod:`symcal.runtime.subproblems` (numpy-only inverse kinematics), which
     every generated module embeds verbatim."""
     return resources.files("symcal.runtime").joinpath("subproblems.py").read_text(encoding="utf-8")
+
+
+#: The runtime modules (symcal/runtime/NAME.py) a generated mechanism module may embed.
+RUNTIME_MODULES = ("closure", "square", "overconstrained", "identification", "pose", "subproblems", "kinematics",
+                   "calibrated")
+#: The line of a runtime module after which everything is embedded verbatim (above it: the
+#: docstring and the imports that name what the generated module binds elsewhere).
+EMBED_MARKER = "# --- generated modules embed everything below this line verbatim (symcal.emit.module.runtime_body) ---"
+
+
+def runtime_body(name: str) -> str:
+    """The code of ``symcal/runtime/NAME.py`` below :data:`EMBED_MARKER`, as generated modules embed it."""
+    text = resources.files("symcal.runtime").joinpath(f"{name}.py").read_text(encoding="utf-8")
+    head, marker, body = text.partition(EMBED_MARKER + "\n")
+    if not marker:
+        raise RuntimeError(f"symcal/runtime/{name}.py has no embedding marker line")
+    return body.strip("\n")
 
 
 def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,

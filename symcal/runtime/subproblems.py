@@ -31,6 +31,8 @@
 
 import numpy as np
 
+# --- generated modules embed everything below this line verbatim (symcal.emit.module.runtime_body) ---
+
 #: Poses per block of limb_inverse_kinematics (bounds the temporaries).
 _IK_BLOCK = 4096
 
