@@ -827,7 +827,7 @@ def runtime_source() -> str:
 
 #: The runtime modules (symcal/runtime/NAME.py) a generated mechanism module may embed.
 RUNTIME_MODULES = ("closure", "square", "overconstrained", "identification", "pose", "subproblems", "kinematics",
-                   "calibrated")
+                   "calibrated", "numba_backend", "numba_pose", "numba_pose_rows")
 #: The line of a runtime module after which everything is embedded verbatim (above it: the
 #: docstring and the imports that name what the generated module binds elsewhere).
 EMBED_MARKER = "# --- generated modules embed everything below this line verbatim (symcal.emit.module.runtime_body) ---"

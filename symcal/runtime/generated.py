@@ -24,6 +24,7 @@ _ERROR_SLOTS = None
 _GROUP_JOINTS = None
 _GROUP_VALUES = None
 _IK_PATTERNS = None
+_UNKNOWN_INDEX = None
 _KINDS = None
 _INPUT = None
 _JOINT_SLOTS = None
@@ -49,3 +50,10 @@ _close_home = None
 _continue = None
 _inverse_transpose = None
 _newton = None
+
+# The numba backend's tables (templates/module_numba.py.jinja: the compiled kernels of the module).
+_NB_FREE = None
+_NB_FUNCTIONS = None
+_NB_ROTATIONS = None
+_NB_VALUES = None
+_nb_failure = None
