@@ -58,6 +58,7 @@ __all__ = [
     "LimbData",
     "LimbTwists",
     "ModuleRecord",
+    "NumbaKernel",
     "Term",
     "limb_twists",
     "local_limb_twists",
@@ -314,6 +315,8 @@ class Kernel:
     constants : tuple of str
         Names of the terms that depend on nominal dimensions only (no joint value):
         the numba backend evaluates them once per call, not per configuration.
+    numba : NumbaKernel
+        The same kernel as the numba backend's scalar code reads it (ready strings).
     """
 
     name: str
@@ -328,6 +331,62 @@ class Kernel:
     ops: int
     ops_unsimplified: int
     constants: tuple = ()
+    numba: "NumbaKernel | None" = None
+
+
+@dataclass(frozen=True)
+class NumbaKernel:
+    """A kernel as ``module_numba.py.jinja`` writes it, per configuration lane ``l``.
+
+    Attributes
+    ----------
+    constant_nominal : tuple of (str, int)
+        Nominal dimensions (name, index in ``Kernel.nominal``) the constant terms read.
+    nominal, constants, inputs : tuple of (str, int)
+        Nominal dimensions, constant terms (index in ``Kernel.constants``) and joint values
+        (index in ``Kernel.inputs``) the per-configuration code reads (only those it uses).
+    trig : tuple of int
+        Indices of the inputs whose cos and sin come from ``_nb_sincos``.
+    terms : tuple of (str, str)
+        The non-constant terms: name and the Python source of its value (printed sympy, or
+        ``trig[...]`` for a term that is the cos or sin of a joint value).
+    """
+
+    constant_nominal: tuple
+    nominal: tuple
+    constants: tuple
+    inputs: tuple
+    trig: tuple
+    terms: tuple
+
+
+def _numba_kernel(inputs, nominal, replacements, reduced, constant, terms) -> NumbaKernel:
+    """The :class:`NumbaKernel` of a kernel: ``inputs`` / ``nominal`` the (record, symbol)
+    pairs read, ``replacements`` and ``reduced`` the CSE, ``constant`` the constant symbols,
+    ``terms`` the printed terms (in the order of ``replacements``)."""
+    position = {symbol: k for k, (_, symbol) in enumerate(inputs)}
+    const_used, lane_used, trig, lane_terms = set(), set(), set(), []
+    for (symbol, e), term in zip(replacements, terms):
+        if symbol in constant:
+            const_used |= e.free_symbols
+        elif isinstance(e, (sp.cos, sp.sin)) and e.args[0] in position:
+            k = position[e.args[0]]
+            trig.add(k)
+            lane_terms.append((term.name, f"trig[{2 * k + isinstance(e, sp.sin)} * _NB_LANES + l]"))
+        else:
+            lane_used |= e.free_symbols
+            lane_terms.append((term.name, term.expr))
+    for e in reduced:
+        lane_used |= e.free_symbols
+    names = [symbol for symbol, _ in replacements if symbol in constant]
+    return NumbaKernel(
+        constant_nominal=tuple((x.name, k) for k, (x, s) in enumerate(nominal) if s in const_used),
+        nominal=tuple((x.name, k) for k, (x, s) in enumerate(nominal) if s in lane_used),
+        constants=tuple((s.name, k) for k, s in enumerate(names) if s in lane_used),
+        inputs=tuple((x.name, k) for k, (x, s) in enumerate(inputs) if s in lane_used),
+        trig=tuple(sorted(trig)),
+        terms=tuple(lane_terms),
+    )
 
 
 @dataclass(frozen=True)
@@ -501,7 +560,12 @@ def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter)
     printed = {"passive": {}, "errors": {}}
     for (which, r, c), e in zip(keys, reduced):
         printed[which][(r, c)] = printer.doprint(e)
+    numba = _numba_kernel(
+        [(x, q) for x, q in zip(inputs, (q for q in twists.joints if q in used))],
+        [(x, s) for x, s in zip(nominal, (s for s in twists.nominal if s in used))],
+        replacements, reduced, constant, terms)
     return Kernel(
+        numba=numba,
         name=_identifier(f"_limb{number}_twists"),
         limb=number,
         inputs=inputs,
