@@ -29,7 +29,7 @@ from symcal.errors import SpecError
 from symcal.model.parameters import KINDS, Parameter, all_parameters
 from symcal.emit.environment import python_environment, symcal_version
 from symcal.emit.module import (
-    calibration_deviations, calibration_header, calibration_transforms, matrix_literal, python_literal,
+    calibration_deviations, calibration_header, calibration_transforms, matrix_literal, python_literal, runtime_body,
 )
 
 __all__ = ["SERIAL_TEMPLATE", "SerialCalibrationData", "SerialModuleRecord", "render_serial_module",
@@ -81,6 +81,8 @@ class SerialModuleRecord:
     dependent: tuple = ()  # literals: certified columns dependent on this geometry (left out)
     added: tuple = ()  # literals: other MDH+beta columns that restore the rank (numeric decision)
     calibration: SerialCalibrationData | None = None
+    #: The runtime modules embedded verbatim, name -> code (symcal.emit.module.runtime_body).
+    runtime: dict = None
 
 
 def serial_calibration_data(calibration, robot, spec_hash: str | None = None,
@@ -193,6 +195,7 @@ def serial_module_record(robot, source: str | None = None, calibration=None, spe
         added=tuple(python_literal(p.name) for p in added),
         calibration=None if calibration is None else serial_calibration_data(
             calibration, robot, spec_hash=spec_hash, source=calibration_source),
+        runtime={name: runtime_body(name) for name in ("serial", "serial_calibrated")},
     )
 
 

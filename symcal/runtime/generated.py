@@ -57,3 +57,13 @@ _NB_FUNCTIONS = None
 _NB_ROTATIONS = None
 _NB_VALUES = None
 _nb_failure = None
+
+# A generated serial-robot module's data (templates/serial_module.py.jinja).
+_HOME = None
+_LINK_TABLE = None
+_LOWER = None
+_N = None
+_REVOLUTE = None
+_SIZE = None
+_TOOL_OFFSET_INVERSE = None
+_UPPER = None
