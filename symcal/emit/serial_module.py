@@ -28,9 +28,9 @@ import numpy as np
 from symcal.errors import SpecError
 from symcal.model.parameters import KINDS, Parameter, all_parameters
 from symcal.emit.environment import python_environment, symcal_version
-from symcal.emit.module import (
-    calibration_deviations, calibration_header, calibration_transforms, matrix_literal, python_literal, runtime_body,
-)
+from symcal.emit.calibrated import calibration_deviations, calibration_header, calibration_transforms
+from symcal.emit.literals import matrix_literal, python_literal
+from symcal.emit.module import runtime_body
 
 __all__ = ["SERIAL_TEMPLATE", "SerialCalibrationData", "SerialModuleRecord", "render_serial_module",
            "serial_calibration_data", "serial_module_record"]
