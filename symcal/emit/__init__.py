@@ -3,7 +3,11 @@
 * :mod:`symcal.emit.environment` — the one shared Jinja environment factory
   (LaTeX and Python flavours) and the LaTeX escape filter;
 * :mod:`symcal.emit.latex` — the paper's Table 1 for a mechanism or limbs;
-* :mod:`symcal.emit.module` — generated Python modules.
+* :mod:`symcal.emit.module` — generated Python modules of a mechanism (the record and its
+  rendering), with :mod:`~symcal.emit.kernels` (the twist kernels printed from sympy),
+  :mod:`~symcal.emit.calibrated` (calibration.json for ``--calibration``) and
+  :mod:`~symcal.emit.literals`; :mod:`symcal.emit.serial_module` for serial robots.  The static
+  code of generated modules lives in :mod:`symcal.runtime`, embedded verbatim.
 
 Templates live in the top-level ``templates/`` folder (shipped as
 ``symcal.templates``); no code or LaTeX is built by string concatenation.

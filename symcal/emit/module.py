@@ -165,23 +165,9 @@ def _limb_parameters(li) -> tuple:
 
 
 
-def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
-                  rank=None, calibration=None, spec_hash: str | None = None,
-                  calibration_source: str | None = None, backend: str = "numpy") -> ModuleRecord:
-    """The typed record of a generated module (see :func:`render_module`).
-
-    ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank.true_rank` result for the
-    same mechanism and seed; ``calibration``, ``spec_hash`` and
-    ``calibration_source`` go to :func:`calibration_data`.
-    """
-    if not isinstance(mechanism, Mechanism):
-        raise SpecError(f"a generated module needs a Mechanism, got {type(mechanism).__name__}")
-    if not isinstance(backend, str) or backend not in BACKENDS:
-        raise SpecError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r:.40}")
-    if not isinstance(cse, bool):
-        raise SpecError(f"cse must be True or False, got {cse!r}")
-    if source is not None and not isinstance(source, str):
-        raise SpecError(f"source must be a string or None, got {type(source).__name__}")
+def _ranked_instance(mechanism, seed, rank, calibration, calibration_source):
+    """The :func:`~symcal.rank.true_rank.true_rank` result emitted (``rank`` or measured at the seed:
+    the calibration's for a calibration of this mechanism), checked against the mechanism."""
     spec = calibration.get("spec") if isinstance(calibration, dict) else None
     if isinstance(spec, dict) and spec.get("name") == mechanism.name:  # its seed; another refused before the rank
         from symcal.calibration.core import calibration_seed
@@ -197,31 +183,33 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         raise SpecError("the rank result does not belong to this seed")
     if inst.mechanism is None or tuple(inst.mechanism.limbs) != tuple(mechanism.limbs):
         raise SpecError("the rank result's instance is not an instance of this mechanism")
-    version = symcal_version()
-    if not _VERSION.fullmatch(version):
-        raise SpecError(f"unexpected symcal version string {version!r}")
+    return tr
 
-    printer = _KernelPrinter()
-    parameters, joints, actuated, actuated_columns, passive_columns, slots = [], [], [], [], [], []
-    limbs, kernels = [], []
+
+def _limb_tables(tr, cse: bool, printer) -> dict:
+    """Per limb its columns, literals and kernel: the lists of :class:`ModuleRecord` (by field name)."""
+    inst = tr.instance
+    out = {name: [] for name in ("parameters", "joints", "actuated", "actuated_columns", "passive_columns",
+                                 "error_slots", "limbs", "kernels")}
+    parameters, joints = out["parameters"], out["joints"]
     for i, (li, lr) in enumerate(zip(inst.limbs, tr.limbs)):
         number = i + 1
         key = _identifier(f"L{number}")
         params = tuple(Parameter.parse(name) for name in lr.minimal)
         j0, c0 = len(joints), len(parameters)
         for j in range(1, li.n + 1):
-            (actuated_columns if j in li.measured else passive_columns).append(len(joints))
+            (out["actuated_columns"] if j in li.measured else out["passive_columns"]).append(len(joints))
             if j in li.measured:
-                actuated.append(python_literal(f"{key}.q{j}"))
+                out["actuated"].append(python_literal(f"{key}.q{j}"))
             joints.append(python_literal(f"{key}.q{j}"))
         for p in params:
             parameters.append(python_literal(f"{key}.{p.name}"))
-            slots.append((i, p.index, KINDS.index(p.kind)))
-        kernels.append(_kernel(number, local_limb_twists(inst, i, params), cse, printer))
+            out["error_slots"].append((i, p.index, KINDS.index(p.kind)))
+        out["kernels"].append(_kernel(number, local_limb_twists(inst, i, params), cse, printer))
         pattern = ik_pattern(li.limb)
         if pattern is not None and pattern not in CLOSED_FORM_PATTERNS:
             raise SpecError(f"unexpected inverse-kinematics pattern {pattern!r}")
-        limbs.append(
+        out["limbs"].append(
             LimbData(
                 key=key,
                 name_literal=python_literal(li.limb.name),
@@ -240,6 +228,12 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
                 parameter_columns=(c0, len(parameters)),
             )
         )
+    return out
+
+
+def _checked_functions(mechanism, kernels, printer, backend: str) -> list:
+    """The numpy functions the kernels call, after the checks of the wrench count and of the numba
+    backend (its functions, its kernel locals)."""
     wrench_count = sum(6 - k.n_passive for k in kernels)
     over = bool(mechanism.overconstrained)
     if (wrench_count <= 6) if over else (wrench_count != 6):
@@ -254,9 +248,11 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         names = {t.name for t in k.terms} | {x.name for x in k.inputs} | {x.name for x in k.nominal}
         if names & _NUMBA_KERNEL_LOCALS:
             raise SpecError(f"kernel {k.limb}: clashing names in generated numba code")
-    home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
-    if home_reading.shape != (len(actuated_columns),):
-        raise SpecError(f"home_reading: expected {len(actuated_columns)} values, got {home_reading.shape}")
+    return functions
+
+
+def _kernel_groups(kernels) -> tuple:
+    """The limbs whose kernels are the same code, per group the 0-based limb indices."""
     signatures, groups = {}, []
     for i, k in enumerate(kernels):
         key = (k.inputs, k.nominal, k.terms, k.passive, k.errors, k.n_passive, k.n_errors)
@@ -264,11 +260,43 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
             signatures[key] = len(groups)
             groups.append([])
         groups[signatures[key]].append(i)
+    return tuple(tuple(g) for g in groups)
+
+
+def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
+                  rank=None, calibration=None, spec_hash: str | None = None,
+                  calibration_source: str | None = None, backend: str = "numpy") -> ModuleRecord:
+    """The typed record of a generated module (see :func:`render_module`).
+
+    ``rank`` may pass a precomputed :func:`~symcal.rank.true_rank.true_rank` result for the
+    same mechanism and seed; ``calibration``, ``spec_hash`` and
+    ``calibration_source`` go to :func:`calibration_data`.
+    """
+    if not isinstance(mechanism, Mechanism):
+        raise SpecError(f"a generated module needs a Mechanism, got {type(mechanism).__name__}")
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise SpecError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r:.40}")
+    if not isinstance(cse, bool):
+        raise SpecError(f"cse must be True or False, got {cse!r}")
+    if source is not None and not isinstance(source, str):
+        raise SpecError(f"source must be a string or None, got {type(source).__name__}")
+    tr = _ranked_instance(mechanism, seed, rank, calibration, calibration_source)
+    inst = tr.instance
+    version = symcal_version()
+    if not _VERSION.fullmatch(version):
+        raise SpecError(f"unexpected symcal version string {version!r}")
+    printer = _KernelPrinter()
+    tables = _limb_tables(tr, cse, printer)
+    kernels = tables["kernels"]
+    functions = _checked_functions(mechanism, kernels, printer, backend)
+    home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
+    if home_reading.shape != (len(tables["actuated_columns"]),):
+        raise SpecError(f"home_reading: expected {len(tables['actuated_columns'])} values, got {home_reading.shape}")
     return ModuleRecord(
         backend=backend,
-        overconstrained=over,
-        wrench_count=wrench_count,
-        groups=tuple(tuple(g) for g in groups),
+        overconstrained=bool(mechanism.overconstrained),
+        wrench_count=sum(6 - k.n_passive for k in kernels),
+        groups=_kernel_groups(kernels),
         version=version,
         version_literal=python_literal(version),
         template=TEMPLATE,
@@ -276,15 +304,8 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         source_literal=python_literal(source),
         seed=int(inst.seed),
         cse=cse,
-        parameters=tuple(parameters),
-        joints=tuple(joints),
-        actuated=tuple(actuated),
-        actuated_columns=tuple(actuated_columns),
-        passive_columns=tuple(passive_columns),
-        error_slots=tuple(slots),
+        **{name: tuple(values) for name, values in tables.items()},
         home_reading=tuple(python_literal(x) for x in home_reading),
-        limbs=tuple(limbs),
-        kernels=tuple(kernels),
         numpy_functions=tuple(_identifier(f) for f in functions),
         ops=sum(k.ops for k in kernels),
         ops_unsimplified=sum(k.ops_unsimplified for k in kernels),

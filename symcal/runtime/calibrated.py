@@ -210,6 +210,7 @@ def _compensation_verdict(readings, targets, residual, weights):
     return ok
 
 
+# Longer than 80 lines: about half is the docstring, the public contract of compensate.
 def compensate(target_poses, *, reference=None, return_ok=False):
     """The readings to command so that the real machine reaches ``target_poses``.
 

@@ -45,6 +45,7 @@ def _fk_start(offsets, tol):
     _FK_START = (key, value)
     return value
 
+# Longer than 80 lines: about half is the docstring, the public contract of forward_kinematics.
 def forward_kinematics(actuated, errors=None, *, max_step=0.05, tol=1e-12, return_ok=False):
     """Forward kinematics of the mechanism in the nonlinear MDH+beta model.
 

@@ -18,6 +18,8 @@ from symcal.runtime.numba_backend import _jit, _jit_plain, _nb_call
 
 # --- generated modules embed everything below this line verbatim (symcal.emit.module.runtime_body) ---
 
+# Longer than 80 lines: one compiled loop over the configurations (split, its per-row state would
+# cross numba calls); the steps it calls are the functions above.
 @_jit
 def _pose_rows(pk, actuated_columns, joints, platform, target, max_step, tol, newton_steps, splits, halvings,
                out_joints, out_frames, joint_bits, platform_bits):
@@ -296,6 +298,7 @@ def _nb_closure(pk, unknown, joints, position, rotation, residual, jac, frames, 
     return np.sqrt(square)
 
 
+# Longer than 80 lines: one compiled loop over the rows (as _pose_rows).
 @_jit
 def _nb_polish(pk, unknown, passive_columns, joints, frames_out, tol, max_iter, halvings):
     """_newton on the full closure, per configuration, in place on joints (B, n_joints)

@@ -2026,6 +2026,7 @@ def _fk_start(offsets, tol):
     _FK_START = (key, value)
     return value
 
+# Longer than 80 lines: about half is the docstring, the public contract of forward_kinematics.
 def forward_kinematics(actuated, errors=None, *, max_step=0.05, tol=1e-12, return_ok=False):
     """Forward kinematics of the mechanism in the nonlinear MDH+beta model.
 
@@ -4070,6 +4071,8 @@ def _nb_closure_norm(pk, joints, position, rotation, frame, tmp):
     return np.sqrt(square)
 
 
+# Longer than 80 lines: one compiled loop over the configurations (split, its per-row state would
+# cross numba calls); the steps it calls are the functions above.
 @_jit
 def _pose_rows(pk, actuated_columns, joints, platform, target, max_step, tol, newton_steps, splits, halvings,
                out_joints, out_frames, joint_bits, platform_bits):
@@ -4348,6 +4351,7 @@ def _nb_closure(pk, unknown, joints, position, rotation, residual, jac, frames, 
     return np.sqrt(square)
 
 
+# Longer than 80 lines: one compiled loop over the rows (as _pose_rows).
 @_jit
 def _nb_polish(pk, unknown, passive_columns, joints, frames_out, tol, max_iter, halvings):
     """_newton on the full closure, per configuration, in place on joints (B, n_joints)
