@@ -93,14 +93,17 @@ def test_the_numpy_code_is_the_default_and_kept_in_the_numba_module():
     assert render_module(mech, seed=0, rank=tr, backend="numpy") == default
     numba_source = render_module(mech, seed=0, rank=tr, backend="numba")
     assert "# backend: numba" in numba_source and "numba" not in default
-    # the numba module is the numpy one plus the backend: a header line, an __all__ entry, the included block
+    # the numba module is the numpy one plus the backend: a header line, its imports, an __all__ entry and the
+    # {% if module.backend == "numba" %} block at the end of module.py.jinja
     header = "# backend: numba (identification_matrix and forward_kinematics compiled by numba; numpy code without it)\n"
-    start = numba_source.index("\n\n# -----", numba_source.index("def identification_matrix("))
-    last = "    _pose_solve, _nearest = _numba_pose_solve, _numba_nearest\n"  # the end of module_numba_fk.py.jinja
+    start = numba_source.index("\n\n# -----------------------------------------------------------------------"
+                               "---------------\n# The numba backend:")
+    last = "    _pose_solve, _nearest = _numba_pose_solve, _numba_nearest\n"  # the backend choice ends the block
     end = numba_source.index(last) + len(last)
-    assert "# Compiled backend (numba)" in numba_source[start:start + 200]
+    assert "# Compiled backend (numba)" in numba_source[start:start + 600]
     stripped = numba_source[:start] + numba_source[end:]
-    assert stripped.replace(header, "", 1).replace('    "BACKEND",\n', "", 1) == default
+    stripped = stripped.replace(header, "", 1).replace('    "BACKEND",\n', "", 1)
+    assert stripped.replace("import sys\nimport warnings\n\nimport numpy as np\n", "import numpy as np\n", 1) == default
     with pytest.raises(SpecError, match="backend must be one of numpy, numba, got 'cuda'"):
         render_module(mech, seed=0, rank=tr, backend="cuda")
 
