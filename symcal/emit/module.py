@@ -30,24 +30,28 @@ as a ``repr()`` string literal only; every identifier is checked against
 
 from __future__ import annotations
 
-import keyword
 import re
 from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
-import sympy as sp
-from sympy.printing.numpy import NumPyPrinter
 
 from symcal.errors import SpecError
-from symcal.calibration.result import calibration_deviations, calibration_header, calibration_seed, rigid_transform
-from symcal.derive.frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
 from symcal.numeric.instance import Instance
 from symcal.numeric.inverse import CLOSED_FORM_PATTERNS, ik_pattern
 from symcal.model.mechanisms import Mechanism
 from symcal.model.parameters import KINDS, Parameter
 from symcal.rank.true_rank import TrueRank, true_rank
 from symcal.emit.environment import python_environment, symcal_version
+from symcal.emit.calibrated import (  # noqa: F401 (re-exported: symcal.emit.module's names)
+    MAX_DEVIATION, RIGID_TOL, CalibrationData, calibration_data, calibration_deviations, calibration_header,
+    calibration_seed, calibration_transforms, rigid_transform,
+)
+from symcal.emit.kernels import (  # noqa: F401 (re-exported)
+    Entry, Input, Kernel, LimbTwists, NominalInput, NumbaKernel, Term, _kernel, _KernelPrinter, limb_twists,
+    local_limb_twists, structural_values,
+)
+from symcal.emit.literals import IDENTIFIER, _identifier, matrix_literal, python_literal  # noqa: F401 (re-exported)
 
 __all__ = [
     "BACKENDS",
@@ -59,6 +63,7 @@ __all__ = [
     "LimbData",
     "LimbTwists",
     "ModuleRecord",
+    "NumbaKernel",
     "Term",
     "limb_twists",
     "local_limb_twists",
@@ -77,258 +82,11 @@ TEMPLATE = "module.py.jinja"
 BACKENDS = ("numpy", "numba")
 #: The functions of kernel expressions the numba backend compiles (numpy's, on scalars).
 NUMBA_FUNCTIONS = frozenset({"cos", "sin", "tan", "sqrt", "exp", "log", "arcsin", "arccos", "arctan", "arctan2"})
-#: What an identifier in generated code must look like.
-IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-#: Names the kernel functions use themselves (CSE and joint symbols must not clash).
-_KERNEL_LOCALS = frozenset({"np", "cos", "sin", "batch", "joints", "passive", "errors", "values"})
 _VERSION = re.compile(r"[0-9A-Za-z.+!_-]+")
 #: Names the numba kernel functions use themselves (module_numba.py.jinja).
 _NUMBA_KERNEL_LOCALS = frozenset({"q", "b", "start", "values", "constants", "passive", "errors", "np", "cos", "sin"})
 
 
-# ---------------------------------------------------------------------------------------
-# Derivation: closed-form twists of a numeric limb (pure sympy)
-# ---------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class LimbTwists:
-    """Closed-form twists of one limb of a numeric instance, about the limb's end point.
-
-    The reference point is the origin ``A_{n+2}`` of the limb's end frame, which is
-    the platform reference point ``P`` at every closed configuration; twists are
-    ``(linear; angular)`` in base coordinates (:mod:`symcal.model.screws`).
-
-    Attributes
-    ----------
-    joints : tuple of sympy.Symbol
-        ``q_1 .. q_n``, the only free symbols of the expressions.
-    passive : sympy.Matrix, shape (6, #passive)
-        Unit twists of the passive joints, in joint order.
-    errors : sympy.Matrix, shape (6, len(parameters))
-        Unit error twists of Eq. (2) of ``parameters``.
-    parameters : tuple of Parameter
-    nominal : tuple of sympy.Symbol
-        Nominal dimensions left symbolic (:func:`local_limb_twists`; empty for
-        :func:`limb_twists`, whose nominal values are substituted).
-    """
-
-    joints: tuple
-    passive: sp.Matrix
-    errors: sp.Matrix
-    parameters: tuple
-    nominal: tuple = ()
-
-
-def _numeric_nominal(li) -> dict:
-    """Substitution of the limb's free nominal symbols by the instance's floats
-    (fixed values stay exact, so exact zeros stay zero)."""
-    return {sp.Symbol(name, real=True): sp.Float(li.nominal[name]) for name in li.limb.free_nominal}
-
-
-def _frames(li) -> list:
-    """Poses of ``K_0 .. K_{n+2}`` in the base frame (Eq. 1 with the numeric nominal
-    values and the mounting ``M_i``), sympy 4×4 matrices in ``q_1..q_n``."""
-    sub = _numeric_nominal(li)
-    F = [sp.Matrix(4, 4, [sp.Float(float(x)) for x in np.asarray(li.base, dtype=float).flat])]
-    for A in link_transforms(li.limb):
-        F.append(F[-1] * A.xreplace(sub))
-    return F
-
-
-def _twists_from_frames(li, F, params, nominal=()) -> LimbTwists:
-    c = F[-1][:3, 3]
-
-    def origin(k):
-        return F[k][:3, 3]
-
-    def axis(k, col):
-        return F[k][:3, col]
-
-    def line(r, s):
-        return (r - c).cross(s).col_join(s)
-
-    def free(s):
-        return s.col_join(sp.zeros(3, 1))
-
-    def error_twist(p: Parameter):
-        j = p.index
-        if p.kind == "theta":
-            return line(origin(j), axis(j, 2))
-        if p.kind == "d":
-            return free(axis(j, 2))
-        if p.kind == "a":
-            return free(axis(j + 1, 0))
-        return line(origin(j + 1), axis(j + 1, 0 if p.kind == "alpha" else 1))
-
-    passive = [line(origin(j), axis(j, 2)) if li.limb.kinds[j - 1] == "R" else free(axis(j, 2)) for j in li.passive]
-    errors = [error_twist(p) for p in params]
-    return LimbTwists(
-        joints=tuple(joint_symbol(j) for j in range(1, li.n + 1)),
-        passive=sp.Matrix.hstack(*passive) if passive else sp.zeros(6, 0),
-        errors=sp.Matrix.hstack(*errors) if errors else sp.zeros(6, 0),
-        parameters=params,
-        nominal=tuple(nominal),
-    )
-
-
-def _check_limb(instance, i):
-    if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < len(instance.limbs):
-        raise SpecError(f"limb index must be an integer 0..{len(instance.limbs) - 1}, got {i!r}")
-    return instance.limbs[i]
-
-
-def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
-    """Passive joint twists and unit error twists (Eq. 2) of limb ``i`` in closed form.
-
-    Parameters
-    ----------
-    instance : Instance
-        Numeric instance (:func:`~symcal.numeric.instance.build_instance`); its nominal
-        values and mounting transform are substituted as floats.
-    i : int
-        Limb index (0-based).
-    parameters : sequence of Parameter or str
-        Columns of ``errors``, e.g. ``TrueRank.limbs[i].minimal``.
-
-    Returns
-    -------
-    LimbTwists
-        Expressions in the joint values only: ``θ_j`` line(A_j, z_j), ``d_j``
-        free(z_j), ``a_j`` free(x_{j+1}), ``α_j`` line(A_{j+1}, x_{j+1}), ``β_j``
-        line(A_{j+1}, y_{j+1}); a line twist is ``((r − c) × s; s)`` and a free one
-        ``(s; 0)`` about the end point ``c = A_{n+2}``.
-    """
-    li = _check_limb(instance, i)
-    params = tuple(Parameter.parse(p) if isinstance(p, str) else p for p in parameters)
-    return _twists_from_frames(li, _frames(li), params)
-
-
-def structural_values(li) -> dict:
-    """The fixed nominal values of a limb instance that its kernels keep exact: every
-    value the limb type fixes (``Limb.fixed``, β = 0) whose float in the instance is
-    exactly the float of the exact value; name -> sympy number."""
-    out = {}
-    for j in range(li.n + 2):
-        for kind in KINDS if j <= li.n else ("theta", "d"):
-            p = Parameter(kind, j)
-            if li.limb.is_joint_variable(p):
-                continue
-            exact = li.limb.nominal_value(p)
-            if exact is not None and float(exact) == float(li.nominal[p.nominal_name]):
-                out[p.nominal_name] = exact
-    return out
-
-
-def local_limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
-    """Like :func:`limb_twists`, but in the coordinates of the limb's base frame
-    ``K_0`` and symbolic in its nominal dimensions.
-
-    The values the limb type fixes (:func:`structural_values`) stay exact, so
-    exact zeros stay zero; every other non-joint parameter of Eq. (1) is a sympy
-    symbol named after it (``d0``, ``alpha2`` ...), listed in ``nominal``.  The
-    twists in base coordinates are ``blockdiag(R, R)`` times these, ``R`` the
-    rotation of the mounting ``K_0`` (both the axis points and the end point move
-    with the mounting).  A generated module binds the symbols from its ``NOMINAL``.
-    """
-    li = _check_limb(instance, i)
-    params = tuple(Parameter.parse(p) if isinstance(p, str) else p for p in parameters)
-    fixed = structural_values(li)
-    symbols = []
-
-    def value(kind, j):
-        p = Parameter(kind, j)
-        if li.limb.is_joint_variable(p):
-            return joint_symbol(j)
-        if p.nominal_name in fixed:
-            return fixed[p.nominal_name]
-        sym = sp.Symbol(p.nominal_name, real=True)
-        symbols.append(sym)
-        return sym
-
-    F = [sp.eye(4)]
-    for j in range(li.n + 1):
-        F.append(F[-1] * mdh_transform(*(value(kind, j) for kind in KINDS)))
-    F.append(F[-1] * rot_z(value("theta", li.n + 1)) * trans(z=value("d", li.n + 1)))
-    return _twists_from_frames(li, F, params, symbols)
-
-
-# ---------------------------------------------------------------------------------------
-# Emission record
-# ---------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Term:
-    """One common subexpression ``name = expr`` of a kernel (``expr``: printer output)."""
-
-    name: str
-    expr: str
-
-
-@dataclass(frozen=True)
-class Entry:
-    """One structurally nonzero output entry ``out[:, row, column] = expr``."""
-
-    row: int
-    column: int
-    expr: str
-
-
-@dataclass(frozen=True)
-class Input:
-    """A joint value the kernel reads: ``name = joints[:, column]``."""
-
-    name: str
-    column: int
-
-
-@dataclass(frozen=True)
-class NominalInput:
-    """A nominal dimension the kernel reads: ``name = values[name]`` (``values`` the
-    limb's ``NOMINAL["Lk"]["parameters"]``, bound at import)."""
-
-    name: str
-
-
-@dataclass(frozen=True)
-class Kernel:
-    """The twist kernel of one limb.
-
-    Attributes
-    ----------
-    name : str
-        Function name in the generated module.
-    limb : int
-        1-based limb number.
-    inputs : tuple of Input
-        Joint values used (those the expressions depend on).
-    nominal : tuple of NominalInput
-        Nominal dimensions used (read from ``NOMINAL``).
-    terms : tuple of Term
-        CSE assignments in evaluation order (empty without CSE).
-    passive, errors : tuple of Entry
-        Nonzero entries of the passive joint twists ``(B, 6, n_passive)`` and of
-        the error twists ``(B, 6, n_errors)``.
-    ops : int
-        ``sympy.count_ops`` of the emitted code (terms and outputs).
-    ops_unsimplified : int
-        ``sympy.count_ops`` of the expressions before CSE.
-    constants : tuple of str
-        Names of the terms that depend on nominal dimensions only (no joint value):
-        the numba backend evaluates them once per call, not per configuration.
-    """
-
-    name: str
-    limb: int
-    inputs: tuple
-    nominal: tuple
-    terms: tuple
-    passive: tuple
-    errors: tuple
-    n_passive: int
-    n_errors: int
-    ops: int
-    ops_unsimplified: int
-    constants: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -375,7 +133,7 @@ class ModuleRecord:
     numpy_functions: tuple
     ops: int
     ops_unsimplified: int
-    runtime_source: str  # symcal/runtime/subproblems.py, embedded verbatim
+    runtime_source: str  # symcal/runtime/subproblems.py, the whole file
     calibration: "CalibrationData | None" = None  # emit --calibration: the calibrated machine, baked as data
     #: Limbs whose kernels are the same code (copies of a limb type): per group the
     #: 0-based limb indices, the first one's kernel is emitted and evaluated for all.
@@ -389,130 +147,9 @@ class ModuleRecord:
     #: batch), or ``"numba"`` (scalar code per configuration, compiled by numba at the
     #: first call; ``module_numba.py.jinja``).
     backend: str = "numpy"
-
-
-@dataclass(frozen=True)
-class CalibrationData:
-    """A validated ``calibration.json`` as literals for ``module.py.jinja`` (``repr`` output).
-
-    Attributes
-    ----------
-    spec_literal, spec_hash_literal, source_literal : str
-        The calibrated spec's name and hash, and the calibration file (for the preamble).
-    position_only : bool
-        The calibration had no orientation data (the probe rotation is not identified).
-    noise_position, noise_orientation : str
-        The stated noise (m, rad; float literals): the weights of ``compensate``.
-    errors : tuple of (str, tuple of (str, str))
-        Per limb key (``"L1"``) the identified deviations ``(name literal, value literal)``,
-        by parameter name (``"dtheta1"``), in the order of Eq. (1).
-    slots : tuple of (int, int, int, str, str)
-        ``(limb index, link j, kind index, limb key, name literal)`` of every deviation:
-        where it is added in the link tables of the generated module.
-    measurement_frame, probe : tuple
-        4 rows of 4 float literals: the base frame in tracker coordinates, the probe
-        in platform coordinates.
-    """
-
-    spec_literal: str
-    spec_hash_literal: str
-    source_literal: str
-    position_only: bool
-    noise_position: str
-    noise_orientation: str
-    errors: tuple
-    slots: tuple
-    measurement_frame: tuple
-    probe: tuple
-
-
-class _KernelPrinter(NumPyPrinter):
-    """numpy printer with bare function names (imported ``from numpy``) and floats
-    written with ``repr`` (round-trip exact, platform independent)."""
-
-    def __init__(self):
-        super().__init__({"fully_qualified_modules": False})
-
-    def _print_Float(self, expr):
-        return repr(float(expr))
-
-
-def _identifier(name: str) -> str:
-    if not isinstance(name, str) or not IDENTIFIER.fullmatch(name) or keyword.iskeyword(name):
-        raise SpecError(f"not a valid identifier for generated code: {name!r}")
-    return name
-
-
-def python_literal(value) -> str:
-    """Python source of a str, None, int or float (``repr``; floats round-trip)."""
-    if value is None or isinstance(value, str):
-        return repr(value)
-    if isinstance(value, (bool, np.bool_)):
-        raise SpecError(f"unexpected boolean {value!r} in a generated table")
-    if isinstance(value, (int, np.integer)):
-        return repr(int(value))
-    x = float(value)
-    if not np.isfinite(x):
-        raise SpecError(f"non-finite number {x!r} in a generated table")
-    return repr(x)
-
-
-def matrix_literal(M) -> tuple:
-    return tuple(tuple(python_literal(x) for x in row) for row in np.asarray(M, dtype=float))
-
-
-def _entries(M: sp.Matrix, printed: dict) -> tuple:
-    return tuple(
-        Entry(r, c, printed[(r, c)]) for c in range(M.shape[1]) for r in range(M.shape[0]) if (r, c) in printed
-    )
-
-
-def _kernel(number: int, twists: LimbTwists, cse: bool, printer: _KernelPrinter) -> Kernel:
-    """CSE (optional) and printing of one limb's twists."""
-    outputs, keys = [], []
-    for which, M in (("passive", twists.passive), ("errors", twists.errors)):
-        for c in range(M.shape[1]):
-            for r in range(M.shape[0]):
-                e = M[r, c]
-                if e != 0:
-                    outputs.append(e)
-                    keys.append((which, r, c))
-    ops_raw = int(sp.count_ops(outputs))
-    if cse:
-        replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("x"), order="canonical")
-    else:
-        replacements, reduced = [], outputs
-    ops = int(sp.count_ops([e for _, e in replacements]) + sp.count_ops(reduced))
-    used = set()
-    for e in [e for _, e in replacements] + list(reduced):
-        used |= e.free_symbols
-    inputs = tuple(Input(_identifier(q.name), k) for k, q in enumerate(twists.joints) if q in used)
-    nominal = tuple(NominalInput(_identifier(x.name)) for x in twists.nominal if x in used)
-    terms = tuple(Term(_identifier(s.name), printer.doprint(e)) for s, e in replacements)
-    constant = set(twists.nominal)
-    for s, e in replacements:  # evaluation order: a term's operands come before it
-        if e.free_symbols <= constant:
-            constant.add(s)
-    names = [t.name for t in terms] + [x.name for x in inputs] + [x.name for x in nominal]
-    if len(set(names)) != len(names) or _KERNEL_LOCALS & set(names):
-        raise SpecError(f"kernel {number}: clashing names in generated code")
-    printed = {"passive": {}, "errors": {}}
-    for (which, r, c), e in zip(keys, reduced):
-        printed[which][(r, c)] = printer.doprint(e)
-    return Kernel(
-        name=_identifier(f"_limb{number}_twists"),
-        limb=number,
-        inputs=inputs,
-        nominal=nominal,
-        terms=terms,
-        passive=_entries(twists.passive, printed["passive"]),
-        errors=_entries(twists.errors, printed["errors"]),
-        n_passive=twists.passive.shape[1],
-        n_errors=twists.errors.shape[1],
-        ops=ops,
-        ops_unsimplified=ops_raw,
-        constants=tuple(t.name for t, (sym, _) in zip(terms, replacements) if sym in constant),
-    )
+    #: The runtime modules the template embeds verbatim, name -> their code below the marker
+    #: line (:func:`runtime_body`): symcal.runtime.closure, square or overconstrained, ...
+    runtime: dict = None
 
 
 def _limb_parameters(li) -> tuple:
@@ -527,84 +164,101 @@ def _limb_parameters(li) -> tuple:
     return tuple(out)
 
 
-def calibration_transforms(calibration: dict, where: str) -> dict:
-    """``{"measurement_frame": literals, "probe": literals}``: the two rigid 4x4
-    transforms of a ``calibration.json`` dict, checked (:func:`rigid_transform`)."""
-    out = {}
-    for block in ("measurement_frame", "probe"):
-        value = calibration.get(block)
-        if not isinstance(value, dict) or "matrix" not in value:
-            raise SpecError(f"{where}{block}: expected an object with a 4x4 \"matrix\"")
-        out[block] = matrix_literal(rigid_transform(value["matrix"], f"{where}{block}.matrix"))
+
+def _ranked_instance(mechanism, seed, rank, calibration, calibration_source):
+    """The :func:`~symcal.rank.true_rank.true_rank` result emitted (``rank`` or measured at the seed:
+    the calibration's for a calibration of this mechanism), checked against the mechanism."""
+    spec = calibration.get("spec") if isinstance(calibration, dict) else None
+    if isinstance(spec, dict) and spec.get("name") == mechanism.name:  # its seed; another refused before the rank
+        seed = calibration_seed(calibration, seed, mechanism.geometry is None, mechanism.name,
+                                (calibration_source or "calibration") + ": ")
+    seed = 0 if seed is None else seed
+    tr = true_rank(mechanism, seed=seed) if rank is None else rank
+    if not isinstance(tr, TrueRank) or not isinstance(tr.instance, Instance):
+        raise SpecError(f"rank must be a true_rank result (TrueRank), got {type(tr).__name__}")
+    inst = tr.instance
+    if inst.seed != seed or len(tr.limbs) != len(inst.limbs):
+        raise SpecError("the rank result does not belong to this seed")
+    if inst.mechanism is None or tuple(inst.mechanism.limbs) != tuple(mechanism.limbs):
+        raise SpecError("the rank result's instance is not an instance of this mechanism")
+    return tr
+
+
+def _limb_tables(tr, cse: bool, printer) -> dict:
+    """Per limb its columns, literals and kernel: the lists of :class:`ModuleRecord` (by field name)."""
+    inst = tr.instance
+    out = {name: [] for name in ("parameters", "joints", "actuated", "actuated_columns", "passive_columns",
+                                 "error_slots", "limbs", "kernels")}
+    parameters, joints = out["parameters"], out["joints"]
+    for i, (li, lr) in enumerate(zip(inst.limbs, tr.limbs)):
+        number = i + 1
+        key = _identifier(f"L{number}")
+        params = tuple(Parameter.parse(name) for name in lr.minimal)
+        j0, c0 = len(joints), len(parameters)
+        for j in range(1, li.n + 1):
+            (out["actuated_columns"] if j in li.measured else out["passive_columns"]).append(len(joints))
+            if j in li.measured:
+                out["actuated"].append(python_literal(f"{key}.q{j}"))
+            joints.append(python_literal(f"{key}.q{j}"))
+        for p in params:
+            parameters.append(python_literal(f"{key}.{p.name}"))
+            out["error_slots"].append((i, p.index, KINDS.index(p.kind)))
+        out["kernels"].append(_kernel(number, local_limb_twists(inst, i, params), cse, printer))
+        pattern = ik_pattern(li.limb)
+        if pattern is not None and pattern not in CLOSED_FORM_PATTERNS:
+            raise SpecError(f"unexpected inverse-kinematics pattern {pattern!r}")
+        out["limbs"].append(
+            LimbData(
+                key=key,
+                name_literal=python_literal(li.limb.name),
+                joints_literal=python_literal(li.limb.joints),
+                kinds_literal=python_literal("".join(li.limb.kinds)),
+                n=li.n,
+                actuated_literal=repr(tuple(int(j) for j in li.measured)),
+                actuated=tuple(li.measured),
+                passive=tuple(li.passive),
+                parameters=_limb_parameters(li),
+                structural=tuple((python_literal(k), python_literal(float(v))) for k, v in structural_values(li).items()),
+                mounting=matrix_literal(li.base),
+                home=tuple(python_literal(x) for x in li.home),
+                ik_pattern_literal=python_literal(pattern),
+                joint_columns=(j0, len(joints)),
+                parameter_columns=(c0, len(parameters)),
+            )
+        )
     return out
 
 
-def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec_hash: str | None = None,
-                     source: str | None = None) -> CalibrationData:
-    """Validate a ``calibration.json`` dict against the mechanism and return its literals.
+def _checked_functions(mechanism, kernels, printer, backend: str) -> list:
+    """The numpy functions the kernels call, after the checks of the wrench count and of the numba
+    backend (its functions, its kernel locals)."""
+    wrench_count = sum(6 - k.n_passive for k in kernels)
+    over = bool(mechanism.overconstrained)
+    if (wrench_count <= 6) if over else (wrench_count != 6):
+        raise SpecError(f"{mechanism.name!r}: the limbs give {wrench_count} wrenches of actuation and constraint, "
+                        f"{'not more than 6 (overconstrained)' if over else 'not 6'}")
+    functions = sorted(name for names in printer.module_imports.values() for name in names)
+    unsupported = sorted(set(functions) - NUMBA_FUNCTIONS)
+    if backend == "numba" and unsupported:
+        raise SpecError(f"{mechanism.name!r}: backend numba: the kernels use {', '.join(unsupported)}, "
+                        f"which the numba template does not support (emit with the numpy backend)")
+    for k in kernels if backend == "numba" else ():
+        names = {t.name for t in k.terms} | {x.name for x in k.inputs} | {x.name for x in k.nominal}
+        if names & _NUMBA_KERNEL_LOCALS:
+            raise SpecError(f"kernel {k.limb}: clashing names in generated numba code")
+    return functions
 
-    Parameters
-    ----------
-    calibration : dict
-        The parsed ``calibration.json`` (:meth:`symcal.calibration.result.Calibration.to_json`).
-    mechanism : Mechanism
-        The mechanism the module is generated for; its name must be the calibrated spec's.
-    instance : Instance
-        The numeric instance emitted (limb count, joint counts).
-    spec_hash : str, optional
-        The hash of the spec given to ``emit`` (:func:`symcal.calibration.result.spec_fingerprint`);
-        when given it must equal the calibration's ``spec.hash``.
-    source : str, optional
-        The calibration file's name, prefixed to every error message.
 
-    Raises
-    ------
-    SpecError
-        One line naming the file and the key: not a symcal calibration, another spec
-        (name or hash), unknown limb keys or parameter names, non-finite or implausibly
-        large deviations (> :data:`MAX_DEVIATION`), a measurement frame or probe that is
-        not a rigid 4x4 transform.
-    """
-    where = (source or "calibration") + ": "
-    spec, position_only, noise = calibration_header(calibration, where)
-    if calibration.get("kind", "mechanism") != "mechanism":  # a mechanism's calibration.json has no kind
-        raise SpecError(f"{where}kind: a calibration of a {calibration['kind']!s:.20} robot, not of a parallel "
-                        "machine; refusing to emit another machine's calibration")
-    if spec["name"] != mechanism.name:
-        raise SpecError(f"{where}spec.name: the calibration is of {spec['name']!r}, not of {mechanism.name!r}; "
-                        f"refusing to emit another machine's calibration")
-    if spec_hash is not None and spec["hash"] != spec_hash:
-        raise SpecError(f"{where}spec.hash: the spec differs from the one calibrated ({spec['hash']} != {spec_hash}); "
-                        f"refusing: recalibrate with this spec or give the calibrated one")
-    calibration_seed(calibration, instance.seed, instance.geometry == "random", mechanism.name, where)
-    errors = calibration.get("errors")
-    if not isinstance(errors, dict):
-        raise SpecError(f"{where}errors: expected an object of limbs (\"L1\": {{\"dtheta1\": value, ...}})")
-    keys = [f"L{i + 1}" for i in range(len(instance.limbs))]
-    unknown = [k for k in errors if k not in keys]
-    if unknown:
-        raise SpecError(f"{where}errors.{unknown[0]!s:.40}: unknown limb key (expected {keys[0]}..{keys[-1]})")
-    literals, slots = [], []
-    for i, (key, li) in enumerate(zip(keys, instance.limbs)):
-        values = errors.get(key, {})
-        if not isinstance(values, dict):
-            raise SpecError(f"{where}errors.{key}: expected an object of parameter names to values")
-        limb = calibration_deviations(values, li.n, f"{where}errors.{key}", f"limb {key} has ")
-        literals.append((key, tuple((python_literal(p.name), python_literal(v)) for p, v in limb)))
-        slots += [(i, p.index, KINDS.index(p.kind), key, python_literal(p.name)) for p, _ in limb]
-    matrices = calibration_transforms(calibration, where)
-    return CalibrationData(
-        spec_literal=python_literal(spec["name"]),
-        spec_hash_literal=python_literal(spec["hash"]),
-        source_literal=python_literal(source),
-        position_only=position_only,
-        noise_position=python_literal(float(noise["position"])),
-        noise_orientation=python_literal(float(noise["orientation"])),
-        errors=tuple(literals),
-        slots=tuple(slots),
-        measurement_frame=matrices["measurement_frame"],
-        probe=matrices["probe"],
-    )
+def _kernel_groups(kernels) -> tuple:
+    """The limbs whose kernels are the same code, per group the 0-based limb indices."""
+    signatures, groups = {}, []
+    for i, k in enumerate(kernels):
+        key = (k.inputs, k.nominal, k.terms, k.passive, k.errors, k.n_passive, k.n_errors)
+        if key not in signatures:
+            signatures[key] = len(groups)
+            groups.append([])
+        groups[signatures[key]].append(i)
+    return tuple(tuple(g) for g in groups)
 
 
 def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
@@ -624,91 +278,23 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         raise SpecError(f"cse must be True or False, got {cse!r}")
     if source is not None and not isinstance(source, str):
         raise SpecError(f"source must be a string or None, got {type(source).__name__}")
-    spec = calibration.get("spec") if isinstance(calibration, dict) else None
-    if isinstance(spec, dict) and spec.get("name") == mechanism.name:  # its seed; another refused before the rank
-            seed = calibration_seed(calibration, seed, mechanism.geometry is None, mechanism.name,
-                                (calibration_source or "calibration") + ": ")
-    seed = 0 if seed is None else seed
-    tr = true_rank(mechanism, seed=seed) if rank is None else rank
-    if not isinstance(tr, TrueRank) or not isinstance(tr.instance, Instance):
-        raise SpecError(f"rank must be a true_rank result (TrueRank), got {type(tr).__name__}")
+    tr = _ranked_instance(mechanism, seed, rank, calibration, calibration_source)
     inst = tr.instance
-    if inst.seed != seed or len(tr.limbs) != len(inst.limbs):
-        raise SpecError("the rank result does not belong to this seed")
-    if inst.mechanism is None or tuple(inst.mechanism.limbs) != tuple(mechanism.limbs):
-        raise SpecError("the rank result's instance is not an instance of this mechanism")
     version = symcal_version()
     if not _VERSION.fullmatch(version):
         raise SpecError(f"unexpected symcal version string {version!r}")
-
     printer = _KernelPrinter()
-    parameters, joints, actuated, actuated_columns, passive_columns, slots = [], [], [], [], [], []
-    limbs, kernels = [], []
-    for i, (li, lr) in enumerate(zip(inst.limbs, tr.limbs)):
-        number = i + 1
-        key = _identifier(f"L{number}")
-        params = tuple(Parameter.parse(name) for name in lr.minimal)
-        j0, c0 = len(joints), len(parameters)
-        for j in range(1, li.n + 1):
-            (actuated_columns if j in li.measured else passive_columns).append(len(joints))
-            if j in li.measured:
-                actuated.append(python_literal(f"{key}.q{j}"))
-            joints.append(python_literal(f"{key}.q{j}"))
-        for p in params:
-            parameters.append(python_literal(f"{key}.{p.name}"))
-            slots.append((i, p.index, KINDS.index(p.kind)))
-        kernels.append(_kernel(number, local_limb_twists(inst, i, params), cse, printer))
-        pattern = ik_pattern(li.limb)
-        if pattern is not None and pattern not in CLOSED_FORM_PATTERNS:
-            raise SpecError(f"unexpected inverse-kinematics pattern {pattern!r}")
-        limbs.append(
-            LimbData(
-                key=key,
-                name_literal=python_literal(li.limb.name),
-                joints_literal=python_literal(li.limb.joints),
-                kinds_literal=python_literal("".join(li.limb.kinds)),
-                n=li.n,
-                actuated_literal=repr(tuple(int(j) for j in li.measured)),
-                actuated=tuple(li.measured),
-                passive=tuple(li.passive),
-                parameters=_limb_parameters(li),
-                structural=tuple((python_literal(k), python_literal(float(v))) for k, v in structural_values(li).items()),
-                mounting=matrix_literal(li.base),
-                home=tuple(python_literal(x) for x in li.home),
-                ik_pattern_literal=python_literal(pattern),
-                joint_columns=(j0, len(joints)),
-                parameter_columns=(c0, len(parameters)),
-            )
-        )
-    wrench_count = sum(6 - k.n_passive for k in kernels)
-    over = bool(mechanism.overconstrained)
-    if (wrench_count <= 6) if over else (wrench_count != 6):
-        raise SpecError(f"{mechanism.name!r}: the limbs give {wrench_count} wrenches of actuation and constraint, "
-                        f"{'not more than 6 (overconstrained)' if over else 'not 6'}")
-    functions = sorted(name for names in printer.module_imports.values() for name in names)
-    unsupported = sorted(set(functions) - NUMBA_FUNCTIONS)
-    if backend == "numba" and unsupported:
-        raise SpecError(f"{mechanism.name!r}: backend numba: the kernels use {', '.join(unsupported)}, "
-                        f"which the numba template does not support (emit with the numpy backend)")
-    for k in kernels if backend == "numba" else ():
-        names = {t.name for t in k.terms} | {x.name for x in k.inputs} | {x.name for x in k.nominal}
-        if names & _NUMBA_KERNEL_LOCALS:
-            raise SpecError(f"kernel {k.limb}: clashing names in generated numba code")
+    tables = _limb_tables(tr, cse, printer)
+    kernels = tables["kernels"]
+    functions = _checked_functions(mechanism, kernels, printer, backend)
     home_reading = np.asarray(inst.home_readings, dtype=float).reshape(-1)
-    if home_reading.shape != (len(actuated_columns),):
-        raise SpecError(f"home_reading: expected {len(actuated_columns)} values, got {home_reading.shape}")
-    signatures, groups = {}, []
-    for i, k in enumerate(kernels):
-        key = (k.inputs, k.nominal, k.terms, k.passive, k.errors, k.n_passive, k.n_errors)
-        if key not in signatures:
-            signatures[key] = len(groups)
-            groups.append([])
-        groups[signatures[key]].append(i)
+    if home_reading.shape != (len(tables["actuated_columns"]),):
+        raise SpecError(f"home_reading: expected {len(tables['actuated_columns'])} values, got {home_reading.shape}")
     return ModuleRecord(
         backend=backend,
-        overconstrained=over,
-        wrench_count=wrench_count,
-        groups=tuple(tuple(g) for g in groups),
+        overconstrained=bool(mechanism.overconstrained),
+        wrench_count=sum(6 - k.n_passive for k in kernels),
+        groups=_kernel_groups(kernels),
         version=version,
         version_literal=python_literal(version),
         template=TEMPLATE,
@@ -716,19 +302,13 @@ def module_record(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         source_literal=python_literal(source),
         seed=int(inst.seed),
         cse=cse,
-        parameters=tuple(parameters),
-        joints=tuple(joints),
-        actuated=tuple(actuated),
-        actuated_columns=tuple(actuated_columns),
-        passive_columns=tuple(passive_columns),
-        error_slots=tuple(slots),
+        **{name: tuple(values) for name, values in tables.items()},
         home_reading=tuple(python_literal(x) for x in home_reading),
-        limbs=tuple(limbs),
-        kernels=tuple(kernels),
         numpy_functions=tuple(_identifier(f) for f in functions),
         ops=sum(k.ops for k in kernels),
         ops_unsimplified=sum(k.ops_unsimplified for k in kernels),
         runtime_source=runtime_source(),
+        runtime={name: runtime_body(name) for name in RUNTIME_MODULES},
         calibration=None if calibration is None else calibration_data(
             calibration, mechanism, inst, spec_hash=spec_hash, source=calibration_source),
     )
@@ -738,6 +318,23 @@ def runtime_source() -> str:
     """The text of :mod:`symcal.runtime.subproblems` (numpy-only inverse kinematics), which
     every generated module embeds verbatim."""
     return resources.files("symcal.runtime").joinpath("subproblems.py").read_text(encoding="utf-8")
+
+
+#: The runtime modules (symcal/runtime/NAME.py) a generated mechanism module may embed.
+RUNTIME_MODULES = ("closure", "square", "overconstrained", "identification", "pose", "subproblems", "kinematics",
+                   "calibrated", "numba_backend", "numba_pose", "numba_pose_rows")
+#: The line of a runtime module after which everything is embedded verbatim (above it: the
+#: docstring and the imports that name what the generated module binds elsewhere).
+EMBED_MARKER = "# --- generated modules embed everything below this line verbatim (symcal.emit.module.runtime_body) ---"
+
+
+def runtime_body(name: str) -> str:
+    """The code of ``symcal/runtime/NAME.py`` below :data:`EMBED_MARKER`, as generated modules embed it."""
+    text = resources.files("symcal.runtime").joinpath(f"{name}.py").read_text(encoding="utf-8")
+    head, marker, body = text.partition(EMBED_MARKER + "\n")
+    if not marker:
+        raise RuntimeError(f"symcal/runtime/{name}.py has no embedding marker line")
+    return body.strip("\n")
 
 
 def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = True, source: str | None = None,
@@ -752,7 +349,7 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         Seed of the numeric instance and of the rank measurement
         (:func:`~symcal.rank.true_rank.true_rank`).  Default: the ``calibration``'s seed, else 0.  A
         drawn geometry (no given geometry) at another seed than the calibration's is another
-        machine: refused (:func:`symcal.calibration.result.calibration_seed`).
+        machine: refused (:func:`symcal.calibration.core.calibration_seed`).
     cse : bool
         Run ``sympy.cse`` on each limb's twists (the expressions are otherwise
         printed as derived).
@@ -762,7 +359,7 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         A precomputed :func:`~symcal.rank.true_rank.true_rank` result for the same
         mechanism and seed (its ``instance`` is the one emitted).
     calibration : dict, optional
-        A ``calibration.json`` dict (:func:`symcal.calibration.identify.calibrate_measurements`):
+        A ``calibration.json`` dict (:func:`symcal.calibration.core.calibrate_measurements`):
         the module then also holds the calibrated machine (``CALIBRATION``,
         ``calibrated_forward_kinematics``, ``calibrated_inverse_kinematics``,
         ``compensate``, and ``errors="calibrated"`` in the nominal functions).
