@@ -17,8 +17,8 @@ For each mechanism (instance seed 0):
   noise on every reading, in random order), with the number of failed rows, and
   ``inverse_kinematics`` throughput on the poses it returned, with the round-trip
   error max |IK(FK(r)) − r| on the home branch; plus the library's
-  :func:`~symcal.numeric.kinematics.inverse_kinematics` and
-  :func:`~symcal.numeric.kinematics.forward_kinematics` for comparison.
+  :func:`~symcal.numeric.inverse.inverse_kinematics` and
+  :func:`~symcal.numeric.forward.forward_kinematics` for comparison.
 
 Batches are closed configurations from ``sample_configurations`` tiled to the
 batch size (the throughput does not depend on the values).

@@ -62,8 +62,8 @@ def close_with_errors(inst: Instance, actuated, start, errors, max_halvings: int
 
 def close_many_with_errors(inst: Instance, actuated, starts, errors, max_halvings: int = 4) -> list:
     """:func:`close_with_errors` of many poses (``actuated`` (N, f), one start each), the
-    direct closures solved together (:func:`~symcal.numeric.kinematics.parallel_fk_many`, bitwise
-    :func:`~symcal.numeric.kinematics.parallel_fk`); per pose the configuration, or None where
+    direct closures solved together (:func:`~symcal.numeric.forward.parallel_fk_many`, bitwise
+    :func:`~symcal.numeric.forward.parallel_fk`); per pose the configuration, or None where
     :func:`close_with_errors` raises :class:`SingularError`."""
     actuated = np.asarray(actuated, dtype=float).reshape(len(starts), inst.n_measured)
     out = parallel_fk_many(inst, actuated, starts=starts, errors=errors)
@@ -98,7 +98,7 @@ def _continue_in_errors(inst: Instance, actuated, start, errors, max_halvings: i
 def nominal_closures(inst: Instance, measured, errors=None, progress=None) -> list:
     """Closed configurations of measured joint values (N, f), None where the closure fails.
 
-    Every pose continues from home (:func:`~symcal.numeric.kinematics.parallel_fk`), so that
+    Every pose continues from home (:func:`~symcal.numeric.forward.parallel_fk`), so that
     all are on the assembly branch of home (continuing from a neighbouring pose can
     switch branches).
     """

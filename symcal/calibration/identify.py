@@ -13,7 +13,7 @@ Identification (:func:`calibrate_measurements`):
    MDH+β parameter of every limb (Eq. 8, :func:`machine_jacobian`) plus 6
    measurement-frame and 3 (position only) or 6 probe columns, stacked over the
    measured poses (at most :data:`SELECTION_POSES` of them, evenly spaced; topped up to
-   :data:`SELECTION_CONFIGS` with sampled configurations when there are fewer), column-scaled; :func:`~symcal.rank.identification.minimal_selection`
+   :data:`SELECTION_CONFIGS` with sampled configurations when there are fewer), column-scaled; :func:`~symcal.rank.selection.minimal_selection`
    keeps a full-rank set: encoder offsets, frame, probe first, then the other
    parameters in the order of QR with column pivoting (:func:`pivoted_order`), so
    that the kept basis is well conditioned and the dropped parameters regroup with

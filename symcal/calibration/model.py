@@ -8,7 +8,7 @@ tracker frame ``M``)::
     T_pred(r) = T_MB · T_P(q(r); η) · T_probe
 
 * ``T_P`` — the platform frame ``P`` in the base frame, by the closure of the
-  MDH+β model with the deviations ``η`` (:func:`~symcal.numeric.kinematics.parallel_fk`;
+  MDH+β model with the deviations ``η`` (:func:`~symcal.numeric.forward.parallel_fk`;
   for an overconstrained mechanism the least-squares closure, the model of
   :mod:`symcal.rank.overconstrained`);
   ``q(r)`` the measured joint values of the readings

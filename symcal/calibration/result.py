@@ -27,7 +27,7 @@ def spec_fingerprint(target) -> str:
 
     A built-in's name is canonical (:func:`~symcal.model.mechanisms.canonical_name`: ``hexapod``,
     ``6-ups`` and ``6-UPS`` are one machine) and wins over a file of the same name, as in
-    :func:`~symcal.model.specs.resolve`."""
+    :func:`~symcal.targets.resolve`."""
     name = canonical_name(target)
     if name is None and isinstance(target, (str, os.PathLike)) and os.path.isfile(target):
         with open(target, "rb") as fh:

@@ -155,7 +155,7 @@ def on_variety(inst: Instance) -> bool:
 def nominal_is_special(inst: Instance) -> bool:
     """Whether :func:`calibrate_measurements` refines the minimal set at the fitted machine
     (:func:`refine_selection`): the machine is on a variety (:func:`on_variety`), or it is
-    overconstrained (:func:`~symcal.numeric.kinematics.is_overconstrained`: its nominal machine
+    overconstrained (:func:`~symcal.numeric.newton.is_overconstrained`: its nominal machine
     assembles without stress, a machine with errors has finite assembly errors; the planar
     3-RRR's axes are parallel only at nominal).  A mechanism of the paper's family is not."""
     return on_variety(inst) or is_overconstrained(inst)

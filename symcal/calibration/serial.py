@@ -15,9 +15,9 @@ A serial robot has no closure, so every step is direct.  Identification
 4. the combined minimal set at the coarse estimate: candidate columns encoder
    offsets, frame (6), probe (6; position only 3), then the other parameters of the
    certified set (:func:`symcal.derive.error_model.serial_check`), stacked over the fit
-   poses (topped up to :data:`symcal.calibration.SELECTION_CONFIGS` random
+   poses (topped up to :data:`symcal.calibration.settings.SELECTION_CONFIGS` random
    configurations), column-scaled, kept greedily while they add rank
-   (:func:`symcal.rank.identification.minimal_selection`); the gauge between the base
+   (:func:`symcal.rank.selection.minimal_selection`); the gauge between the base
    errors and the frame, and the tool errors and the probe, is removed by the selection;
 5. fine step on that set: ``scipy.optimize.least_squares`` with the analytic Jacobian
    (Eq. 2 error twists; exact SO(3) Jacobians of the frame, probe and residual);
@@ -72,8 +72,8 @@ def simulate_serial(robot, n_poses: int = 60, seed: int = 0, noise_position: flo
 
     The true robot is the robot's MDH+β instance with complete deviations
     (:func:`symcal.calibration.draw_true_errors`), a random measurement frame
-    (:data:`~symcal.calibration.FRAME_DISTANCE` metres away, any rotation) and a probe
-    :data:`~symcal.calibration.PROBE_OFFSET` from the tool origin (random rotation;
+    (:data:`~symcal.calibration.settings.FRAME_DISTANCE` metres away, any rotation) and a probe
+    :data:`~symcal.calibration.settings.PROBE_OFFSET` from the tool origin (random rotation;
     identity for position only).  Readings: ``3 n_poses + 10`` candidates uniform within
     the joint limits, ``n_poses`` chosen greedily (D-optimal on the certified set plus
     frame and probe) or at random; measurements are the true poses plus Gaussian noise.

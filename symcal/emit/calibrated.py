@@ -71,13 +71,13 @@ def calibration_data(calibration, mechanism: Mechanism, instance: Instance, spec
     Parameters
     ----------
     calibration : dict
-        The parsed ``calibration.json`` (:meth:`symcal.calibration.core.Calibration.to_json`).
+        The parsed ``calibration.json`` (:meth:`symcal.calibration.result.Calibration.to_json`).
     mechanism : Mechanism
         The mechanism the module is generated for; its name must be the calibrated spec's.
     instance : Instance
         The numeric instance emitted (limb count, joint counts).
     spec_hash : str, optional
-        The hash of the spec given to ``emit`` (:func:`symcal.calibration.core.spec_fingerprint`);
+        The hash of the spec given to ``emit`` (:func:`symcal.calibration.result.spec_fingerprint`);
         when given it must equal the calibration's ``spec.hash``.
     source : str, optional
         The calibration file's name, prefixed to every error message.

@@ -117,7 +117,7 @@ def limb_twists(instance: Instance, i: int, parameters) -> LimbTwists:
     Parameters
     ----------
     instance : Instance
-        Numeric instance (:func:`~symcal.numeric.instance.build_instance`); its nominal
+        Numeric instance (:func:`~symcal.numeric.build.build_instance`); its nominal
         values and mounting transform are substituted as floats.
     i : int
         Limb index (0-based).

@@ -349,7 +349,7 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         Seed of the numeric instance and of the rank measurement
         (:func:`~symcal.rank.true_rank.true_rank`).  Default: the ``calibration``'s seed, else 0.  A
         drawn geometry (no given geometry) at another seed than the calibration's is another
-        machine: refused (:func:`symcal.calibration.core.calibration_seed`).
+        machine: refused (:func:`symcal.calibration.result.calibration_seed`).
     cse : bool
         Run ``sympy.cse`` on each limb's twists (the expressions are otherwise
         printed as derived).
@@ -359,7 +359,7 @@ def render_module(mechanism: Mechanism, seed: int | None = None, cse: bool = Tru
         A precomputed :func:`~symcal.rank.true_rank.true_rank` result for the same
         mechanism and seed (its ``instance`` is the one emitted).
     calibration : dict, optional
-        A ``calibration.json`` dict (:func:`symcal.calibration.core.calibrate_measurements`):
+        A ``calibration.json`` dict (:func:`symcal.calibration.identify.calibrate_measurements`):
         the module then also holds the calibrated machine (``CALIBRATION``,
         ``calibrated_forward_kinematics``, ``calibrated_inverse_kinematics``,
         ``compensate``, and ``errors="calibrated"`` in the nominal functions).

@@ -6,7 +6,7 @@ from the template ``serial_module.py.jinja``:
 * ``NOMINAL`` — the fitted MDH+β instance of the robot (:meth:`SerialRobot.instance`):
   every nominal value of Eq. (1), the mounting of ``K_0`` in the base link, the MDH
   joint values at home, the fixed offset of the measured frame in the tool frame
-  (:data:`symcal.serial.urdf.TOOL_OFFSET`) and the readings' limits from the URDF;
+  (:data:`symcal.serial.robot.TOOL_OFFSET`) and the readings' limits from the URDF;
 * ``PARAMETERS`` — the certified minimal set (:func:`symcal.derive.error_model.serial_check`);
 * ``forward_kinematics``, ``identification_matrix`` (Eq. 2, about the tool origin),
   ``inverse_kinematics`` (damped Newton within the joint limits, failure flags) and,

@@ -28,10 +28,10 @@ class Mechanism:
     """An immutable parallel mechanism: a name and its limbs in report order.
 
     ``geometry`` is the numeric nominal geometry of a real machine
-    (:class:`symcal.numeric.instance.GivenGeometry`, from a spec's ``axes`` or compact
+    (:class:`symcal.numeric.given.GivenGeometry`, from a spec's ``axes`` or compact
     form), or None.  It is not part of the identity: equality and hashing, and
     so every cached exact analysis, depend only on the name and the limb
-    definitions.  :func:`symcal.numeric.instance.build_instance` uses it when present.
+    definitions.  :func:`symcal.numeric.build.build_instance` uses it when present.
     ``origin`` names where the definition came from (a spec file) for messages;
     it is not part of equality either.
     """
@@ -43,7 +43,7 @@ class Mechanism:
     #: Nominal probe/target point in platform coordinates (spec key ``target``), or None.
     target: tuple | None = field(default=None, compare=False)
     #: The claimed platform motion (spec key ``motion``): ``""``, ``"translational"`` or
-    #: ``"planar"``; checked on the numeric instance (:func:`symcal.derive.variety.check_motion`).
+    #: ``"planar"``; checked on the numeric instance (:func:`symcal.numeric.motion.check_motion`).
     motion: str = ""
     #: Overconstrained (spec key ``overconstrained = true``): the G-K count is below the
     #: DOF; the mobility is checked on the instance by the Dai-Huang-Lipkin count

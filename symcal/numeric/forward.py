@@ -121,7 +121,7 @@ def parallel_fk_many(instance: Instance, actuated, starts=None, errors=None, max
     evaluations, Jacobians and solves are served in batches over the targets
     (:meth:`~symcal.numeric.closure.FloatClosure.evaluate_many` and friends), bitwise the
     same numbers as one :func:`parallel_fk` call per target
-    (``tests/test_fast_frames.py``).  An overconstrained machine with errors (the
+    (``tests/numeric/test_fast_frames.py``).  An overconstrained machine with errors (the
     least-squares closure) is solved target by target.
 
     Parameters

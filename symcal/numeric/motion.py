@@ -127,7 +127,7 @@ def in_plane_rows(A, normal) -> np.ndarray:
     ----------
     A : ndarray, shape (6K, C)
         Blocks of 6 rows per configuration: the platform error twist ``(δp; δω)``
-        about the platform point, base coordinates (:func:`~symcal.rank.identification.stacked_matrix`).
+        about the platform point, base coordinates (:func:`~symcal.rank.stacked.stacked_matrix`).
     normal : array_like, shape (3,)
         The plane's unit normal in the base frame.
 

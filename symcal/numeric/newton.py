@@ -71,7 +71,7 @@ def least_squares_closure(inst: Instance, qs, P, errs, bk, tol, max_iter: int = 
     joints, the measured joints fixed.  With geometric errors the minimum is not zero
     (the machine does not assemble rigidly); its linearization at a nominal
     configuration is the model ``ξ = (Wᵀ)⁺ Λ η`` of :mod:`symcal.rank.overconstrained`
-    (``tests/test_beyond.py``).  Steps: :func:`overdetermined_solve` (the Gauss–Newton
+    (``tests/rank/test_beyond.py``).  Steps: :func:`overdetermined_solve` (the Gauss–Newton
     step; ``J`` the exact Jacobian of these residuals), halved until the residual
     norm decreases; when no fraction down to 1/64 decreases it — the residual's
     curvature dominates ``JᵀJ`` (an ill-conditioned closure), or the decrease is

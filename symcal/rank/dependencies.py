@@ -33,7 +33,7 @@ def limb_dependencies(limb: Limb) -> tuple:
     dimensions) of a combination that does no work on the limb's wrenches at
     every configuration of the limb.
 
-    Computed by :func:`~symcal.exact.ring.product_relations`: the rank is bounded
+    Computed by :func:`~symcal.exact.relations.product_relations`: the rank is bounded
     from below at random configurations over a prime field, each candidate
     null vector is verified as an identity in all variables, and the basis is
     the reduced-row-echelon one (pivot columns from the left) — it does not
@@ -56,8 +56,8 @@ def _exact_relation(limb: Limb, kept: list, p: Parameter):
     motion, or None when no such identity exists.
 
     The coefficients are ratios of ring elements with their common factors
-    cancelled exactly (:func:`~symcal.exact.ring.ratio`), printed as
-    :func:`~symcal.exact.ring.readable` does (a cosmetic ``trigsimp`` of short
+    cancelled exactly (:func:`~symcal.exact.relations.ratio`), printed as
+    :func:`~symcal.exact.relations.readable` does (a cosmetic ``trigsimp`` of short
     expressions).  Cached per limb definition, kept set and parameter."""
     out = _exact_relation_cached(limb, tuple(kept), p)
     return dict(out) if out is not None else None

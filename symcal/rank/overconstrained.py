@@ -35,10 +35,10 @@ stiffness) are not implemented.
 
 **The same model everywhere.** The nonlinear forward kinematics of an errored
 overconstrained machine is the least-squares closure itself
-(:func:`symcal.numeric.kinematics.least_squares_closure`, called by
-:func:`~symcal.numeric.kinematics.parallel_fk`): the platform pose and passive joints
+(:func:`symcal.numeric.newton.least_squares_closure`, called by
+:func:`~symcal.numeric.forward.parallel_fk`): the platform pose and passive joints
 minimizing ``Σ_i ‖(p_i − p; vee(skew(R_i Rᵀ)))‖²`` with the actuated joints fixed;
-its derivative at a nominal configuration is ``(Wᵀ)⁺ Λ`` (``tests/test_beyond.py``).
+its derivative at a nominal configuration is ``(Wᵀ)⁺ Λ`` (``tests/rank/test_beyond.py``).
 The calibration's Jacobian (:func:`symcal.calibration.machine.machine_jacobian`) and the
 generated module (``identification_matrix``, ``forward_kinematics``) use the same
 ``(Wᵀ)⁺ Λ`` and the same closure, so that ``simulate``, ``calibrate`` and ``emit``

@@ -108,11 +108,11 @@ class TrueRank:
     sigma_min_ratio: float | None = None
     columns: int = 0
     rows: int = 0
-    #: The claimed motion checked on the instance (:func:`symcal.derive.variety.check_motion`), or None.
+    #: The claimed motion checked on the instance (:func:`symcal.numeric.motion.check_motion`), or None.
     motion_check: dict | None = None
     #: Overconstrained: the Dai-Huang-Lipkin count (:func:`symcal.rank.overconstrained.redundant_constraints`), or None.
     constraints: dict | None = None
-    #: The held conditions checked on the instance (:func:`symcal.derive.variety.check_held`), or None.
+    #: The held conditions checked on the instance (:func:`symcal.numeric.motion.check_held`), or None.
     held_check: dict | None = None
 
     @property
@@ -304,7 +304,7 @@ def true_rank(
     ----------
     mechanism : Mechanism
     seed : int
-        Picks the numeric instance (:func:`~symcal.numeric.instance.build_instance`; a
+        Picks the numeric instance (:func:`~symcal.numeric.build.build_instance`; a
         mechanism with a given geometry uses it, whatever the seed) and the
         sampled configurations.
     configs : int, optional

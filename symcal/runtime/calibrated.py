@@ -139,7 +139,7 @@ _COMPENSATE_HALVINGS = 6
 _COMPENSATE_DIFFERENCE = 1e-6
 _COMPENSATE_TOL = 1e-13
 #: compensate searches readings within this distance of HOME_READING (m or rad, every joint; as
-#: symcal.calibration.core.COMPENSATION_RANGE): a target that needs more is not reached.
+#: symcal.calibration.settings.COMPENSATION_RANGE): a target that needs more is not reached.
 _COMPENSATE_RANGE = 1.0
 #: A target with at most len(ACTUATED) coordinates (a point on any machine with three actuated
 #: joints or more, a pose with six) is reached when the calibrated forward kinematics of the
@@ -223,7 +223,7 @@ def compensate(target_poses, *, reference=None, return_ok=False):
     it reaches the target (exactly, for six degrees of freedom) and from home
     elsewhere.  A machine with fewer than six degrees of freedom thus reaches a
     full-pose target in the weighted least-squares sense (as
-    ``symcal.calibration.core.compensate`` does).
+    ``symcal.calibration.compensation.compensate`` does).
 
     Every target is solved on its own (the same answer alone or in any batch:
     its forward kinematics are continued from home, never from another

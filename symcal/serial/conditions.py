@@ -5,7 +5,7 @@ only approximate.  :func:`detect_conditions` finds them within the stated
 tolerances :data:`ANGLE_TOL` (radians) and :data:`LENGTH_TOL` × size (metres; size
 is the largest distance of a joint-axis point or the tool origin from the base
 origin) — the tolerances of the given-geometry fit
-(:data:`symcal.numeric.instance.GEOMETRY_ATOL`, :data:`~symcal.numeric.instance.GEOMETRY_RTOL`), so
+(:data:`symcal.numeric.given.GEOMETRY_ATOL`, :data:`~symcal.numeric.given.GEOMETRY_RTOL`), so
 that the fit accepts exactly what was detected:
 
 * adjacent axes ``j``, ``j+1`` perpendicular (``wj perp wj+1``), parallel in the same

@@ -4,7 +4,7 @@ Read from a URDF (:mod:`symcal.serial.urdf`) or built from its axes (:func:`seri
 TOML form of :mod:`symcal.model.specs`); the conditions are detected by :mod:`symcal.serial.conditions`.
 
 Base and tool frames never cost parameters: the MDH+β frame ``K_0`` of the fit is a
-generic frame (:data:`symcal.numeric.instance.FIT_BASE`), and the measured frame is the tool
+generic frame (:data:`symcal.numeric.given.FIT_BASE`), and the measured frame is the tool
 frame moved by the fixed generic offset :data:`TOOL_OFFSET` (a frame rigidly attached
 to the tip link; its pose error determines the tool frame's).  The MDH+β base (5)
 and tool (2) transforms then express all six base and all six tool errors; placing
@@ -118,7 +118,7 @@ class SerialRobot:
         return _tool_offset(self.size)
 
     def instance(self, seed: int = 0):
-        """The numeric serial instance (:func:`symcal.numeric.instance.serial_instance_from_axes`):
+        """The numeric serial instance (:func:`symcal.numeric.given.serial_instance_from_axes`):
         the URDF geometry, readings = URDF joint values (0 at home); lengths are checked
         against the detection's tolerance (``LENGTH_TOL * size``)."""
         return serial_instance_from_axes(self.limb, [(p, u) for p, u in self.axes], self.measured_frame,

@@ -22,7 +22,7 @@ def serial_spec(data: dict, tables: list, name: str, source: str):
     """A serial robot spec: one ``[[limbs]]`` table with ``actuated = "all"``, ``joints``
     (R and P), ``axes`` (one list of ``{point, direction}``, as in the general form) and
     ``[platform]`` = the tool frame at home.  Conditions are detected from the axes
-    (:func:`symcal.serial.urdf.detect_conditions`); returns a :class:`symcal.serial.urdf.SerialRobot`."""
+    (:func:`symcal.serial.conditions.detect_conditions`); returns a :class:`symcal.serial.urdf.SerialRobot`."""
     if len(tables) != 1:
         raise _error(source, "limbs", f'a serial robot (actuated = "all") is one [[limbs]] table, got {len(tables)}')
     table = tables[0]
