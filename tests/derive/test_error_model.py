@@ -43,11 +43,15 @@ def _paper_twists(limb_name):
     R = L.ring
     n = limb.n
     tcp = L.origin(n + 2)
-    sub = lambda u, v: [R.reduce(x - y) for x, y in zip(u, v)]
-    scale = lambda c, u: [R.reduce(c * x) for x in u]
+    def sub(u, v):
+        return [R.reduce(x - y) for x, y in zip(u, v)]
+    def scale(c, u):
+        return [R.reduce(c * x) for x in u]
     w, u, v = (lambda k: L.axis(k, "w")), (lambda k: L.axis(k, "u")), (lambda k: L.axis(k, "v"))
-    line = lambda r, s: R.cross(r, s) + list(s)
-    free = lambda s: list(s) + [R.zero] * 3
+    def line(r, s):
+        return R.cross(r, s) + list(s)
+    def free(s):
+        return list(s) + [R.zero] * 3
     b = sub(L.origin(0), tcp)
     if limb_name == "RPS":
         a, q, d1, d6 = sub(L.origin(3), tcp), R.gen("q2"), R.gen("d1"), R.gen("d6")

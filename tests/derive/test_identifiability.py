@@ -18,9 +18,12 @@ def _paper_wrenches(name):
     limb = catalog_limb(name)
     L = local_frames(limb)
     R = L.ring
-    w = lambda k: L.axis(k, "w")
-    force = lambda r, s: list(s) + R.cross(r, s)
-    couple = lambda s: [R.zero] * 3 + list(s)
+    def w(k):
+        return L.axis(k, "w")
+    def force(r, s):
+        return list(s) + R.cross(r, s)
+    def couple(s):
+        return [R.zero] * 3 + list(s)
     if name == "RPS":
         a = L.origin(3)  # S centre
         return limb, [force(a, w(2)), force(a, w(1))]

@@ -29,7 +29,8 @@ def test_line_twist_is_the_velocity_at_the_reference_point():
 
 
 def _random(rng):
-    v = lambda: sp.Matrix([sp.Rational(int(x), 7) for x in rng.integers(-20, 20, 3)])
+    def v():
+        return sp.Matrix([sp.Rational(int(x), 7) for x in rng.integers(-20, 20, 3)])
     return v(), v()
 
 
