@@ -136,9 +136,7 @@ def template_root():
             return root
     except (ModuleNotFoundError, TypeError):
         pass
-    import symcal
-
-    return Path(symcal.__file__).resolve().parent.parent / "templates"
+    return Path(__file__).resolve().parents[2] / "templates"  # symcal/emit/environment.py -> the repository
 
 
 class _ResourceLoader(jinja2.BaseLoader):
