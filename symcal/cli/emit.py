@@ -5,7 +5,6 @@ from __future__ import annotations
 
 
 from symcal import calibration
-from symcal.calibration.result import read_calibration
 from symcal.cli.common import check_output, load_target, write
 from symcal.errors import SymcalError, escape_text
 
@@ -30,7 +29,7 @@ def _emit_mechanism(args, target, out, say):
 
     cal = spec_hash = None
     if args.calibration:
-        cal = read_calibration(args.calibration)
+        cal = calibration.read_calibration(args.calibration)
         spec_hash = calibration.spec_fingerprint(args.target)
         recorded = cal.get("spec", {}).get("hash") if isinstance(cal.get("spec"), dict) else None
         if recorded in legacy_fingerprints(args.target):  # the built-in, written before names were canonical
@@ -52,7 +51,7 @@ def _emit_serial(args, robot, out, say):
         raise SymcalError(f"--backend {args.backend} is for mechanisms; a serial robot's module has the numpy code only")
     cal = None
     if args.calibration:
-        cal = read_calibration(args.calibration)
+        cal = calibration.read_calibration(args.calibration)
     say(f"generating the serial module for {robot.name}" + (f" calibrated by {args.calibration}" if cal else ""))
     text = render_serial_module(robot, source=args.target, calibration=cal,
                                 spec_hash=calibration.robot_fingerprint(args.target, robot) if cal else None,

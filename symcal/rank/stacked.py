@@ -10,7 +10,7 @@ configurations with mpmath Newton and computes the singular values in mpmath (th
 Gram matrix and ``mp.eigsy``), where the gap is decisive.
 
 >>> from symcal.model.mechanisms import catalog_mechanism
->>> from symcal.numeric.instance import build_instance
+>>> from symcal.numeric.build import build_instance
 >>> from symcal.numeric.sampling import sample_configurations
 >>> inst = build_instance(catalog_mechanism("3-PRS"), seed=0)
 >>> S = sample_configurations(inst, 12, seed=1)
