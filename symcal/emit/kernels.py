@@ -12,7 +12,7 @@ from sympy.printing.numpy import NumPyPrinter
 from symcal.errors import SpecError
 from symcal.derive.frames import joint_symbol, link_transforms, mdh_transform, rot_z, trans
 from symcal.numeric.instance import Instance
-from symcal.model.parameters import KINDS, Parameter
+from symcal.model.parameters import KINDS, Parameter, unit_twist
 from symcal.emit.literals import _identifier
 
 
@@ -84,18 +84,8 @@ def _twists_from_frames(li, F, params, nominal=()) -> LimbTwists:
     def free(s):
         return s.col_join(sp.zeros(3, 1))
 
-    def error_twist(p: Parameter):
-        j = p.index
-        if p.kind == "theta":
-            return line(origin(j), axis(j, 2))
-        if p.kind == "d":
-            return free(axis(j, 2))
-        if p.kind == "a":
-            return free(axis(j + 1, 0))
-        return line(origin(j + 1), axis(j + 1, 0 if p.kind == "alpha" else 1))
-
     passive = [line(origin(j), axis(j, 2)) if li.limb.kinds[j - 1] == "R" else free(axis(j, 2)) for j in li.passive]
-    errors = [error_twist(p) for p in params]
+    errors = [unit_twist(p, origin, axis, line, free) for p in params]
     return LimbTwists(
         joints=tuple(joint_symbol(j) for j in range(1, li.n + 1)),
         passive=sp.Matrix.hstack(*passive) if passive else sp.zeros(6, 0),

@@ -34,7 +34,7 @@ from symcal.numeric.instance import (
     limb_frames,
 )
 from symcal.numeric.kinematics import closure_residual
-from symcal.model.parameters import Parameter, all_parameters
+from symcal.model.parameters import Parameter, all_parameters, unit_twist
 
 #: A limb whose passive joint twists have σ_min/σ_max below this is singular.
 LIMB_RCOND = 1e-8
@@ -60,17 +60,9 @@ def _free(s):
 
 
 def error_twist(F, p: Parameter, c):
-    """Unit error twist of Eq. (2) of parameter ``p`` from the frame poses ``F``."""
-    j = p.index
-    if p.kind == "theta":
-        return _line(F[j][:3, 3], F[j][:3, 2], c)
-    if p.kind == "d":
-        return _free(F[j][:3, 2])
-    if p.kind == "a":
-        return _free(F[j + 1][:3, 0])
-    if p.kind == "alpha":
-        return _line(F[j + 1][:3, 3], F[j + 1][:3, 0], c)
-    return _line(F[j + 1][:3, 3], F[j + 1][:3, 1], c)
+    """Unit error twist of Eq. (2) of parameter ``p`` from the frame poses ``F`` (the table of
+    :func:`~symcal.model.parameters.unit_twist`), about the point ``c``."""
+    return unit_twist(p, lambda k: F[k][:3, 3], lambda k, col: F[k][:3, col], lambda r, s: _line(r, s, c), _free)
 
 
 def joint_twist(F, kind: str, j: int, c):
